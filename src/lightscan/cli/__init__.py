@@ -1,0 +1,1 @@
+"""The ``lightscan`` command (thin: parse, call the library, print)."""

@@ -1,0 +1,237 @@
+"""``lightscan``: structured-light 3D scanning from the command line.
+
+Each sub-command parses its options, calls one library function and prints a
+summary. Library errors become one red line and exit code 1; no tracebacks.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from lightscan import __version__
+from lightscan._core.errors import LightscanError
+
+app = typer.Typer(
+    name="lightscan",
+    help="Structured-light 3D measurement: scan on the virtual rig, decode and reconstruct captures on disk.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console(stderr=False)
+err_console = Console(stderr=True)
+
+
+class SceneName(str, Enum):
+    plane = "plane"
+    sphere = "sphere"
+    steps = "steps"
+    dumbbell = "dumbbell"
+    mesh = "mesh"
+
+
+class CodecName(str, Enum):
+    gray = "gray"
+    binary = "binary"
+
+
+class Axes(str, Enum):
+    u = "u"
+    v = "v"
+    uv = "uv"
+
+
+class Classify(str, Enum):
+    auto = "auto"
+    global_ = "global"
+    per_pixel = "per_pixel"
+    inverse = "inverse"
+    bounds = "bounds"
+
+
+class Layout(str, Enum):
+    lightscan = "lightscan"
+    slstudio = "slstudio"
+
+
+@contextmanager
+def _progress() -> Iterator[Callable[[str, int, int], None]]:
+    tasks: dict[str, TaskID] = {}
+    with Progress(
+        TextColumn("{task.description:<12}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=False,
+    ) as bar:
+
+        def report(stage: str, done: int, total: int) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(stage, total=total)
+            bar.update(tasks[stage], completed=done, total=total)
+
+        yield report
+
+
+def _fail(exc: BaseException) -> None:
+    err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
+    raise typer.Exit(code=1)
+
+
+def _summary(summary: Any, title: str) -> None:
+    table = Table(title=title, show_header=False, title_justify="left")
+    table.add_row("scan folder", str(summary.folder))
+    table.add_row("points", f"{summary.n_points:,}")
+    table.add_row("valid pixels", f"{100 * summary.valid_fraction:.1f} %")
+    for key in ("truth_rms_error_mm", "truth_median_error_mm", "truth_p99_error_mm"):
+        if key in summary.stats:
+            table.add_row(key.replace("_", " "), f"{summary.stats[key]:.4f}")
+    for name, rel in summary.outputs.items():
+        table.add_row(name, rel)
+    console.print(table)
+
+
+def _codec_params(
+    codec: CodecName, axes: Axes, inverse: bool, classify: Classify, min_contrast: float | None
+) -> dict[str, Any]:
+    params: dict[str, Any] = {"axes": axes.value, "inverse": inverse, "classify": classify.value}
+    if min_contrast is not None:
+        params["min_contrast"] = min_contrast
+    return params
+
+
+CodecOpt = Annotated[CodecName, typer.Option(help="Pattern code: Gray code (robust at stripe edges) or plain binary.")]
+AxesOpt = Annotated[Axes, typer.Option(help="Projector coordinates to encode: columns (u), rows (v) or both (uv).")]
+InverseOpt = Annotated[
+    bool, typer.Option("--inverse/--no-inverse", help="Project an inverse after every bit frame (2x frames, robust).")
+]
+ClassifyOpt = Annotated[
+    Classify,
+    typer.Option(help="Pixel classification: auto (inverse if present, else per-pixel), global, per_pixel, inverse, bounds."),
+]
+ContrastOpt = Annotated[
+    float | None, typer.Option(help="Minimum white-black contrast in camera DN (default 4 % of full scale).")
+]
+OverwriteOpt = Annotated[bool, typer.Option(help="Allow writing into an existing, non-empty scan folder.")]
+
+
+@app.command()
+def scan(
+    out: Annotated[Path, typer.Option(help="Scan folder to create.")] = Path("scans/scan"),
+    scene: Annotated[SceneName, typer.Option(help="Virtual scene to scan.")] = SceneName.sphere,
+    mesh: Annotated[Path | None, typer.Option(help="Triangle mesh (PLY/OBJ/STL) for --scene mesh.")] = None,
+    codec: CodecOpt = CodecName.gray,
+    axes: AxesOpt = Axes.u,
+    inverse: InverseOpt = True,
+    classify: ClassifyOpt = Classify.auto,
+    min_contrast: ContrastOpt = None,
+    seed: Annotated[int, typer.Option(help="Seed of the simulated camera noise.")] = 0,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Scan a scene on the built-in virtual rig (no hardware needed) and write a scan folder.
+
+    The folder holds the captures (PNG), the decoded maps (NPZ), the point cloud
+    (binary PLY and ASCII XYZ), a colour-mapped depth picture and a manifest with the
+    error against the virtual rig's ground truth.
+    """
+    from lightscan.patterns.registry import codec_from_name
+    from lightscan.scan.workflow import scan_virtual
+    from lightscan.sim.default_rig import make_virtual_rig
+
+    try:
+        if scene is SceneName.mesh and mesh is None:
+            raise typer.BadParameter("--scene mesh needs --mesh PATH", param_hint="--mesh")
+        with _progress() as report:
+            report("set up rig", 0, 1)
+            vrig = make_virtual_rig(scene.value, rng=seed, mesh_path=mesh)
+            report("set up rig", 1, 1)
+            the_codec = codec_from_name(
+                codec.value, vrig.model.projector.size, **_codec_params(codec, axes, inverse, classify, min_contrast)
+            )
+            summary = scan_virtual(out, codec=the_codec, scene=scene.value, rig=vrig, overwrite=overwrite, progress=report)
+    except LightscanError as exc:
+        _fail(exc)
+    _summary(summary, f"scan of the virtual {scene.value!r} scene")
+
+
+@app.command()
+def reconstruct(
+    captures: Annotated[Path, typer.Argument(help="Folder of captured frames (PNG/TIFF/BMP), in projection order.")],
+    calibration: Annotated[
+        Path, typer.Option("--calibration", "-c", help="Rig calibration: lightscan JSON or OpenCV XML/YAML (e.g. SLStudio).")
+    ],
+    out: Annotated[Path, typer.Option(help="Scan folder to create.")] = Path("scans/reconstruction"),
+    layout: Annotated[
+        Layout,
+        typer.Option(help="Frame layout: lightscan (bits+inverses, then white, black) or slstudio (white, black, bits)."),
+    ] = Layout.lightscan,
+    codec: CodecOpt = CodecName.gray,
+    axes: AxesOpt = Axes.u,
+    inverse: InverseOpt = True,
+    classify: ClassifyOpt = Classify.auto,
+    min_contrast: ContrastOpt = None,
+    pattern: Annotated[str, typer.Option(help="File name pattern of the frames.")] = "*.png",
+    free_running: Annotated[
+        bool, typer.Option(help="Frames come from a free-running camera: re-order from the all-black frame.")
+    ] = False,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Reconstruct a point cloud from captures on disk with a calibration file."""
+    from lightscan.calibrate.rig_file import load_rig_calibration
+    from lightscan.patterns.registry import codec_from_name, slstudio_gray_params
+    from lightscan.scan.workflow import reconstruct_captures
+
+    try:
+        calib = load_rig_calibration(calibration)
+        size = calib.model.projector.size
+        if layout is Layout.slstudio:
+            params = slstudio_gray_params(size)
+            if min_contrast is not None:
+                params["min_contrast"] = min_contrast
+            the_codec = codec_from_name("gray", size, **params)
+        else:
+            the_codec = codec_from_name(codec.value, size, **_codec_params(codec, axes, inverse, classify, min_contrast))
+        with _progress() as report:
+            summary = reconstruct_captures(
+                captures,
+                calib,
+                the_codec,
+                out,
+                pattern=pattern,
+                free_running=free_running,
+                overwrite=overwrite,
+                progress=report,
+            )
+    except LightscanError as exc:
+        _fail(exc)
+    _summary(summary, f"reconstruction of {captures}")
+
+
+@app.command()
+def version() -> None:
+    """Print the lightscan version."""
+    console.print(f"lightscan {__version__}")
+
+
+def main() -> None:
+    """Entry point of the ``lightscan`` console script."""
+    try:
+        app()
+    except KeyboardInterrupt:
+        err_console.print("[red]interrupted[/]")
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

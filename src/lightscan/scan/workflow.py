@@ -1,0 +1,307 @@
+"""End-to-end scan workflows: capture (or load) → decode → triangulate → scan folder.
+
+These are the library functions behind ``lightscan scan``, ``lightscan decode`` and
+``lightscan reconstruct``; the command line only parses options and prints.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lightscan import __version__
+from lightscan._core.errors import InputError
+from lightscan.calibrate.rig_file import RigCalibration, load_rig_calibration, save_rig_calibration
+from lightscan.cloud.depth_image import depth_to_rgb, save_depth_figure, save_depth_png
+from lightscan.cloud.io import write_ply, write_xyz
+from lightscan.decode.correspondence import Correspondence
+from lightscan.decode.reorder import reorder_free_running
+from lightscan.geometry.pointmap import PointMap
+from lightscan.geometry.rig_model import RigModel
+from lightscan.geometry.triangulate import triangulate
+from lightscan.patterns._base import Codec
+from lightscan.rig.sequencer import Sequencer
+from lightscan.scan.folder import ScanFolder, ScanManifest
+from lightscan.scan.images import read_image_stack
+
+__all__ = [
+    "ProgressCallback",
+    "ScanSummary",
+    "decode_stack",
+    "reconstruct_captures",
+    "scan_virtual",
+]
+
+#: ``progress(stage, done, total)``: called as work advances (stage is a short label).
+ProgressCallback = Callable[[str, int, int], None]
+
+
+def _no_progress(stage: str, done: int, total: int) -> None:
+    return None
+
+
+@dataclass(frozen=True)
+class ScanSummary:
+    """What a workflow wrote and the figures it measured."""
+
+    folder: Path
+    n_points: int
+    valid_fraction: float
+    outputs: dict[str, str]
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+def decode_stack(codec: Codec, stack: np.ndarray, *, free_running: bool = False) -> Correspondence:
+    """Decode one camera's capture stack, re-ordering a free-running capture first."""
+    if stack.ndim != 3:
+        raise InputError(f"captures: expected a (T, H, W) stack of grey frames, got shape {stack.shape}")
+    if stack.shape[0] != codec.n_frames:
+        raise InputError(
+            f"captures: codec {codec.name!r} expects {codec.n_frames} frames, got {stack.shape[0]}"
+        )
+    if free_running:
+        black_index = getattr(codec, "black_index", None)
+        if black_index is None:
+            raise InputError(f"free_running: codec {codec.name!r} has no all-black frame to re-order by")
+        stack, _ = reorder_free_running(stack, black_index)
+    return codec.decode(stack)
+
+
+def _write_outputs(
+    folder: ScanFolder,
+    corr: Correspondence,
+    pmap: PointMap,
+    *,
+    texture: np.ndarray | None,
+    progress: ProgressCallback,
+) -> dict[str, str]:
+    outputs: dict[str, str] = {}
+    maps: dict[str, np.ndarray] = {"valid": corr.valid}
+    if corr.u_proj is not None:
+        maps["u_proj"] = corr.u_proj
+    if corr.v_proj is not None:
+        maps["v_proj"] = corr.v_proj
+    if corr.contrast is not None:
+        maps["contrast"] = corr.contrast
+    folder.write_maps("cam0/decoded", **maps)
+    outputs["decoded"] = "cam0/decoded.npz"
+    pm: dict[str, np.ndarray] = {"points_mm": pmap.points_mm, "valid": pmap.valid}
+    if pmap.residual_mm is not None:
+        pm["residual_mm"] = pmap.residual_mm
+    folder.write_maps("cam0/pointmap", **pm)
+    outputs["pointmap"] = "cam0/pointmap.npz"
+    progress("export", 1, 4)
+
+    points = pmap.points()
+    colors = None
+    if texture is not None:
+        grey = np.asarray(texture)[pmap.valid]
+        scale = 255.0 / max(float(np.iinfo(texture.dtype).max) if texture.dtype.kind in "ui" else 1.0, 1e-12)
+        g = np.clip(grey.astype(np.float64) * scale, 0, 255).astype(np.uint8)
+        colors = np.repeat(g[:, None], 3, axis=1)
+    comments = (f"lightscan {__version__}", f"frame {pmap.frame}", "units mm")
+    write_ply(folder.path_of("cloud.ply"), points, colors=colors, overwrite=True, comments=comments)
+    outputs["cloud_ply"] = "cloud.ply"
+    progress("export", 2, 4)
+    write_xyz(folder.path_of("cloud.xyz"), points, overwrite=True)
+    outputs["cloud_xyz"] = "cloud.xyz"
+    progress("export", 3, 4)
+    depth = pmap.depth_mm
+    save_depth_png(folder.path_of("depth.png"), depth_to_rgb(depth, pmap.valid), overwrite=True)
+    save_depth_figure(
+        folder.path_of("depth_figure.png"), depth, pmap.valid, title="depth map (camera 0)", overwrite=True
+    )
+    outputs["depth_png"] = "depth.png"
+    outputs["depth_figure"] = "depth_figure.png"
+    progress("export", 4, 4)
+    return outputs
+
+
+def _point_stats(pmap: PointMap) -> dict[str, Any]:
+    stats: dict[str, Any] = {"valid_pixels": pmap.count, "valid_fraction": round(float(pmap.valid.mean()), 6)}
+    if pmap.count:
+        z = pmap.points_mm[pmap.valid][:, 2]
+        stats["depth_min_mm"] = float(np.min(z))
+        stats["depth_max_mm"] = float(np.max(z))
+    if pmap.residual_mm is not None and pmap.count:
+        stats["median_ray_residual_mm"] = float(np.median(pmap.residual_mm[pmap.valid]))
+    return stats
+
+
+def _finish(
+    folder: ScanFolder,
+    codec: Codec,
+    corr: Correspondence,
+    pmap: PointMap,
+    *,
+    rig_source: str,
+    stack: np.ndarray,
+    extra_stats: dict[str, Any],
+    notes: str,
+    progress: ProgressCallback,
+) -> ScanSummary:
+    texture = stack[0] if getattr(codec, "white_index", None) is None else stack[codec.white_index]  # type: ignore[attr-defined]
+    outputs = _write_outputs(folder, corr, pmap, texture=texture, progress=progress)
+    outputs["captures"] = "cam0/captures"
+    outputs["calibration"] = "rig.json"
+    stats = {**_point_stats(pmap), **extra_stats}
+    manifest = ScanManifest(
+        created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        lightscan_version=__version__,
+        codec=codec.to_dict(),
+        rig_source=rig_source,
+        cameras=[
+            {
+                "captures": "cam0/captures",
+                "n_frames": int(stack.shape[0]),
+                "size": {"width": int(stack.shape[2]), "height": int(stack.shape[1])},
+                "dtype": str(stack.dtype),
+            }
+        ],
+        outputs=outputs,
+        stats=stats,
+        notes=notes,
+    )
+    folder.write_manifest(manifest)
+    return ScanSummary(folder.path, pmap.count, float(pmap.valid.mean()), outputs, stats)
+
+
+def _truth_stats(pmap: PointMap, truth: Any) -> dict[str, Any]:
+    """Compare a reconstruction with the virtual rig's ground truth."""
+    both = pmap.valid & truth.lit
+    stats: dict[str, Any] = {
+        "truth_lit_pixels": int(truth.lit.sum()),
+        "truth_shadow_pixels": int((truth.hit & truth.shadow).sum()),
+        "reconstructed_in_shadow": int((pmap.valid & truth.shadow).sum()),
+    }
+    if both.any():
+        err = np.linalg.norm(pmap.points_mm[both] - truth.points_mm[both], axis=-1)
+        stats["truth_rms_error_mm"] = float(np.sqrt(np.mean(err**2)))
+        stats["truth_median_error_mm"] = float(np.median(err))
+        stats["truth_p99_error_mm"] = float(np.percentile(err, 99))
+        stats["coverage_of_lit"] = float(both.sum() / max(int(truth.lit.sum()), 1))
+    return stats
+
+
+def scan_virtual(
+    out: str | Path,
+    *,
+    codec: Codec | None = None,
+    scene: str = "plane",
+    mesh_path: str | Path | None = None,
+    rig: Any = None,
+    rng: np.random.Generator | int | None = 0,
+    overwrite: bool = False,
+    progress: ProgressCallback | None = None,
+) -> ScanSummary:
+    """Scan a scene on the virtual rig and write a complete scan folder.
+
+    Parameters
+    ----------
+    out : path
+        The scan folder to create (refused if it exists and is not empty, unless ``overwrite``).
+    codec : Codec, optional
+        Defaults to Gray code with inverse frames on the projector columns.
+    scene : {"plane", "sphere", "steps", "dumbbell", "mesh"}
+    mesh_path : path, optional
+        Triangle mesh (PLY/OBJ/STL) for ``scene="mesh"``.
+    rig : VirtualRig, optional
+        A ready virtual rig (else the default desktop rig with ``scene``).
+    rng : Generator or int or None
+        Randomness of the camera noise.
+    """
+    from lightscan.patterns.registry import codec_from_name
+    from lightscan.sim.default_rig import make_virtual_rig
+
+    report = progress or _no_progress
+    vrig = rig if rig is not None else make_virtual_rig(scene, rng=rng, mesh_path=mesh_path)
+    model: RigModel = vrig.model
+    codec = codec if codec is not None else codec_from_name("gray", model.projector.size)
+    if codec.projector_size != model.projector.size:
+        raise InputError(
+            f"codec: made for a {codec.projector_size} projector, the rig's projector is {model.projector.size}"
+        )
+    folder = ScanFolder.create(out, overwrite=overwrite)
+    frames = codec.generate()
+    labels = codec.frame_labels() if hasattr(codec, "frame_labels") else None
+    capture = Sequencer(vrig.projector, vrig.cameras).run(
+        frames, labels=labels, progress=lambda done, total: report("capture", done, total)
+    )
+    stack = capture.stacks[0]
+    folder.write_captures(0, stack)
+    save_rig_calibration(folder.path_of("rig.json"), RigCalibration(model, source="virtual rig"), overwrite=True)
+    report("decode", 0, 1)
+    corr = codec.decode(stack)
+    report("decode", 1, 1)
+    report("triangulate", 0, 1)
+    pmap = triangulate(corr, model, 0)
+    report("triangulate", 1, 1)
+    stats = _truth_stats(pmap, vrig.truth(0))
+    return _finish(
+        folder,
+        codec,
+        corr,
+        pmap,
+        rig_source="virtual",
+        stack=stack,
+        extra_stats=stats,
+        notes=f"virtual rig, scene {scene!r}",
+        progress=report,
+    )
+
+
+def reconstruct_captures(
+    captures_dir: str | Path,
+    calibration: str | Path | RigCalibration,
+    codec: Codec,
+    out: str | Path,
+    *,
+    pattern: str = "*.png",
+    free_running: bool = False,
+    overwrite: bool = False,
+    progress: ProgressCallback | None = None,
+) -> ScanSummary:
+    """Decode captures from disk, triangulate with a calibration, write a scan folder.
+
+    Raises
+    ------
+    MissingFileError, FileFormatError, ShapeError
+        For a missing folder, unreadable or mixed-size images, or the wrong frame count.
+    CalibrationError
+        When the calibration's camera size differs from the captures'.
+    """
+    report = progress or _no_progress
+    calib = calibration if isinstance(calibration, RigCalibration) else load_rig_calibration(calibration)
+    model = calib.model
+    if codec.projector_size != model.projector.size:
+        raise InputError(
+            f"codec: made for a {codec.projector_size} projector, the calibration's projector is {model.projector.size}"
+        )
+    stack, _files = read_image_stack(captures_dir, pattern=pattern, expected_count=codec.n_frames)
+    model.check_capture_size(0, stack.shape[1], stack.shape[2])
+    folder = ScanFolder.create(out, overwrite=overwrite)
+    folder.write_captures(0, stack)
+    save_rig_calibration(folder.path_of("rig.json"), calib, overwrite=True)
+    report("decode", 0, 1)
+    corr = decode_stack(codec, stack, free_running=free_running)
+    report("decode", 1, 1)
+    report("triangulate", 0, 1)
+    pmap = triangulate(corr, model, 0)
+    report("triangulate", 1, 1)
+    source = str(calibration) if not isinstance(calibration, RigCalibration) else (calib.source or "in memory")
+    return _finish(
+        folder,
+        codec,
+        corr,
+        pmap,
+        rig_source=source,
+        stack=stack,
+        extra_stats={},
+        notes=f"reconstructed from {captures_dir}",
+        progress=report,
+    )
