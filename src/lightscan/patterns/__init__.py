@@ -1,0 +1,33 @@
+"""Structured-light codecs: each generates its frames and decodes their captures."""
+
+from lightscan.patterns._base import Codec
+from lightscan.patterns.gray import (
+    GrayCodeCodec,
+    GrayCodeParams,
+    gray_decode,
+    gray_encode,
+    n_code_bits,
+)
+from lightscan.patterns.registry import (
+    CODEC_FAMILIES,
+    CodecFamily,
+    codec_from_dict,
+    codec_from_name,
+    register_codec_family,
+    slstudio_gray_params,
+)
+
+__all__ = [
+    "CODEC_FAMILIES",
+    "Codec",
+    "CodecFamily",
+    "GrayCodeCodec",
+    "GrayCodeParams",
+    "codec_from_dict",
+    "codec_from_name",
+    "gray_decode",
+    "gray_encode",
+    "n_code_bits",
+    "register_codec_family",
+    "slstudio_gray_params",
+]

@@ -1,0 +1,460 @@
+"""Binary and Gray-code stripe patterns (seed 000, sections 2.2.5, 3.2 and 3.5.1).
+
+The code space is aligned with the projector: projector column ``c`` carries the
+code ``c`` (plain binary) or ``c ^ (c >> 1)`` (reflected Gray code), written over
+``n_bits = ceil(log2(width))`` bits, most significant bit first. Rows work the same
+with the projector height. The ``drop_lsb`` least significant bits may be left
+out; the decoded code then names a stripe of ``2**drop_lsb`` columns and the
+decoded coordinate is the centre of that stripe.
+
+Frame order (``T = n_frames``), for each decoded axis ``u`` then ``v``:
+
+- ``references="last"`` (seed 000): ``bit n-1, [bit n-1 inverse], ..., bit d,
+  [bit d inverse], white, black``;
+- ``references="first"`` (SLStudio): ``white, black, bit n-1, [inverse], ...``.
+
+Bits are labelled by their weight: ``"u bit 10"`` is the bit of weight ``2**10``
+of the column code.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, Literal
+
+import numpy as np
+
+from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.types import ImageSize
+from lightscan._core.validation import check_choice
+from lightscan.decode.binarize import classify, contrast_mask, default_min_contrast
+from lightscan.decode.correspondence import Correspondence
+
+__all__ = [
+    "GrayCodeCodec",
+    "GrayCodeParams",
+    "gray_decode",
+    "gray_encode",
+    "n_code_bits",
+]
+
+AXES = ("u", "v", "uv")
+CODES = ("gray", "binary")
+REFERENCES = ("first", "last")
+CLASSIFY_CHOICES = ("auto", "global", "per_pixel", "inverse", "bounds")
+#: Standard deviation of a uniform distribution over a stripe one pixel wide (px).
+UNIFORM_STD_PER_PX = 1.0 / math.sqrt(12.0)
+
+
+def gray_encode(values: np.ndarray | int) -> np.ndarray:
+    """Reflected binary Gray code of non-negative integers: ``n ^ (n >> 1)``."""
+    n = np.asarray(values, dtype=np.int64)
+    return n ^ (n >> 1)
+
+
+def gray_decode(codes: np.ndarray | int) -> np.ndarray:
+    """Inverse of :func:`gray_encode` for non-negative integers below ``2**63``."""
+    n = np.array(codes, dtype=np.int64)
+    shift = 1
+    while shift < 64:
+        n ^= n >> shift
+        shift <<= 1
+    return n
+
+
+def n_code_bits(size: int) -> int:
+    """Bits needed to give each of ``size`` columns (or rows) its own code: ``ceil(log2(size))``, at least 1."""
+    return max(1, (int(size) - 1).bit_length())
+
+
+@dataclass(frozen=True)
+class GrayCodeParams:
+    """Parameters of a binary or Gray-code stripe sequence.
+
+    Attributes
+    ----------
+    projector_size : ImageSize
+        Projector image size in pixels.
+    axes : {"u", "v", "uv"}
+        Encode projector columns (vertical stripes), rows, or both (columns first).
+    code : {"gray", "binary"}
+        Reflected Gray code or plain binary code.
+    inverse : bool
+        Project the inverse of each bit frame right after it.
+    references : {"first", "last"}
+        Where the all-white then all-black frames go: after the bit frames
+        (seed 000) or before them (SLStudio).
+    drop_lsb : int
+        Number of least significant bits not projected (>= 0, less than the bit
+        count of every decoded axis).
+    classify : {"auto", "global", "per_pixel", "inverse", "bounds"}
+        Pixel classification (see :mod:`lightscan.decode.binarize`); "auto" is
+        "inverse" when inverse frames exist, else "per_pixel".
+    global_threshold : float or None
+        Threshold in DN for "global"; ``None`` estimates it as the mean of
+        ``(white + black) / 2`` over the pixels that pass the contrast mask.
+    min_contrast : float or None
+        Smallest accepted ``white - black`` in DN; ``None`` is 4 % of the capture
+        dtype's full scale (255 for uint8, 65535 for uint16, 1.0 for float).
+    bounds_margin : float
+        For "bounds": half-width of the uncertain band as a fraction of the
+        contrast, in [0, 0.5).
+    """
+
+    projector_size: ImageSize
+    axes: Literal["u", "v", "uv"] = "u"
+    code: Literal["gray", "binary"] = "gray"
+    inverse: bool = True
+    references: Literal["first", "last"] = "last"
+    drop_lsb: int = 0
+    classify: Literal["auto", "global", "per_pixel", "inverse", "bounds"] = "auto"
+    global_threshold: float | None = None
+    min_contrast: float | None = None
+    bounds_margin: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.projector_size, ImageSize):
+            raise InputError(
+                f"projector_size: expected an ImageSize, got {type(self.projector_size).__name__} "
+                f"{self.projector_size!r}"
+            )
+        check_choice(self.axes, AXES, "axes")
+        check_choice(self.code, CODES, "code")
+        if not isinstance(self.inverse, (bool, np.bool_)):
+            raise InputError(f"inverse: expected True or False, got {self.inverse!r}")
+        check_choice(self.references, REFERENCES, "references")
+        check_choice(self.classify, CLASSIFY_CHOICES, "classify")
+        if isinstance(self.drop_lsb, bool) or not isinstance(self.drop_lsb, (int, np.integer)) or self.drop_lsb < 0:
+            raise InputError(f"drop_lsb: expected an integer >= 0, got {self.drop_lsb!r}")
+        for axis in self.axes:
+            size = self.projector_size.width if axis == "u" else self.projector_size.height
+            bits = n_code_bits(size)
+            if self.drop_lsb >= bits:
+                raise InputError(
+                    f"drop_lsb: expected an integer in [0, {bits - 1}] (axis {axis!r} has {bits} bits "
+                    f"for {size} px), got {self.drop_lsb!r}"
+                )
+        if self.classify == "inverse" and not self.inverse:
+            raise InputError("classify: 'inverse' needs inverse frames (inverse=True); got inverse=False")
+        for name in ("global_threshold", "min_contrast"):
+            value = getattr(self, name)
+            if value is not None:
+                if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                    raise InputError(f"{name}: expected a finite number (DN) or None, got {value!r}")
+                if not np.isfinite(value):
+                    raise InputError(f"{name}: expected a finite number (DN) or None, got {value!r}")
+        m = self.bounds_margin
+        if isinstance(m, bool) or not isinstance(m, (int, float, np.integer, np.floating)) or not 0 <= m < 0.5:
+            raise InputError(f"bounds_margin: expected a number in [0, 0.5), got {m!r}")
+
+    @property
+    def method(self) -> str:
+        """The classification method actually used ("auto" resolved)."""
+        if self.classify == "auto":
+            return "inverse" if self.inverse else "per_pixel"
+        return self.classify
+
+    def n_bits(self, axis: str) -> int:
+        """Bits of the code space of ``axis`` ("u" or "v"), projected or not."""
+        check_choice(axis, ("u", "v"), "axis")
+        return n_code_bits(self.projector_size.width if axis == "u" else self.projector_size.height)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready parameters (``projector_size`` as a dict)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            value = getattr(self, f.name)
+            out[f.name] = value.to_dict() if isinstance(value, ImageSize) else value
+        out["inverse"] = bool(out["inverse"])
+        out["drop_lsb"] = int(out["drop_lsb"])
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> GrayCodeParams:
+        """Inverse of :meth:`to_dict`.
+
+        Raises
+        ------
+        InputError
+            If ``projector_size`` is missing or a key is unknown (lists the valid keys).
+        """
+        if not isinstance(data, dict):
+            raise InputError(f"data: expected a mapping of GrayCodeParams fields, got {type(data).__name__}")
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(data) - set(names))
+        if unknown:
+            raise InputError(f"GrayCodeParams: unknown keys {unknown}; expected some of {names}")
+        if "projector_size" not in data:
+            raise InputError("GrayCodeParams: expected key 'projector_size', got none")
+        kwargs = dict(data)
+        size = kwargs["projector_size"]
+        kwargs["projector_size"] = size if isinstance(size, ImageSize) else ImageSize.from_dict(size)
+        return cls(**kwargs)
+
+
+@dataclass(frozen=True)
+class _BitFrame:
+    axis: str
+    bit: int  # weight exponent in the code
+    index: int
+    inverse_index: int | None
+
+
+class GrayCodeCodec:
+    """Binary or Gray-code stripes: ``generate()`` the frames, ``decode()`` their captures.
+
+    Parameters
+    ----------
+    params : GrayCodeParams
+
+    Examples
+    --------
+    >>> from lightscan._core.types import ImageSize
+    >>> codec = GrayCodeCodec(GrayCodeParams(ImageSize(64, 8)))
+    >>> frames = codec.generate()
+    >>> frames.shape, codec.n_frames, codec.black_index
+    ((14, 8, 64), 14, 13)
+    >>> corr = codec.decode(frames)  # the projector looking at itself
+    >>> bool((corr.u_proj[0] == np.arange(64)).all())
+    True
+    """
+
+    def __init__(self, params: GrayCodeParams) -> None:
+        if not isinstance(params, GrayCodeParams):
+            raise InputError(f"params: expected GrayCodeParams, got {type(params).__name__}")
+        self._params = params
+        labels: list[str] = []
+        bit_frames: list[_BitFrame] = []
+
+        def add_references() -> None:
+            labels.extend(["white", "black"])
+
+        if params.references == "first":
+            add_references()
+        for axis in params.axes:
+            for bit in range(params.n_bits(axis) - 1, params.drop_lsb - 1, -1):
+                index = len(labels)
+                labels.append(f"{axis} bit {bit}")
+                inverse_index = None
+                if params.inverse:
+                    inverse_index = len(labels)
+                    labels.append(f"{axis} bit {bit} inverse")
+                bit_frames.append(_BitFrame(axis, bit, index, inverse_index))
+        if params.references == "last":
+            add_references()
+        self._labels = tuple(labels)
+        self._bit_frames = tuple(bit_frames)
+        self._white_index = labels.index("white")
+        self._black_index = labels.index("black")
+
+    # --- Codec protocol ---------------------------------------------------------------------------------------
+
+    @property
+    def name(self) -> str:
+        """``"gray"`` or ``"binary"``."""
+        return self._params.code
+
+    @property
+    def params(self) -> GrayCodeParams:
+        return self._params
+
+    @property
+    def projector_size(self) -> ImageSize:
+        return self._params.projector_size
+
+    @property
+    def n_frames(self) -> int:
+        return len(self._labels)
+
+    @property
+    def white_index(self) -> int:
+        """Index of the all-white frame in projection order."""
+        return self._white_index
+
+    @property
+    def black_index(self) -> int:
+        """Index of the all-black frame in projection order (see :func:`~lightscan.decode.reorder_free_running`)."""
+        return self._black_index
+
+    def frame_labels(self) -> tuple[str, ...]:
+        """One label per frame in projection order, e.g. ``"u bit 10"``, ``"u bit 10 inverse"``, ``"white"``."""
+        return self._labels
+
+    def _codes(self, axis: str) -> np.ndarray:
+        size = self.projector_size.width if axis == "u" else self.projector_size.height
+        index = np.arange(size, dtype=np.int64)
+        return gray_encode(index) if self._params.code == "gray" else index
+
+    def generate(self) -> np.ndarray:
+        """The frames to project.
+
+        Returns
+        -------
+        frames : (T, Hp, Wp) uint8
+            0 or 255, in the order of :meth:`frame_labels`.
+        """
+        height, width = self.projector_size.shape
+        frames = np.zeros((self.n_frames, height, width), dtype=np.uint8)
+        frames[self._white_index] = 255
+        codes = {axis: self._codes(axis) for axis in self._params.axes}
+        for bf in self._bit_frames:
+            line = (((codes[bf.axis] >> bf.bit) & 1) * 255).astype(np.uint8)
+            pattern = line[np.newaxis, :] if bf.axis == "u" else line[:, np.newaxis]
+            frames[bf.index] = pattern
+            if bf.inverse_index is not None:
+                frames[bf.inverse_index] = 255 - pattern
+        return frames
+
+    def _check_captures(self, captures: np.ndarray) -> np.ndarray:
+        stack = np.asarray(captures)
+        if stack.ndim == 4 and stack.shape[-1] in (3, 4):
+            raise InputError(
+                f"captures: expected a grey-level stack (T, H, W), got a colour stack {stack.shape}; "
+                "convert it to grey first (e.g. cv2.cvtColor per frame)"
+            )
+        if stack.ndim != 3:
+            raise ShapeError(f"captures: expected shape ({self.n_frames}, H, W), got {stack.shape}")
+        if stack.shape[0] != self.n_frames:
+            raise ShapeError(
+                f"captures: expected {self.n_frames} frames ({self.name} code, {self._params.axes}, "
+                f"inverse={self._params.inverse}), got {stack.shape[0]} (shape {stack.shape})"
+            )
+        if stack.dtype == np.bool_ or not (
+            np.issubdtype(stack.dtype, np.integer) or np.issubdtype(stack.dtype, np.floating)
+        ):
+            raise InputError(f"captures: expected an integer or floating-point dtype, got {stack.dtype}")
+        return stack
+
+    def decode(self, captures: np.ndarray) -> Correspondence:
+        """Decode a capture stack into projector coordinates.
+
+        Parameters
+        ----------
+        captures : (T, H, W) array, any integer or float dtype
+            The frames in the order of :meth:`frame_labels` (DN, unchanged dtype).
+            Colour stacks are refused: convert them to grey first.
+
+        Returns
+        -------
+        Correspondence
+            ``u_proj`` / ``v_proj`` (float64, projector px, centre of the decoded
+            stripe, NaN where invalid), ``valid``, ``contrast`` (float32 white -
+            black, DN, everywhere) and ``uncertainty_px`` (float32, stripe width /
+            sqrt(12), NaN where invalid). A pixel is invalid where the contrast is
+            below ``min_contrast``, where any bit is uncertain ("bounds"), where a
+            float frame is not finite, or where the decoded code lies beyond the
+            projector (code space larger than the projector).
+
+        Raises
+        ------
+        ShapeError
+            If ``captures`` does not hold ``n_frames`` frames of shape (H, W).
+        InputError
+            For a colour stack or a non-numeric dtype.
+        """
+        p = self._params
+        stack = self._check_captures(captures)
+        is_float = np.issubdtype(stack.dtype, np.floating)
+        white = stack[self._white_index]
+        black = stack[self._black_index]
+        min_contrast = p.min_contrast if p.min_contrast is not None else default_min_contrast(stack.dtype)
+        contrast, valid = contrast_mask(white, black, min_contrast)
+
+        method = p.method
+        threshold = None
+        white32 = black32 = None
+        if method == "global":
+            threshold = p.global_threshold
+            if threshold is None:
+                mid = (white.astype(np.float32) + black.astype(np.float32)) * np.float32(0.5)
+                threshold = float(mid[valid].mean(dtype=np.float64)) if valid.any() else 0.0
+        elif method in ("per_pixel", "bounds"):
+            white32 = white.astype(np.float32, copy=False)
+            black32 = black.astype(np.float32, copy=False)
+
+        stripe = 1 << p.drop_lsb
+        centres: dict[str, np.ndarray] = {}
+        widths: np.ndarray | None = None
+        for axis in p.axes:
+            size = self.projector_size.width if axis == "u" else self.projector_size.height
+            code = np.zeros(white.shape, dtype=np.int32)
+            binary_bit = np.zeros(white.shape, dtype=bool)
+            for bf in (b for b in self._bit_frames if b.axis == axis):
+                frame = stack[bf.index]
+                inverse = stack[bf.inverse_index] if bf.inverse_index is not None else None
+                bits, uncertain = classify(
+                    method,
+                    frame,
+                    white=white32,
+                    black=black32,
+                    inverse=inverse,
+                    threshold=threshold,
+                    margin=p.bounds_margin,
+                )
+                if uncertain is not None:
+                    valid &= ~uncertain
+                if is_float:
+                    valid &= np.isfinite(frame)
+                    if inverse is not None:
+                        valid &= np.isfinite(inverse)
+                if p.code == "gray":
+                    binary_bit ^= bits
+                    bits = binary_bit
+                code <<= 1
+                code |= bits
+            start = code << p.drop_lsb
+            valid &= start < size
+            end = np.minimum(start + (stripe - 1), size - 1)
+            centres[axis] = (start + end) * 0.5
+            width_px = end - start + 1
+            widths = width_px if widths is None else np.maximum(widths, width_px)
+
+        invalid = ~valid
+        u_proj = v_proj = None
+        if "u" in centres:
+            u_proj = centres["u"]
+            u_proj[invalid] = np.nan
+        if "v" in centres:
+            v_proj = centres["v"]
+            v_proj[invalid] = np.nan
+        assert widths is not None
+        uncertainty = widths.astype(np.float32) * np.float32(UNIFORM_STD_PER_PX)
+        uncertainty[invalid] = np.nan
+        return Correspondence(
+            u_proj=u_proj,
+            v_proj=v_proj,
+            valid=valid,
+            projector_size=self.projector_size,
+            contrast=contrast,
+            uncertainty_px=uncertainty,
+        )
+
+    # --- serialisation ----------------------------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"name": "gray" | "binary", **params.to_dict()}``."""
+        return {"name": self.name, **self._params.to_dict()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> GrayCodeCodec:
+        """Inverse of :meth:`to_dict`; a ``"name"`` must agree with ``"code"``.
+
+        Raises
+        ------
+        InputError
+            If the name is not "gray"/"binary" or disagrees with ``code``, or a key is unknown.
+        """
+        if not isinstance(data, dict):
+            raise InputError(f"data: expected a mapping, got {type(data).__name__}")
+        kwargs = dict(data)
+        name = kwargs.pop("name", None)
+        if name is not None:
+            check_choice(name, CODES, "name")
+            code = kwargs.setdefault("code", name)
+            if code != name:
+                raise InputError(f"code: expected {name!r} to match name {name!r}, got {code!r}")
+        return cls(GrayCodeParams.from_dict(kwargs))
+
+    def __repr__(self) -> str:
+        return f"GrayCodeCodec({self._params!r})"

@@ -1,0 +1,173 @@
+"""The registry of codec families: build a codec by name or from its saved parameters.
+
+:data:`CODEC_FAMILIES` is the one registry: a new codec family is one entry (added
+here, or at import time of its module with :func:`register_codec_family`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, fields
+from typing import Any
+
+from lightscan._core.errors import InputError
+from lightscan._core.types import ImageSize
+from lightscan.patterns._base import Codec
+from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
+
+__all__ = [
+    "CODEC_FAMILIES",
+    "CodecFamily",
+    "codec_from_dict",
+    "codec_from_name",
+    "register_codec_family",
+    "slstudio_gray_params",
+]
+
+
+@dataclass(frozen=True)
+class CodecFamily:
+    """One registry entry.
+
+    Attributes
+    ----------
+    name : str
+        Registry name, the ``"name"`` of the codec's ``to_dict()``.
+    build : callable ``(projector_size, **params) -> Codec``
+        Makes a codec from keyword parameters.
+    from_dict : callable ``(data) -> Codec``
+        Inverse of the codec's ``to_dict()`` (``data`` includes ``"name"``).
+    description : str
+        One line for listings.
+    """
+
+    name: str
+    build: Callable[..., Codec]
+    from_dict: Callable[[dict[str, Any]], Codec]
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise InputError(f"CodecFamily.name: expected a non-empty string, got {self.name!r}")
+
+
+def _gray_builder(code: str) -> Callable[..., Codec]:
+    def build(projector_size: ImageSize, **params: Any) -> Codec:
+        given = params.pop("code", code)
+        if given != code:
+            raise InputError(f"code: codec {code!r} has code={code!r}, got {given!r}")
+        allowed = [f.name for f in fields(GrayCodeParams) if f.name not in ("projector_size", "code")]
+        unknown = sorted(set(params) - set(allowed))
+        if unknown:
+            raise InputError(f"{code} codec: unknown parameters {unknown}; expected some of {allowed}")
+        return GrayCodeCodec(GrayCodeParams(projector_size=projector_size, code=code, **params))  # type: ignore[arg-type]
+
+    return build
+
+
+#: Codec families by registry name.
+CODEC_FAMILIES: dict[str, CodecFamily] = {
+    "gray": CodecFamily("gray", _gray_builder("gray"), GrayCodeCodec.from_dict, "reflected Gray-code stripes"),
+    "binary": CodecFamily("binary", _gray_builder("binary"), GrayCodeCodec.from_dict, "plain binary-code stripes"),
+}
+
+
+def register_codec_family(family: CodecFamily, *, replace: bool = False) -> None:
+    """Add ``family`` to :data:`CODEC_FAMILIES`.
+
+    Raises
+    ------
+    InputError
+        If the name is taken and ``replace`` is false.
+    """
+    if not isinstance(family, CodecFamily):
+        raise InputError(f"family: expected a CodecFamily, got {type(family).__name__}")
+    if family.name in CODEC_FAMILIES and not replace:
+        raise InputError(f"family: a codec named {family.name!r} is already registered (pass replace=True)")
+    CODEC_FAMILIES[family.name] = family
+
+
+def _family(name: object) -> CodecFamily:
+    try:
+        return CODEC_FAMILIES[name]  # type: ignore[index]
+    except (KeyError, TypeError):
+        listed = ", ".join(repr(n) for n in CODEC_FAMILIES)
+        raise InputError(f"name: expected a registered codec, one of {listed}, got {name!r}") from None
+
+
+def codec_from_name(name: str, projector_size: ImageSize, **params: Any) -> Codec:
+    """Build a codec of family ``name`` for a projector of ``projector_size``.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`CODEC_FAMILIES` (``"gray"``, ``"binary"``, ...).
+    projector_size : ImageSize
+        Projector image size in pixels.
+    **params
+        The family's parameters (for "gray"/"binary": the fields of
+        :class:`~lightscan.patterns.gray.GrayCodeParams`).
+
+    Raises
+    ------
+    InputError
+        If ``name`` is unknown (the message lists the registered names) or a
+        parameter is unknown or invalid.
+
+    Examples
+    --------
+    >>> codec = codec_from_name("gray", ImageSize(1024, 768), inverse=False)
+    >>> codec.n_frames
+    12
+    """
+    return _family(name).build(projector_size, **params)
+
+
+def codec_from_dict(data: dict[str, Any]) -> Codec:
+    """Rebuild a codec from its ``to_dict()`` data (which carries ``"name"``).
+
+    Raises
+    ------
+    InputError
+        If ``data`` is not a mapping with a registered ``"name"`` (lists the names).
+    """
+    if not isinstance(data, dict) or "name" not in data:
+        raise InputError(f"data: expected a mapping with a 'name' key, got {data!r}")
+    return _family(data["name"]).from_dict(data)
+
+
+def slstudio_gray_params(projector_size: ImageSize) -> dict[str, Any]:
+    """Keyword parameters of SLStudio's Gray-code layout, for ``codec_from_name("gray", size, **params)``.
+
+    SLStudio (e.g. ``shared/data/slstudio/skull_gray``) projects frame 0 all-on,
+    frame 1 all-off, then the Gray-code bit planes of the projector column, most
+    significant first, in a ``ceil(log2(width))``-bit code space whose least
+    significant bit is not projected (each code covers 2 columns), without
+    inverse frames: ``axes="u", inverse=False, references="first", drop_lsb=1``.
+    For the 1824 x 1140 projector of the example data that is 2 + 10 = 12 frames,
+    labelled ``white, black, u bit 10, ..., u bit 1``.
+
+    Parameters
+    ----------
+    projector_size : ImageSize
+        The projector the layout is checked against (it must have at least 2 columns).
+
+    Returns
+    -------
+    dict
+        ``{"axes": "u", "inverse": False, "references": "first", "drop_lsb": 1}``.
+
+    Raises
+    ------
+    InputError
+        If the layout does not fit ``projector_size``.
+
+    Examples
+    --------
+    >>> size = ImageSize(1824, 1140)
+    >>> codec_from_name("gray", size, **slstudio_gray_params(size)).n_frames
+    12
+    """
+    params: dict[str, Any] = {"axes": "u", "inverse": False, "references": "first", "drop_lsb": 1}
+    GrayCodeParams(projector_size=projector_size, code="gray", **params)  # validates the fit
+    return params
