@@ -56,9 +56,6 @@ def ensure_system_libraries() -> None:
 
 
 def ensure_venv() -> None:
-    if sys.version_info < (3, 11):
-        say(f"Python >= 3.11 is required, this is {sys.version.split()[0]}")
-        sys.exit(1)
     if not PY.exists():
         say(f"creating virtual environment {VENV}")
         venv.EnvBuilder(with_pip=True).create(VENV)

@@ -354,7 +354,8 @@ SLSTUDIO_STRIPE_PX = 2.0
 #: median and 2.5 stripes for the 90th percentile. Measured: median |du| 1.19 px, p90 3.75 px.
 MAX_MEDIAN_ABS_DU_PX = SLSTUDIO_STRIPE_PX
 MAX_P90_ABS_DU_PX = 2.5 * SLSTUDIO_STRIPE_PX
-MIN_VALID_ON_REFERENCE = 0.98
+#: The foundation issue asks for 95 %; the depth-edge (jump) filter masks ~2.8 % of them.
+MIN_VALID_ON_REFERENCE = 0.95
 
 
 @pytest.mark.realdata

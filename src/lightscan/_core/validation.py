@@ -61,7 +61,7 @@ def check_shape(array: np.ndarray, expected: Sequence[int | None], name: str) ->
     """
     arr = np.asarray(array)
     shape = arr.shape
-    ok = len(shape) == len(expected) and all(e is None or e == s for e, s in zip(expected, shape))
+    ok = len(shape) == len(expected) and all(e is None or e == s for e, s in zip(expected, shape, strict=False))
     if not ok:
         want = "(" + ", ".join("*" if e is None else str(e) for e in expected) + ")"
         raise ShapeError(f"{name}: expected shape {want}, got {shape}")

@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -32,7 +32,7 @@ console = Console(stderr=False)
 err_console = Console(stderr=True)
 
 
-class SceneName(str, Enum):
+class SceneName(StrEnum):
     plane = "plane"
     sphere = "sphere"
     steps = "steps"
@@ -40,18 +40,18 @@ class SceneName(str, Enum):
     mesh = "mesh"
 
 
-class CodecName(str, Enum):
+class CodecName(StrEnum):
     gray = "gray"
     binary = "binary"
 
 
-class Axes(str, Enum):
+class Axes(StrEnum):
     u = "u"
     v = "v"
     uv = "uv"
 
 
-class Classify(str, Enum):
+class Classify(StrEnum):
     auto = "auto"
     global_ = "global"
     per_pixel = "per_pixel"
@@ -59,7 +59,7 @@ class Classify(str, Enum):
     bounds = "bounds"
 
 
-class Layout(str, Enum):
+class Layout(StrEnum):
     lightscan = "lightscan"
     slstudio = "slstudio"
 
@@ -103,12 +103,33 @@ def _summary(summary: Any, title: str) -> None:
 
 
 def _codec_params(
-    codec: CodecName, axes: Axes, inverse: bool, classify: Classify, min_contrast: float | None
+    layout: Layout, size: Any, axes: Axes, inverse: bool, classify: Classify, min_contrast: float | None
 ) -> dict[str, Any]:
-    params: dict[str, Any] = {"axes": axes.value, "inverse": inverse, "classify": classify.value}
+    """Codec parameters from the options; the slstudio layout fixes all but the contrast."""
+    from lightscan.patterns.registry import slstudio_gray_params
+
+    if layout is Layout.slstudio:
+        params: dict[str, Any] = dict(slstudio_gray_params(size))
+    else:
+        params = {"axes": axes.value, "inverse": inverse, "classify": classify.value}
     if min_contrast is not None:
         params["min_contrast"] = min_contrast
     return params
+
+
+def _make_codec(
+    layout: Layout,
+    codec: CodecName,
+    size: Any,
+    axes: Axes,
+    inverse: bool,
+    classify: Classify,
+    min_contrast: float | None,
+) -> Any:
+    from lightscan.patterns.registry import codec_from_name
+
+    name = "gray" if layout is Layout.slstudio else codec.value
+    return codec_from_name(name, size, **_codec_params(layout, size, axes, inverse, classify, min_contrast))
 
 
 CodecOpt = Annotated[CodecName, typer.Option(help="Pattern code: Gray code (robust at stripe edges) or plain binary.")]
@@ -118,7 +139,9 @@ InverseOpt = Annotated[
 ]
 ClassifyOpt = Annotated[
     Classify,
-    typer.Option(help="Pixel classification: auto (inverse if present, else per-pixel), global, per_pixel, inverse, bounds."),
+    typer.Option(
+        help="Pixel classification: auto (inverse if present, else per-pixel), global, per_pixel, inverse, bounds."
+    ),
 ]
 ContrastOpt = Annotated[
     float | None, typer.Option(help="Minimum white-black contrast in camera DN (default 4 % of full scale).")
@@ -145,21 +168,23 @@ def scan(
     (binary PLY and ASCII XYZ), a colour-mapped depth picture and a manifest with the
     error against the virtual rig's ground truth.
     """
-    from lightscan.patterns.registry import codec_from_name
     from lightscan.scan.workflow import scan_virtual
-    from lightscan.sim.default_rig import make_virtual_rig
 
+    if scene is SceneName.mesh and mesh is None:
+        raise typer.BadParameter("--scene mesh needs --mesh PATH", param_hint="--mesh")
+    params = _codec_params(Layout.lightscan, None, axes, inverse, classify, min_contrast)
     try:
-        if scene is SceneName.mesh and mesh is None:
-            raise typer.BadParameter("--scene mesh needs --mesh PATH", param_hint="--mesh")
         with _progress() as report:
-            report("set up rig", 0, 1)
-            vrig = make_virtual_rig(scene.value, rng=seed, mesh_path=mesh)
-            report("set up rig", 1, 1)
-            the_codec = codec_from_name(
-                codec.value, vrig.model.projector.size, **_codec_params(codec, axes, inverse, classify, min_contrast)
+            summary = scan_virtual(
+                out,
+                scene=scene.value,  # type: ignore[arg-type]
+                codec=codec.value,
+                codec_params=params,
+                mesh_path=mesh,
+                rng=seed,
+                overwrite=overwrite,
+                progress=report,
             )
-            summary = scan_virtual(out, codec=the_codec, scene=scene.value, rig=vrig, overwrite=overwrite, progress=report)
     except LightscanError as exc:
         _fail(exc)
     _summary(summary, f"scan of the virtual {scene.value!r} scene")
@@ -169,12 +194,15 @@ def scan(
 def reconstruct(
     captures: Annotated[Path, typer.Argument(help="Folder of captured frames (PNG/TIFF/BMP), in projection order.")],
     calibration: Annotated[
-        Path, typer.Option("--calibration", "-c", help="Rig calibration: lightscan JSON or OpenCV XML/YAML (e.g. SLStudio).")
+        Path,
+        typer.Option("--calibration", "-c", help="Rig calibration: lightscan JSON or OpenCV XML/YAML (e.g. SLStudio)."),
     ],
     out: Annotated[Path, typer.Option(help="Scan folder to create.")] = Path("scans/reconstruction"),
     layout: Annotated[
         Layout,
-        typer.Option(help="Frame layout: lightscan (bits+inverses, then white, black) or slstudio (white, black, bits)."),
+        typer.Option(
+            help="Frame layout: lightscan (bits+inverses, then white, black) or slstudio (white, black, bits)."
+        ),
     ] = Layout.lightscan,
     codec: CodecOpt = CodecName.gray,
     axes: AxesOpt = Axes.u,
@@ -189,19 +217,12 @@ def reconstruct(
 ) -> None:
     """Reconstruct a point cloud from captures on disk with a calibration file."""
     from lightscan.calibrate.rig_file import load_rig_calibration
-    from lightscan.patterns.registry import codec_from_name, slstudio_gray_params
     from lightscan.scan.workflow import reconstruct_captures
 
     try:
         calib = load_rig_calibration(calibration)
         size = calib.model.projector.size
-        if layout is Layout.slstudio:
-            params = slstudio_gray_params(size)
-            if min_contrast is not None:
-                params["min_contrast"] = min_contrast
-            the_codec = codec_from_name("gray", size, **params)
-        else:
-            the_codec = codec_from_name(codec.value, size, **_codec_params(codec, axes, inverse, classify, min_contrast))
+        the_codec = _make_codec(layout, codec, size, axes, inverse, classify, min_contrast)
         with _progress() as report:
             summary = reconstruct_captures(
                 captures,
@@ -216,6 +237,61 @@ def reconstruct(
     except LightscanError as exc:
         _fail(exc)
     _summary(summary, f"reconstruction of {captures}")
+
+
+def _parse_size(text: str) -> Any:
+    from lightscan._core.types import ImageSize
+
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+        return ImageSize(w, h)
+    except (ValueError, LightscanError):
+        raise typer.BadParameter(f"expected WIDTHxHEIGHT in pixels such as 1280x800, got {text!r}") from None
+
+
+@app.command()
+def decode(
+    captures: Annotated[Path, typer.Argument(help="Folder of captured frames (PNG/TIFF/BMP), in projection order.")],
+    projector_size: Annotated[
+        str, typer.Option("--projector-size", help="Projector resolution WIDTHxHEIGHT, e.g. 1824x1140.")
+    ],
+    out: Annotated[Path, typer.Option(help="Folder to write the decoded maps into.")] = Path("scans/decoded"),
+    layout: Annotated[
+        Layout,
+        typer.Option(
+            help="Frame layout: lightscan (bits+inverses, then white, black) or slstudio (white, black, bits)."
+        ),
+    ] = Layout.lightscan,
+    codec: CodecOpt = CodecName.gray,
+    axes: AxesOpt = Axes.u,
+    inverse: InverseOpt = True,
+    classify: ClassifyOpt = Classify.auto,
+    min_contrast: ContrastOpt = None,
+    pattern: Annotated[str, typer.Option(help="File name pattern of the frames.")] = "*.png",
+    free_running: Annotated[
+        bool, typer.Option(help="Frames come from a free-running camera: re-order from the all-black frame.")
+    ] = False,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Decode captures on disk to projector coordinates per camera pixel (no calibration needed)."""
+    from lightscan.scan.workflow import decode_captures
+
+    size = _parse_size(projector_size)
+    try:
+        the_codec = _make_codec(layout, codec, size, axes, inverse, classify, min_contrast)
+        with _progress() as report:
+            summary = decode_captures(
+                captures,
+                the_codec,
+                out,
+                pattern=pattern,
+                free_running=free_running,
+                overwrite=overwrite,
+                progress=report,
+            )
+    except LightscanError as exc:
+        _fail(exc)
+    _summary(summary, f"decoded {captures}")
 
 
 @app.command()

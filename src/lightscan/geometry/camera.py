@@ -17,11 +17,12 @@ from lightscan._core.validation import check_shape
 
 __all__ = ["CameraModel"]
 
-_UNDISTORT_ITERATIONS = 30
-_UNDISTORT_TOL = 1e-14  # in normalized coordinates, squared step
+_UNDISTORT_ITERATIONS = 50
+#: Stop when the largest fixed-point step is below this (normalized units, ~1e-10 px).
+_UNDISTORT_STEP_TOL = 1e-13
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CameraModel:
     """Intrinsics of a camera (or a projector used as an inverse camera).
 
@@ -58,11 +59,24 @@ class CameraModel:
         if not (np.all(np.isfinite(k)) and np.all(np.isfinite(d))):
             raise InputError("CameraModel: matrix and distortion must be finite")
         if k[0, 0] <= 0 or k[1, 1] <= 0 or not np.allclose(k[2], [0, 0, 1]) or k[1, 0] != 0:
-            raise InputError(f"CameraModel.matrix: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got\n{k}")
+            raise InputError(
+                f"CameraModel.matrix: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0, got\n{k}"
+            )
         k.setflags(write=False)
         d.setflags(write=False)
         object.__setattr__(self, "matrix", k)
         object.__setattr__(self, "distortion", d)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, CameraModel):
+            return NotImplemented
+        return (
+            self.size == other.size
+            and np.array_equal(self.matrix, other.matrix)
+            and np.array_equal(self.distortion, other.distortion)
+        )
+
+    __hash__ = None  # type: ignore[assignment]
 
     # -- construction -------------------------------------------------------------
     @classmethod
@@ -121,9 +135,9 @@ class CameraModel:
             dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
             x_new = (xd - dx) / radial
             y_new = (yd - dy) / radial
-            step = np.nanmax((x_new - x) ** 2 + (y_new - y) ** 2, initial=0.0)
+            step_sq = np.nanmax((x_new - x) ** 2 + (y_new - y) ** 2, initial=0.0)
             x, y = x_new, y_new
-            if step < _UNDISTORT_TOL:
+            if step_sq < _UNDISTORT_STEP_TOL**2:
                 break
         return np.stack([x, y], axis=-1)
 
@@ -172,7 +186,7 @@ class CameraModel:
         if uv is None:
             uv = self.pixel_grid()
         xy = self.pixel_to_normalized(uv)
-        rays = np.concatenate([xy, np.ones(xy.shape[:-1] + (1,))], axis=-1)
+        rays = np.concatenate([xy, np.ones((*xy.shape[:-1], 1))], axis=-1)
         return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
 
     def unproject(self, uv: np.ndarray, depth_mm: np.ndarray) -> np.ndarray:
@@ -185,7 +199,9 @@ class CameraModel:
         """Pixel coordinates with the distortion removed (same camera matrix)."""
         xy = self.pixel_to_normalized(uv)
         k = self.matrix
-        return np.stack([k[0, 0] * xy[..., 0] + k[0, 1] * xy[..., 1] + k[0, 2], k[1, 1] * xy[..., 1] + k[1, 2]], axis=-1)
+        return np.stack(
+            [k[0, 0] * xy[..., 0] + k[0, 1] * xy[..., 1] + k[0, 2], k[1, 1] * xy[..., 1] + k[1, 2]], axis=-1
+        )
 
     def contains(self, uv: np.ndarray) -> np.ndarray:
         """Boolean mask of pixel coordinates that fall on the sensor."""
@@ -204,7 +220,17 @@ class CameraModel:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> CameraModel:
+        if not isinstance(data, dict):
+            raise InputError(
+                f"CameraModel: expected a mapping with 'size', 'matrix', 'distortion', got {type(data).__name__}"
+            )
         try:
-            return cls(ImageSize.from_dict(data["size"]), np.asarray(data["matrix"], dtype=np.float64), np.asarray(data.get("distortion", np.zeros(5)), dtype=np.float64))
+            return cls(
+                ImageSize.from_dict(data["size"]),
+                np.asarray(data["matrix"], dtype=np.float64),
+                np.asarray(data.get("distortion", np.zeros(5)), dtype=np.float64),
+            )
         except KeyError as exc:
-            raise InputError(f"CameraModel: missing key {exc.args[0]!r} (expected 'size', 'matrix', 'distortion')") from None
+            raise InputError(
+                f"CameraModel: missing key {exc.args[0]!r} (expected 'size', 'matrix', 'distortion')"
+            ) from None

@@ -35,8 +35,8 @@ class PointMap:
         valid = np.asarray(self.valid)
         if valid.ndim != 2 or valid.dtype != np.bool_:
             raise ShapeError(f"PointMap.valid: expected a (H, W) bool array, got {valid.shape} {valid.dtype}")
-        if np.shape(self.points_mm) != valid.shape + (3,):
-            raise ShapeError(f"PointMap.points_mm: expected shape {valid.shape + (3,)}, got {np.shape(self.points_mm)}")
+        if np.shape(self.points_mm) != (*valid.shape, 3):
+            raise ShapeError(f"PointMap.points_mm: expected shape {(*valid.shape, 3)}, got {np.shape(self.points_mm)}")
         if self.residual_mm is not None and np.shape(self.residual_mm) != valid.shape:
             raise ShapeError(f"PointMap.residual_mm: expected shape {valid.shape}, got {np.shape(self.residual_mm)}")
 

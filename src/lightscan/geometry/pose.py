@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from lightscan._core.errors import InputError
+from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.validation import check_shape
 
 __all__ = ["Pose"]
@@ -15,7 +15,7 @@ __all__ = ["Pose"]
 _ORTHO_TOL = 1e-6
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Pose:
     """A rigid transform ``target_from_source``: ``x_target = R @ x_source + t``.
 
@@ -50,6 +50,15 @@ class Pose:
         object.__setattr__(self, "rotation", r)
         object.__setattr__(self, "translation_mm", t)
 
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Pose):
+            return NotImplemented
+        return np.array_equal(self.rotation, other.rotation) and np.array_equal(
+            self.translation_mm, other.translation_mm
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
     @classmethod
     def identity(cls) -> Pose:
         return cls()
@@ -59,8 +68,14 @@ class Pose:
         """Build from an OpenCV Rodrigues rotation vector (rad) and translation (mm)."""
         import cv2
 
-        rot, _ = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64).reshape(3, 1))
-        return cls(rot, np.asarray(tvec_mm, dtype=np.float64).reshape(3))
+        r = np.asarray(rvec, dtype=np.float64)
+        t = np.asarray(tvec_mm, dtype=np.float64)
+        if r.size != 3:
+            raise ShapeError(f"rvec: expected 3 values (Rodrigues vector, rad), got shape {r.shape}")
+        if t.size != 3:
+            raise ShapeError(f"tvec_mm: expected 3 values (mm), got shape {t.shape}")
+        rot, _ = cv2.Rodrigues(r.reshape(3, 1))
+        return cls(rot, t.reshape(3))
 
     @classmethod
     def look_at(cls, eye_mm: Any, target_mm: Any, up: Any = (0.0, -1.0, 0.0)) -> Pose:
@@ -135,6 +150,8 @@ class Pose:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Pose:
         try:
-            return cls(np.asarray(data["rotation"], dtype=np.float64), np.asarray(data["translation_mm"], dtype=np.float64))
+            return cls(
+                np.asarray(data["rotation"], dtype=np.float64), np.asarray(data["translation_mm"], dtype=np.float64)
+            )
         except KeyError as exc:
             raise InputError(f"Pose: missing key {exc.args[0]!r} (expected 'rotation' and 'translation_mm')") from None

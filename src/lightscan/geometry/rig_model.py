@@ -12,7 +12,7 @@ from lightscan.geometry.pose import Pose
 __all__ = ["RigModel"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class RigModel:
     """Intrinsics and poses of every device of a rig.
 
@@ -43,6 +43,18 @@ class RigModel:
                 f"RigModel: expected one pose per camera, got {len(self.cameras)} cameras and {len(self.cams_from_world)} poses"
             )
 
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, RigModel):
+            return NotImplemented
+        return (
+            self.projector == other.projector
+            and self.cameras == other.cameras
+            and self.proj_from_world == other.proj_from_world
+            and self.cams_from_world == other.cams_from_world
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
     @classmethod
     def single(cls, camera: CameraModel, projector: CameraModel, proj_from_cam: Pose) -> RigModel:
         """One camera and one projector; the world frame is the camera frame."""
@@ -71,7 +83,8 @@ class RigModel:
             "projector": self.projector.to_dict(),
             "proj_from_world": self.proj_from_world.to_dict(),
             "cameras": [
-                {"model": c.to_dict(), "cam_from_world": p.to_dict()} for c, p in zip(self.cameras, self.cams_from_world)
+                {"model": c.to_dict(), "cam_from_world": p.to_dict()}
+                for c, p in zip(self.cameras, self.cams_from_world, strict=False)
             ],
         }
 

@@ -30,6 +30,7 @@ from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
 from lightscan.decode.binarize import classify, contrast_mask, default_min_contrast
 from lightscan.decode.correspondence import Correspondence
+from lightscan.decode.filters import jump_mask, spill_mask
 
 __all__ = [
     "GrayCodeCodec",
@@ -45,6 +46,8 @@ REFERENCES = ("first", "last")
 CLASSIFY_CHOICES = ("auto", "global", "per_pixel", "inverse", "bounds")
 #: Standard deviation of a uniform distribution over a stripe one pixel wide (px).
 UNIFORM_STD_PER_PX = 1.0 / math.sqrt(12.0)
+#: Window (px) over which a pixel's contrast is compared with its neighbours' (spill check).
+SPILL_WINDOW_PX = 5
 
 
 def gray_encode(values: np.ndarray | int) -> np.ndarray:
@@ -100,6 +103,17 @@ class GrayCodeParams:
     bounds_margin : float
         For "bounds": half-width of the uncertain band as a fraction of the
         contrast, in [0, 0.5).
+    max_jump_stripes : float or None
+        Pixels next to a jump of the decoded coordinate larger than this many
+        stripes (a stripe is ``2**drop_lsb`` projector px; between 4-neighbours)
+        are masked: at depth edges the lens blur mixes two surfaces and the pixel
+        takes the brighter one's code (see :func:`lightscan.decode.filters.jump_mask`).
+        Default 4; ``None`` disables.
+    min_relative_contrast : float or None
+        Pixels whose contrast is below this fraction of the largest contrast within
+        5 px are masked: they are lit by blur spill or inter-reflection from a
+        neighbour, not by the projector (shadow edges). Default 0.25; ``None``
+        disables. Dark texture right next to 4x brighter texture is masked too.
     """
 
     projector_size: ImageSize
@@ -112,6 +126,8 @@ class GrayCodeParams:
     global_threshold: float | None = None
     min_contrast: float | None = None
     bounds_margin: float = 0.1
+    max_jump_stripes: float | None = 4.0
+    min_relative_contrast: float | None = 0.25
 
     def __post_init__(self) -> None:
         if not isinstance(self.projector_size, ImageSize):
@@ -147,6 +163,16 @@ class GrayCodeParams:
         m = self.bounds_margin
         if isinstance(m, bool) or not isinstance(m, (int, float, np.integer, np.floating)) or not 0 <= m < 0.5:
             raise InputError(f"bounds_margin: expected a number in [0, 0.5), got {m!r}")
+        j = self.max_jump_stripes
+        if j is not None and (
+            isinstance(j, bool) or not isinstance(j, (int, float, np.integer, np.floating)) or not j > 0
+        ):
+            raise InputError(f"max_jump_stripes: expected a number > 0 (stripes) or None, got {j!r}")
+        r = self.min_relative_contrast
+        if r is not None and (
+            isinstance(r, bool) or not isinstance(r, (int, float, np.integer, np.floating)) or not 0 < r < 1
+        ):
+            raise InputError(f"min_relative_contrast: expected a number in (0, 1) or None, got {r!r}")
 
     @property
     def method(self) -> str:
@@ -360,6 +386,8 @@ class GrayCodeCodec:
         black = stack[self._black_index]
         min_contrast = p.min_contrast if p.min_contrast is not None else default_min_contrast(stack.dtype)
         contrast, valid = contrast_mask(white, black, min_contrast)
+        if p.min_relative_contrast is not None:
+            valid &= ~spill_mask(contrast, valid, p.min_relative_contrast, SPILL_WINDOW_PX)
 
         method = p.method
         threshold = None
@@ -369,7 +397,7 @@ class GrayCodeCodec:
             if threshold is None:
                 mid = (white.astype(np.float32) + black.astype(np.float32)) * np.float32(0.5)
                 threshold = float(mid[valid].mean(dtype=np.float64)) if valid.any() else 0.0
-        elif method in ("per_pixel", "bounds"):
+        if method in ("per_pixel", "bounds"):
             white32 = white.astype(np.float32, copy=False)
             black32 = black.astype(np.float32, copy=False)
 
@@ -410,6 +438,9 @@ class GrayCodeCodec:
             width_px = end - start + 1
             widths = width_px if widths is None else np.maximum(widths, width_px)
 
+        if p.max_jump_stripes is not None:
+            for values in centres.values():
+                valid &= ~jump_mask(values, valid, p.max_jump_stripes * stripe)
         invalid = ~valid
         u_proj = v_proj = None
         if "u" in centres:

@@ -10,7 +10,7 @@ import datetime as _dt
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -32,6 +32,7 @@ from lightscan.scan.images import read_image_stack
 __all__ = [
     "ProgressCallback",
     "ScanSummary",
+    "decode_captures",
     "decode_stack",
     "reconstruct_captures",
     "scan_virtual",
@@ -61,9 +62,7 @@ def decode_stack(codec: Codec, stack: np.ndarray, *, free_running: bool = False)
     if stack.ndim != 3:
         raise InputError(f"captures: expected a (T, H, W) stack of grey frames, got shape {stack.shape}")
     if stack.shape[0] != codec.n_frames:
-        raise InputError(
-            f"captures: codec {codec.name!r} expects {codec.n_frames} frames, got {stack.shape[0]}"
-        )
+        raise InputError(f"captures: codec {codec.name!r} expects {codec.n_frames} frames, got {stack.shape[0]}")
     if free_running:
         black_index = getattr(codec, "black_index", None)
         if black_index is None:
@@ -151,18 +150,18 @@ def _finish(
     outputs["calibration"] = "rig.json"
     stats = {**_point_stats(pmap), **extra_stats}
     manifest = ScanManifest(
-        created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         lightscan_version=__version__,
         codec=codec.to_dict(),
         rig_source=rig_source,
-        cameras=[
+        cameras=(
             {
                 "captures": "cam0/captures",
                 "n_frames": int(stack.shape[0]),
                 "size": {"width": int(stack.shape[2]), "height": int(stack.shape[1])},
                 "dtype": str(stack.dtype),
-            }
-        ],
+            },
+        ),
         outputs=outputs,
         stats=stats,
         notes=notes,
@@ -191,8 +190,9 @@ def _truth_stats(pmap: PointMap, truth: Any) -> dict[str, Any]:
 def scan_virtual(
     out: str | Path,
     *,
-    codec: Codec | None = None,
-    scene: str = "plane",
+    scene: Literal["plane", "sphere", "steps", "dumbbell", "mesh"] = "plane",
+    codec: str = "gray",
+    codec_params: dict[str, Any] | None = None,
     mesh_path: str | Path | None = None,
     rig: Any = None,
     rng: np.random.Generator | int | None = 0,
@@ -204,31 +204,39 @@ def scan_virtual(
     Parameters
     ----------
     out : path
-        The scan folder to create (refused if it exists and is not empty, unless ``overwrite``).
-    codec : Codec, optional
-        Defaults to Gray code with inverse frames on the projector columns.
+        The scan folder to create (refused before any work if it exists and is
+        not empty, unless ``overwrite``).
     scene : {"plane", "sphere", "steps", "dumbbell", "mesh"}
+    codec : str
+        Registered codec name (see :func:`lightscan.patterns.registry.codec_from_name`).
+    codec_params : dict, optional
+        Parameters of the codec besides the projector size.
     mesh_path : path, optional
         Triangle mesh (PLY/OBJ/STL) for ``scene="mesh"``.
     rig : VirtualRig, optional
         A ready virtual rig (else the default desktop rig with ``scene``).
     rng : Generator or int or None
         Randomness of the camera noise.
+
+    Raises
+    ------
+    OutputExistsError
+        When ``out`` is a non-empty folder and ``overwrite`` is False.
+    InputError
+        For an unknown scene or codec, or bad codec parameters.
     """
     from lightscan.patterns.registry import codec_from_name
     from lightscan.sim.default_rig import make_virtual_rig
 
     report = progress or _no_progress
-    vrig = rig if rig is not None else make_virtual_rig(scene, rng=rng, mesh_path=mesh_path)
-    model: RigModel = vrig.model
-    codec = codec if codec is not None else codec_from_name("gray", model.projector.size)
-    if codec.projector_size != model.projector.size:
-        raise InputError(
-            f"codec: made for a {codec.projector_size} projector, the rig's projector is {model.projector.size}"
-        )
     folder = ScanFolder.create(out, overwrite=overwrite)
-    frames = codec.generate()
-    labels = codec.frame_labels() if hasattr(codec, "frame_labels") else None
+    report("set up rig", 0, 1)
+    vrig = rig if rig is not None else make_virtual_rig(scene, rng=rng, mesh_path=mesh_path)
+    report("set up rig", 1, 1)
+    model: RigModel = vrig.model
+    the_codec = codec_from_name(codec, model.projector.size, **(codec_params or {}))
+    frames = the_codec.generate()
+    labels = the_codec.frame_labels() if hasattr(the_codec, "frame_labels") else None
     capture = Sequencer(vrig.projector, vrig.cameras).run(
         frames, labels=labels, progress=lambda done, total: report("capture", done, total)
     )
@@ -236,7 +244,7 @@ def scan_virtual(
     folder.write_captures(0, stack)
     save_rig_calibration(folder.path_of("rig.json"), RigCalibration(model, source="virtual rig"), overwrite=True)
     report("decode", 0, 1)
-    corr = codec.decode(stack)
+    corr = the_codec.decode(stack)
     report("decode", 1, 1)
     report("triangulate", 0, 1)
     pmap = triangulate(corr, model, 0)
@@ -244,7 +252,7 @@ def scan_virtual(
     stats = _truth_stats(pmap, vrig.truth(0))
     return _finish(
         folder,
-        codec,
+        the_codec,
         corr,
         pmap,
         rig_source="virtual",
@@ -282,7 +290,9 @@ def reconstruct_captures(
         raise InputError(
             f"codec: made for a {codec.projector_size} projector, the calibration's projector is {model.projector.size}"
         )
-    stack, _files = read_image_stack(captures_dir, pattern=pattern, expected_count=codec.n_frames)
+    stack, _files = read_image_stack(
+        captures_dir, pattern=pattern, expected_count=codec.n_frames, codec_name=codec.name
+    )
     model.check_capture_size(0, stack.shape[1], stack.shape[2])
     folder = ScanFolder.create(out, overwrite=overwrite)
     folder.write_captures(0, stack)
@@ -305,3 +315,65 @@ def reconstruct_captures(
         notes=f"reconstructed from {captures_dir}",
         progress=report,
     )
+
+
+def decode_captures(
+    captures_dir: str | Path,
+    codec: Codec,
+    out: str | Path,
+    *,
+    pattern: str = "*.png",
+    free_running: bool = False,
+    overwrite: bool = False,
+    progress: ProgressCallback | None = None,
+) -> ScanSummary:
+    """Decode captures from disk to projector coordinates (no calibration needed).
+
+    Writes ``cam0/decoded.npz`` (u_proj, v_proj, valid, contrast), a colour-mapped
+    picture of each decoded coordinate (``decoded_u.png`` / ``decoded_v.png``) and a
+    manifest into the folder ``out``.
+    """
+    report = progress or _no_progress
+    stack, _files = read_image_stack(
+        captures_dir, pattern=pattern, expected_count=codec.n_frames, codec_name=codec.name
+    )
+    folder = ScanFolder.create(out, overwrite=overwrite)
+    report("decode", 0, 1)
+    corr = decode_stack(codec, stack, free_running=free_running)
+    report("decode", 1, 1)
+    maps: dict[str, np.ndarray] = {"valid": corr.valid}
+    outputs: dict[str, str] = {"decoded": "cam0/decoded.npz"}
+    for axis, values in (("u", corr.u_proj), ("v", corr.v_proj)):
+        if values is None:
+            continue
+        maps[f"{axis}_proj"] = values
+        limit = codec.projector_size.width if axis == "u" else codec.projector_size.height
+        save_depth_png(
+            folder.path_of(f"decoded_{axis}.png"),
+            depth_to_rgb(values, corr.valid, vmin_mm=0.0, vmax_mm=float(limit - 1)),
+            overwrite=True,
+        )
+        outputs[f"decoded_{axis}"] = f"decoded_{axis}.png"
+    if corr.contrast is not None:
+        maps["contrast"] = corr.contrast
+    folder.write_maps("cam0/decoded", **maps)
+    stats = {"valid_pixels": int(corr.valid.sum()), "valid_fraction": round(corr.valid_fraction, 6)}
+    manifest = ScanManifest(
+        created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        lightscan_version=__version__,
+        codec=codec.to_dict(),
+        rig_source="none (decode only)",
+        cameras=(
+            {
+                "captures": str(Path(captures_dir).resolve()),
+                "n_frames": int(stack.shape[0]),
+                "size": {"width": int(stack.shape[2]), "height": int(stack.shape[1])},
+                "dtype": str(stack.dtype),
+            },
+        ),
+        outputs=outputs,
+        stats=stats,
+        notes=f"decoded from {captures_dir}",
+    )
+    folder.write_manifest(manifest)
+    return ScanSummary(folder.path, 0, corr.valid_fraction, outputs, stats)

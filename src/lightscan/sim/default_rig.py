@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -110,7 +110,7 @@ def default_rig_model(
     return RigModel(projector, (camera,) * n_cameras, proj_from_world, tuple(cams_from_world))
 
 
-def scaled_rig_model(scale: float, **kwargs: object) -> RigModel:
+def scaled_rig_model(scale: float, **kwargs: Any) -> RigModel:
     """:func:`default_rig_model` with both resolutions multiplied by ``scale`` (same geometry).
 
     ``scale=0.25`` gives a 320x256 camera and a 320x200 projector. Further keyword
@@ -126,7 +126,7 @@ def scaled_rig_model(scale: float, **kwargs: object) -> RigModel:
 
     return default_rig_model(
         camera_size=scaled(DEFAULT_CAMERA_SIZE), projector_size=scaled(DEFAULT_PROJECTOR_SIZE), **kwargs
-    )  # type: ignore[arg-type]
+    )
 
 
 @dataclass(frozen=True)

@@ -408,7 +408,8 @@ class Renderer:
         image = self._offset.copy()
         image.reshape(-1)[self._lit_index] += self._lit_gain * sampled
         if self.settings.blur_sigma_px > 0:
-            image = cv2.GaussianBlur(image, (0, 0), self.settings.blur_sigma_px, borderType=cv2.BORDER_REFLECT)
+            blurred = cv2.GaussianBlur(image, (0, 0), self.settings.blur_sigma_px, borderType=cv2.BORDER_REFLECT)
+            return np.asarray(blurred, dtype=np.float32)
         return image
 
     def render(self, pattern: np.ndarray, rng: np.random.Generator | int | None = None) -> np.ndarray:

@@ -384,7 +384,7 @@ class MeshObject:
                 f"mesh file {str(p)!r}: expected one of {', '.join(_MESH_SUFFIXES)}, got {p.suffix!r}"
             )
         with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-            mesh = o3d.io.read_triangle_mesh(str(p))
+            mesh = o3d.io.read_triangle_mesh(p)
         vertices = np.asarray(mesh.vertices, dtype=np.float64)
         triangles = np.asarray(mesh.triangles, dtype=np.int64)
         if triangles.shape[0] == 0 or vertices.shape[0] == 0:
@@ -396,8 +396,8 @@ class MeshObject:
             import open3d as o3d
 
             scene = o3d.t.geometry.RaycastingScene()
-            verts = o3d.core.Tensor((self.vertices - self._offset).astype(np.float32))
-            tris = o3d.core.Tensor(self.triangles.astype(np.uint32))
+            verts = o3d.core.Tensor((self.vertices - self._offset).astype(np.float32))  # type: ignore[call-overload]
+            tris = o3d.core.Tensor(self.triangles.astype(np.uint32))  # type: ignore[call-overload]
             scene.add_triangles(verts, tris)
             self._raycaster = scene
         return self._raycaster
@@ -410,7 +410,7 @@ class MeshObject:
             return _miss(0)
         start = origins + t_min * dirs - self._offset
         rays = np.concatenate([start, dirs], axis=1).astype(np.float32)
-        result = self._scene().cast_rays(o3d.core.Tensor(rays))
+        result = self._scene().cast_rays(o3d.core.Tensor(rays))  # type: ignore[call-overload]
         t32 = result["t_hit"].numpy()
         prim = result["primitive_ids"].numpy().astype(np.int64)
         t = np.full(n, np.inf)
@@ -460,10 +460,18 @@ def step_block(
     depth = check_positive(depth_mm, "depth_mm")
     base_h = check_positive(base_height_mm, "base_height_mm")
     total = w * len(heights)
-    boxes = [Box((total, depth, base_h), world_from_block @ Pose(np.eye(3), (0.0, 0.0, base_h / 2)), albedo)]
+    boxes = [
+        Box(
+            np.array([total, depth, base_h]),
+            world_from_block @ Pose(np.eye(3), np.array([0.0, 0.0, base_h / 2])),
+            albedo,
+        )
+    ]
     for i, h in enumerate(heights):
         x = -total / 2 + (i + 0.5) * w
-        boxes.append(Box((w, depth, h), world_from_block @ Pose(np.eye(3), (x, 0.0, base_h + h / 2)), albedo))
+        boxes.append(
+            Box(np.array([w, depth, h]), world_from_block @ Pose(np.eye(3), np.array([x, 0.0, base_h + h / 2])), albedo)
+        )
     return tuple(boxes)
 
 
@@ -644,16 +652,16 @@ def make_scene(
     toward_camera = np.array([0.0, 0.0, -1.0])
 
     def back_plane(z: float) -> Plane:
-        return Plane((0.0, 0.0, z), toward_camera, albedo=0.8)
+        return Plane(np.array([0.0, 0.0, z]), toward_camera, albedo=0.8)
 
     if name == "plane":
-        return Scene((Plane((0.0, 0.0, d), toward_camera, albedo=0.9),))
+        return Scene((Plane(np.array([0.0, 0.0, d]), toward_camera, albedo=0.9),))
     if name == "sphere":
-        return Scene((Sphere((0.0, 0.0, d), 40.0, albedo=0.9), back_plane(d + 60.0)))
+        return Scene((Sphere(np.array([0.0, 0.0, d]), 40.0, albedo=0.9), back_plane(d + 60.0)))
     if name == "steps":
         table_z = d + 20.0
         # block frame: z toward the camera (world -z), x along world +x
-        world_from_block = Pose(np.diag([1.0, -1.0, -1.0]), (0.0, 0.0, table_z))
+        world_from_block = Pose(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.0, table_z]))
         return Scene((*step_block(world_from_block), back_plane(table_z)))
     if name == "dumbbell":
         return Scene((*dumbbell((0.0, 0.0, d), 15.0, 30.0, 4.0), back_plane(d + 50.0)))
