@@ -16,6 +16,7 @@ import numpy as np
 
 from lightscan import __version__
 from lightscan._core.errors import InputError
+from lightscan._core.types import ImageSize
 from lightscan.calibrate.rig_file import RigCalibration, load_rig_calibration, save_rig_calibration
 from lightscan.cloud.depth_image import depth_to_rgb, save_depth_figure, save_depth_png
 from lightscan.cloud.io import write_ply, write_xyz
@@ -26,7 +27,7 @@ from lightscan.geometry.rig_model import RigModel
 from lightscan.geometry.triangulate import triangulate
 from lightscan.patterns._base import Codec
 from lightscan.rig.sequencer import Sequencer
-from lightscan.scan.folder import ScanFolder, ScanManifest
+from lightscan.scan.folder import ScanFolder, ScanManifest, camera_entry
 from lightscan.scan.images import read_image_stack
 
 __all__ = [
@@ -149,25 +150,34 @@ def _finish(
     outputs["captures"] = "cam0/captures"
     outputs["calibration"] = "rig.json"
     stats = {**_point_stats(pmap), **extra_stats}
-    manifest = ScanManifest(
+    folder.write_manifest(_manifest(codec, stack, rig_source=rig_source, outputs=outputs, stats=stats, notes=notes))
+    return ScanSummary(folder.path, pmap.count, float(pmap.valid.mean()), outputs, stats)
+
+
+def _manifest(
+    codec: Codec,
+    stack: np.ndarray,
+    *,
+    rig_source: str,
+    outputs: dict[str, str],
+    stats: dict[str, Any],
+    notes: str,
+    captures: str | None = None,
+) -> ScanManifest:
+    size = ImageSize(int(stack.shape[2]), int(stack.shape[1]))
+    entry = camera_entry(0, n_frames=int(stack.shape[0]), size=size, dtype=str(stack.dtype))
+    if captures is not None:
+        entry["captures"] = captures
+    return ScanManifest(
         created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         lightscan_version=__version__,
         codec=codec.to_dict(),
         rig_source=rig_source,
-        cameras=(
-            {
-                "captures": "cam0/captures",
-                "n_frames": int(stack.shape[0]),
-                "size": {"width": int(stack.shape[2]), "height": int(stack.shape[1])},
-                "dtype": str(stack.dtype),
-            },
-        ),
+        cameras=(entry,),
         outputs=outputs,
         stats=stats,
         notes=notes,
     )
-    folder.write_manifest(manifest)
-    return ScanSummary(folder.path, pmap.count, float(pmap.valid.mean()), outputs, stats)
 
 
 def _truth_stats(pmap: PointMap, truth: Any) -> dict[str, Any]:
@@ -358,22 +368,14 @@ def decode_captures(
         maps["contrast"] = corr.contrast
     folder.write_maps("cam0/decoded", **maps)
     stats = {"valid_pixels": int(corr.valid.sum()), "valid_fraction": round(corr.valid_fraction, 6)}
-    manifest = ScanManifest(
-        created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        lightscan_version=__version__,
-        codec=codec.to_dict(),
+    manifest = _manifest(
+        codec,
+        stack,
         rig_source="none (decode only)",
-        cameras=(
-            {
-                "captures": str(Path(captures_dir).resolve()),
-                "n_frames": int(stack.shape[0]),
-                "size": {"width": int(stack.shape[2]), "height": int(stack.shape[1])},
-                "dtype": str(stack.dtype),
-            },
-        ),
         outputs=outputs,
         stats=stats,
         notes=f"decoded from {captures_dir}",
+        captures=str(Path(captures_dir).resolve()),
     )
     folder.write_manifest(manifest)
     return ScanSummary(folder.path, 0, corr.valid_fraction, outputs, stats)
