@@ -60,7 +60,7 @@ def test_unknown_codec_name_lists_the_registered_ones() -> None:
     ):
         codec_from_name("de_bruijn", SIZE)
     with pytest.raises(InputError, match="'gray', 'binary'"):
-        codec_from_dict({"name": "phase", "projector_size": SIZE.to_dict()})
+        codec_from_dict({"name": "de_bruijn", "projector_size": SIZE.to_dict()})
 
 
 def test_bad_parameters_and_data() -> None:

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
+from lightscan._core.errors import InputError as LightscanInputError
 from lightscan.cli._common import LightscanError, fail, parse_size, progress, summary_table
 
 __all__ = ["register"]
@@ -24,6 +26,14 @@ class SceneName(StrEnum):
 class CodecName(StrEnum):
     gray = "gray"
     binary = "binary"
+    phase = "phase"
+    phase_cue = "phase_cue"
+    heterodyne = "heterodyne"
+    gray_phase = "gray_phase"
+
+
+#: Codecs made of sinusoidal fringes (take --steps, --pitch, --frequencies).
+FRINGE_CODECS = (CodecName.phase, CodecName.phase_cue, CodecName.heterodyne, CodecName.gray_phase)
 
 
 class Axes(StrEnum):
@@ -45,18 +55,50 @@ class Layout(StrEnum):
     slstudio = "slstudio"
 
 
+@dataclass(frozen=True)
+class FringeOptions:
+    """The options of the phase-shifting codecs."""
+
+    steps: int = 4
+    pitch: float = 16.0
+    frequencies: int = 3
+
+
 def _codec_params(
-    layout: Layout, size: Any, axes: Axes, inverse: bool, classify: Classify, min_contrast: float | None
+    layout: Layout,
+    size: Any,
+    axes: Axes,
+    inverse: bool,
+    classify: Classify,
+    min_contrast: float | None,
+    codec: CodecName = CodecName.gray,
+    fringe: FringeOptions | None = None,
 ) -> dict[str, Any]:
     """Codec parameters from the options; the slstudio layout fixes all but the contrast."""
-    from lightscan.patterns.registry import slstudio_gray_params
+    from lightscan.patterns.registry import slstudio_calibration_params, slstudio_gray_params
 
+    is_fringe = codec in FRINGE_CODECS
     if layout is Layout.slstudio:
-        params: dict[str, Any] = dict(slstudio_gray_params(size))
+        if codec is CodecName.phase_cue:
+            params: dict[str, Any] = dict(slstudio_calibration_params(size))
+        elif codec in (CodecName.gray, CodecName.binary):
+            params = dict(slstudio_gray_params(size))
+        else:
+            raise LightscanInputError(
+                f"--layout slstudio: expected --codec gray (scans) or phase_cue (calibration sequences), got {codec.value}"
+            )
+    elif is_fringe:
+        f = fringe or FringeOptions()
+        params = {"axes": axes.value, "n_steps": f.steps, "pitch_px": f.pitch}
+        if codec is CodecName.heterodyne:
+            params["n_frequencies"] = f.frequencies
     else:
         params = {"axes": axes.value, "inverse": inverse, "classify": classify.value}
     if min_contrast is not None:
-        params["min_contrast"] = min_contrast
+        if is_fringe:
+            params["min_modulation"] = min_contrast / 2.0  # contrast = 2 B (peak to peak)
+        else:
+            params["min_contrast"] = min_contrast
     return params
 
 
@@ -68,14 +110,42 @@ def _make_codec(
     inverse: bool,
     classify: Classify,
     min_contrast: float | None,
+    fringe: FringeOptions | None = None,
 ) -> Any:
     from lightscan.patterns.registry import codec_from_name
 
-    name = "gray" if layout is Layout.slstudio else codec.value
-    return codec_from_name(name, size, **_codec_params(layout, size, axes, inverse, classify, min_contrast))
+    name = codec.value
+    if layout is Layout.slstudio and codec is CodecName.binary:
+        name = "gray"
+    params = _codec_params(layout, size, axes, inverse, classify, min_contrast, codec, fringe)
+    return codec_from_name(name, size, **params)
 
 
-CodecOpt = Annotated[CodecName, typer.Option(help="Pattern code: Gray code (robust at stripe edges) or plain binary.")]
+CodecOpt = Annotated[
+    CodecName,
+    typer.Option(
+        help=(
+            "Pattern code. Binary stripes: gray (robust at stripe edges, resolves 1 projector px) or binary. "
+            "Sinusoidal fringes, sub-pixel (noise ~ pitch * sqrt(2/steps) / modulation): "
+            "phase (fewest frames: --steps per axis; spatially unwrapped, relative, fails at depth edges), "
+            "phase_cue (2 x --steps; one-period cue, coarse to fine, noise-limited pitch ratio), "
+            "heterodyne (--steps x --frequencies, e.g. 4 x 3 = 12; beat hierarchy, robust to blur and edges), "
+            "gray_phase (--steps + ~log2(2 width / pitch) binary frames; Gray-code periods with a complementary bit)."
+        )
+    ),
+]
+StepsOpt = Annotated[
+    int, typer.Option(min=3, help="Phase steps per fringe (>= 3): more frames, lower noise (sigma ~ sqrt(2/steps)).")
+]
+PitchOpt = Annotated[
+    float,
+    typer.Option(
+        help="Finest fringe period in projector px: smaller is more precise but needs more unwrapping robustness."
+    ),
+]
+FrequenciesOpt = Annotated[
+    int, typer.Option(min=2, help="Heterodyne: number of fringe frequencies (more: more frames, finer pitch allowed).")
+]
 AxesOpt = Annotated[Axes, typer.Option(help="Projector coordinates to encode: columns (u), rows (v) or both (uv).")]
 InverseOpt = Annotated[
     bool, typer.Option("--inverse/--no-inverse", help="Project an inverse after every bit frame (2x frames, robust).")
@@ -101,6 +171,9 @@ def scan(
     inverse: InverseOpt = True,
     classify: ClassifyOpt = Classify.auto,
     min_contrast: ContrastOpt = None,
+    steps: StepsOpt = 4,
+    pitch: PitchOpt = 16.0,
+    frequencies: FrequenciesOpt = 3,
     seed: Annotated[int, typer.Option(help="Seed of the simulated camera noise.")] = 0,
     overwrite: OverwriteOpt = False,
 ) -> None:
@@ -114,8 +187,17 @@ def scan(
 
     if scene is SceneName.mesh and mesh is None:
         raise typer.BadParameter("--scene mesh needs --mesh PATH", param_hint="--mesh")
-    params = _codec_params(Layout.lightscan, None, axes, inverse, classify, min_contrast)
     try:
+        params = _codec_params(
+            Layout.lightscan,
+            None,
+            axes,
+            inverse,
+            classify,
+            min_contrast,
+            codec,
+            FringeOptions(steps, pitch, frequencies),
+        )
         with progress() as report:
             summary = scan_virtual(
                 out,
@@ -142,7 +224,10 @@ def reconstruct(
     layout: Annotated[
         Layout,
         typer.Option(
-            help="Frame layout: lightscan (bits+inverses, then white, black) or slstudio (white, black, bits)."
+            help=(
+                "Frame layout: lightscan (this codec's own order) or slstudio (--codec gray: white, black, bits; "
+                "--codec phase_cue: SLStudio's 12-frame calibration sequence, 3-step, 16 periods + cue, u then v)."
+            )
         ),
     ] = Layout.lightscan,
     codec: CodecOpt = CodecName.gray,
@@ -150,6 +235,9 @@ def reconstruct(
     inverse: InverseOpt = True,
     classify: ClassifyOpt = Classify.auto,
     min_contrast: ContrastOpt = None,
+    steps: StepsOpt = 4,
+    pitch: PitchOpt = 16.0,
+    frequencies: FrequenciesOpt = 3,
     pattern: Annotated[str, typer.Option(help="File name pattern of the frames.")] = "*.png",
     free_running: Annotated[
         bool, typer.Option(help="Frames come from a free-running camera: re-order from the all-black frame.")
@@ -163,7 +251,9 @@ def reconstruct(
     try:
         calib = load_rig_calibration(calibration)
         size = calib.model.projector.size
-        the_codec = _make_codec(layout, codec, size, axes, inverse, classify, min_contrast)
+        the_codec = _make_codec(
+            layout, codec, size, axes, inverse, classify, min_contrast, FringeOptions(steps, pitch, frequencies)
+        )
         with progress() as report:
             summary = reconstruct_captures(
                 captures,
@@ -189,7 +279,10 @@ def decode(
     layout: Annotated[
         Layout,
         typer.Option(
-            help="Frame layout: lightscan (bits+inverses, then white, black) or slstudio (white, black, bits)."
+            help=(
+                "Frame layout: lightscan (this codec's own order) or slstudio (--codec gray: white, black, bits; "
+                "--codec phase_cue: SLStudio's 12-frame calibration sequence, 3-step, 16 periods + cue, u then v)."
+            )
         ),
     ] = Layout.lightscan,
     codec: CodecOpt = CodecName.gray,
@@ -197,6 +290,9 @@ def decode(
     inverse: InverseOpt = True,
     classify: ClassifyOpt = Classify.auto,
     min_contrast: ContrastOpt = None,
+    steps: StepsOpt = 4,
+    pitch: PitchOpt = 16.0,
+    frequencies: FrequenciesOpt = 3,
     pattern: Annotated[str, typer.Option(help="File name pattern of the frames.")] = "*.png",
     free_running: Annotated[
         bool, typer.Option(help="Frames come from a free-running camera: re-order from the all-black frame.")
@@ -208,7 +304,9 @@ def decode(
 
     size = parse_size(projector_size)
     try:
-        the_codec = _make_codec(layout, codec, size, axes, inverse, classify, min_contrast)
+        the_codec = _make_codec(
+            layout, codec, size, axes, inverse, classify, min_contrast, FringeOptions(steps, pitch, frequencies)
+        )
         with progress() as report:
             summary = decode_captures(
                 captures,

@@ -1,4 +1,4 @@
-"""Pieces shared by codecs: the Correspondence result, binarization, masks."""
+"""Pieces shared by codecs: the Correspondence result, binarization, phase, unwrapping, masks, gamma."""
 
 from lightscan.decode.binarize import (
     CLASSIFY_METHODS,
@@ -11,18 +11,79 @@ from lightscan.decode.binarize import (
     default_min_contrast,
 )
 from lightscan.decode.correspondence import Correspondence
+from lightscan.decode.filters import jump_mask, spill_mask
+from lightscan.decode.gamma import (
+    ProjectorResponse,
+    correct_gamma_phase,
+    fit_gamma,
+    gamma_phase_error,
+    grey_frames,
+    grey_levels,
+    measure_response,
+    predistort,
+)
+from lightscan.decode.phase import (
+    PHASE_METHODS,
+    IntensityNoise,
+    WrappedPhase,
+    equal_shifts,
+    phase_noise_factor,
+    phase_noise_std,
+    shift_design,
+    wrap_phase,
+    wrapped_phase,
+)
 from lightscan.decode.reorder import frame_brightness, reorder_free_running
+from lightscan.decode.unwrap import (
+    DEFAULT_MAX_ERROR_PERIODS,
+    BeatLevel,
+    beat_hierarchy,
+    gray_phase_unwrap,
+    heterodyne_pitches,
+    heterodyne_unwrap,
+    single_period_phase,
+    spatial_unwrap,
+    unwrap_with_reference,
+)
 
 __all__ = [
     "CLASSIFY_METHODS",
+    "DEFAULT_MAX_ERROR_PERIODS",
+    "PHASE_METHODS",
+    "BeatLevel",
     "Correspondence",
+    "IntensityNoise",
+    "ProjectorResponse",
+    "WrappedPhase",
+    "beat_hierarchy",
     "classify",
     "classify_bounds",
     "classify_global",
     "classify_inverse",
     "classify_per_pixel",
     "contrast_mask",
+    "correct_gamma_phase",
     "default_min_contrast",
+    "equal_shifts",
+    "fit_gamma",
     "frame_brightness",
+    "gamma_phase_error",
+    "gray_phase_unwrap",
+    "grey_frames",
+    "grey_levels",
+    "heterodyne_pitches",
+    "heterodyne_unwrap",
+    "jump_mask",
+    "measure_response",
+    "phase_noise_factor",
+    "phase_noise_std",
+    "predistort",
     "reorder_free_running",
+    "shift_design",
+    "single_period_phase",
+    "spatial_unwrap",
+    "spill_mask",
+    "unwrap_with_reference",
+    "wrap_phase",
+    "wrapped_phase",
 ]

@@ -8,12 +8,24 @@ from lightscan.patterns.gray import (
     gray_encode,
     n_code_bits,
 )
+from lightscan.patterns.phase_shift import (
+    FringeParams,
+    GrayPhaseCodec,
+    GrayPhaseParams,
+    HeterodyneCodec,
+    HeterodyneParams,
+    PhaseCueCodec,
+    PhaseCueParams,
+    PhaseShiftCodec,
+    PhaseShiftParams,
+)
 from lightscan.patterns.registry import (
     CODEC_FAMILIES,
     CodecFamily,
     codec_from_dict,
     codec_from_name,
     register_codec_family,
+    slstudio_calibration_params,
     slstudio_gray_params,
 )
 
@@ -21,6 +33,15 @@ __all__ = [
     "CODEC_FAMILIES",
     "Codec",
     "CodecFamily",
+    "FringeParams",
+    "GrayPhaseCodec",
+    "GrayPhaseParams",
+    "HeterodyneCodec",
+    "HeterodyneParams",
+    "PhaseCueCodec",
+    "PhaseCueParams",
+    "PhaseShiftCodec",
+    "PhaseShiftParams",
     "GrayCodeCodec",
     "GrayCodeParams",
     "codec_from_dict",
@@ -29,5 +50,6 @@ __all__ = [
     "gray_encode",
     "n_code_bits",
     "register_codec_family",
+    "slstudio_calibration_params",
     "slstudio_gray_params",
 ]

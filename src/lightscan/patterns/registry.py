@@ -14,6 +14,13 @@ from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
 from lightscan.patterns._base import Codec
 from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
+from lightscan.patterns.phase_shift import (
+    GrayPhaseCodec,
+    HeterodyneCodec,
+    PhaseCueCodec,
+    PhaseCueParams,
+    PhaseShiftCodec,
+)
 
 __all__ = [
     "CODEC_FAMILIES",
@@ -21,6 +28,7 @@ __all__ = [
     "codec_from_dict",
     "codec_from_name",
     "register_codec_family",
+    "slstudio_calibration_params",
     "slstudio_gray_params",
 ]
 
@@ -65,10 +73,45 @@ def _gray_builder(code: str) -> Callable[..., Codec]:
     return build
 
 
+def _fringe_builder(codec_cls: Any) -> Callable[..., Codec]:
+    def build(projector_size: ImageSize, **params: Any) -> Codec:
+        allowed = [f.name for f in fields(codec_cls.PARAMS) if f.name != "projector_size"]
+        unknown = sorted(set(params) - set(allowed))
+        if unknown:
+            raise InputError(f"{codec_cls.NAME} codec: unknown parameters {unknown}; expected some of {allowed}")
+        return codec_cls(codec_cls.PARAMS(projector_size=projector_size, **params))
+
+    return build
+
+
 #: Codec families by registry name.
 CODEC_FAMILIES: dict[str, CodecFamily] = {
     "gray": CodecFamily("gray", _gray_builder("gray"), GrayCodeCodec.from_dict, "reflected Gray-code stripes"),
     "binary": CodecFamily("binary", _gray_builder("binary"), GrayCodeCodec.from_dict, "plain binary-code stripes"),
+    "phase": CodecFamily(
+        "phase",
+        _fringe_builder(PhaseShiftCodec),
+        PhaseShiftCodec.from_dict,
+        "N-step phase shift at one pitch, spatially unwrapped",
+    ),
+    "phase_cue": CodecFamily(
+        "phase_cue",
+        _fringe_builder(PhaseCueCodec),
+        PhaseCueCodec.from_dict,
+        "N-step phase shift plus a one-period cue (coarse to fine)",
+    ),
+    "heterodyne": CodecFamily(
+        "heterodyne",
+        _fringe_builder(HeterodyneCodec),
+        HeterodyneCodec.from_dict,
+        "multi-frequency heterodyne phase shift (beat hierarchy)",
+    ),
+    "gray_phase": CodecFamily(
+        "gray_phase",
+        _fringe_builder(GrayPhaseCodec),
+        GrayPhaseCodec.from_dict,
+        "Gray-code period order + N-step phase shift, complementary Gray bit",
+    ),
 }
 
 
@@ -170,4 +213,52 @@ def slstudio_gray_params(projector_size: ImageSize) -> dict[str, Any]:
     """
     params: dict[str, Any] = {"axes": "u", "inverse": False, "references": "first", "drop_lsb": 1}
     GrayCodeParams(projector_size=projector_size, code="gray", **params)  # validates the fit
+    return params
+
+
+def slstudio_calibration_params(projector_size: ImageSize) -> dict[str, Any]:
+    """Keyword parameters of SLStudio's calibration sequence, for ``codec_from_name("phase_cue", size, **params)``.
+
+    SLStudio's calibration codec (e.g. ``shared/data/slstudio/calibration/calseq*``)
+    projects 12 frames: a 3-step phase shift with 16 periods across the width, a
+    3-step phase shift with one period across the width (the cue), then the same for
+    the rows; intensity ``0.5 (1 + cos(2 pi x / pitch - shift))`` with shifts 0,
+    2 pi/3, 4 pi/3 and ``x`` the 0-based pixel index. That is :class:`PhaseCueCodec`
+    with ``axes="uv", n_steps=3, n_periods=16``, the cue pitch the axis size, phase
+    origin 0, start phase 0, direction +1, full intensity range. The fine pitch is
+    ``width / 16`` on u and ``height / 16`` on v (114 and 71.25 px for 1824 x 1140).
+
+    Parameters
+    ----------
+    projector_size : ImageSize
+        The projector (at least 32 px per axis, so that the fine pitch is >= 2 px).
+
+    Returns
+    -------
+    dict
+        ``{"axes": "uv", "n_steps": 3, "n_periods": 16, "start_phase_rad": 0.0,
+        "shift_direction": 1, "phase_origin_px": 0.0, "intensity_range": (0.0, 1.0)}``.
+
+    Raises
+    ------
+    InputError
+        If the layout does not fit ``projector_size``.
+
+    Examples
+    --------
+    >>> size = ImageSize(1824, 1140)
+    >>> codec = codec_from_name("phase_cue", size, **slstudio_calibration_params(size))
+    >>> codec.n_frames, codec.fringe_pitches("v")
+    (12, {'fine': 71.25, 'cue': 1140.0})
+    """
+    params: dict[str, Any] = {
+        "axes": "uv",
+        "n_steps": 3,
+        "n_periods": 16,
+        "start_phase_rad": 0.0,
+        "shift_direction": 1,
+        "phase_origin_px": 0.0,
+        "intensity_range": (0.0, 1.0),
+    }
+    PhaseCueParams(projector_size=projector_size, **params)  # validates the fit
     return params
