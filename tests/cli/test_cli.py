@@ -156,3 +156,14 @@ def test_bad_projector_size_option(demo_scan: Path, tmp_path: Path) -> None:
     )
     assert result.exit_code == 2
     assert "WIDTHxHEIGHT" in result.output
+
+
+@pytest.mark.parametrize(("codec", "extra"), [("heterodyne", ["--steps", "4", "--frequencies", "3"]), ("gray_phase", [])])
+def test_scan_with_phase_codecs(tmp_path: Path, codec: str, extra: list[str]) -> None:
+    out = tmp_path / codec
+    result = _run("scan", "--scene", "plane", "--codec", codec, *extra, "--out", str(out))
+    assert result.exit_code == 0, result.output
+    stats = json.loads((out / "manifest.json").read_text())["stats"]
+    # sub-pixel fringes: far below the ~0.3 mm of Gray-code quantization on this rig
+    assert stats["truth_rms_error_mm"] < 0.15
+    assert stats["valid_fraction"] > 0.9
