@@ -13,6 +13,7 @@ Examples
 (256, 320)
 """
 
+from lightscan.sim.board import BoardObject, random_board_poses, render_calibration_captures
 from lightscan.sim.default_rig import (
     DEFAULT_BASELINE_MM,
     DEFAULT_CAMERA_SIZE,
@@ -44,6 +45,7 @@ __all__ = [
     "DEFAULT_CAMERA_SIZE",
     "DEFAULT_PROJECTOR_SIZE",
     "DEFAULT_WORKING_DISTANCE_MM",
+    "BoardObject",
     "Box",
     "Cylinder",
     "GroundTruth",
@@ -61,6 +63,8 @@ __all__ = [
     "default_rig_model",
     "dumbbell",
     "make_scene",
+    "random_board_poses",
+    "render_calibration_captures",
     "make_virtual_rig",
     "scaled_rig_model",
     "step_block",

@@ -122,7 +122,11 @@ def _in_plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 # -- objects ------------------------------------------------------------------------------------------------------------
 @runtime_checkable
 class SceneObject(Protocol):
-    """Anything that can be ray cast: ``intersect`` returns ``(t_mm (N,), normals (N, 3))``."""
+    """Anything that can be ray cast: ``intersect`` returns ``(t_mm (N,), normals (N, 3))``.
+
+    An object may also have a method ``albedo_at(points_mm (M, 3)) -> (M,)`` giving the
+    albedo in [0, 1] of each of its hit points (a texture); ``albedo`` is then its mean.
+    """
 
     albedo: float
 
@@ -618,6 +622,13 @@ class Scene:
         facing = np.einsum("ij,ij->i", np.where(hit[:, None], best_n, 0.0), d)
         best_n = np.where((facing > 0)[:, None], -best_n, best_n)
         albedo = np.array([obj.albedo for obj in self.objects] + [np.nan])[index]
+        for k, obj in enumerate(self.objects):
+            # textured objects (e.g. calibration boards) give the albedo of each hit point
+            albedo_at = getattr(obj, "albedo_at", None)
+            if albedo_at is not None:
+                mine = index == k
+                if np.any(mine):
+                    albedo[mine] = np.asarray(albedo_at(points[mine]), dtype=np.float64)
         return Hit(best_t, points, best_n, albedo, index)
 
 

@@ -1,0 +1,360 @@
+"""Calibration boards: checkerboards, circle grids and ChArUco boards, and finding them in images.
+
+A :class:`Board` describes the printed target: its kind, how many features it has
+and their spacing in millimetres. :meth:`Board.object_points` gives the feature
+positions in the board frame (mm, z = 0, x along the rows of features, y down the
+columns); :func:`detect_board` finds the features in a grey image with sub-pixel
+refinement and returns a :class:`BoardDetection`, which is a result even when the
+board is not found (``found=False`` with the reason), never an exception.
+
+========================  ==============================================================
+kind                      ``columns`` x ``rows`` counts / ``pitch_mm``
+========================  ==============================================================
+``checkerboard``          inner corners per row x per column; square side
+``circles``               circles per row x per column; centre-to-centre distance
+``asymmetric_circles``    circles per row x number of rows (OpenCV's layout: odd rows
+                          shifted by one pitch); ``pitch_mm`` is the row-to-row distance,
+                          circles in one row are ``2 * pitch_mm`` apart
+``charuco``               squares per row x per column; square side, with
+                          ``marker_mm`` the ArUco marker side and ``dictionary`` an
+                          OpenCV predefined dictionary name (``"DICT_4X4_50"``)
+========================  ==============================================================
+
+Seed 002 (section 3.2) prefers circle boards when patterns are projected onto the
+board: circle centres stay easy to extract, corners are disturbed by the fringes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+
+from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.types import ImageSize
+from lightscan._core.validation import check_choice, check_positive
+
+__all__ = ["BOARD_KINDS", "Board", "BoardDetection", "detect_board"]
+
+BoardKind = Literal["checkerboard", "circles", "asymmetric_circles", "charuco"]
+BOARD_KINDS = ("checkerboard", "circles", "asymmetric_circles", "charuco")
+#: Half size of the cornerSubPix search window (px) for corners; scaled down for small squares.
+SUBPIX_HALF_WINDOW_PX = 10
+_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
+
+
+@dataclass(frozen=True)
+class Board:
+    """A planar calibration target.
+
+    Parameters
+    ----------
+    kind : {"checkerboard", "circles", "asymmetric_circles", "charuco"}
+    columns, rows : int
+        Feature counts (see the module table): inner corners, circles or squares.
+    pitch_mm : float
+        Feature spacing in mm (square side for checkerboards and ChArUco boards).
+    marker_mm : float or None
+        ChArUco only: side of the ArUco markers (mm), smaller than ``pitch_mm``.
+    dictionary : str
+        ChArUco only: name of an OpenCV predefined ArUco dictionary.
+
+    Raises
+    ------
+    InputError
+        Unknown kind, counts below the minimum, non-positive sizes, unknown dictionary.
+
+    Examples
+    --------
+    >>> board = Board("checkerboard", 13, 9, 10.0)
+    >>> board.object_points().shape
+    (117, 3)
+    """
+
+    kind: BoardKind
+    columns: int
+    rows: int
+    pitch_mm: float
+    marker_mm: float | None = None
+    dictionary: str = "DICT_4X4_50"
+
+    def __post_init__(self) -> None:
+        check_choice(self.kind, BOARD_KINDS, "Board.kind")
+        low = 3 if self.kind == "charuco" else 2
+        for name in ("columns", "rows"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+                raise InputError(f"Board.{name}: expected an integer >= {low}, got {value!r}")
+            object.__setattr__(self, name, int(value))
+        object.__setattr__(self, "pitch_mm", check_positive(self.pitch_mm, "Board.pitch_mm"))
+        if self.kind == "charuco":
+            if self.marker_mm is None:
+                raise InputError("Board.marker_mm: a ChArUco board needs the marker side in mm, got None")
+            m = check_positive(self.marker_mm, "Board.marker_mm")
+            if m >= self.pitch_mm:
+                raise InputError(f"Board.marker_mm: expected less than pitch_mm = {self.pitch_mm} mm, got {m}")
+            object.__setattr__(self, "marker_mm", m)
+            if not isinstance(self.dictionary, str) or not hasattr(cv2.aruco, self.dictionary):
+                raise InputError(
+                    f"Board.dictionary: expected an OpenCV ArUco dictionary name such as 'DICT_4X4_50', "
+                    f"got {self.dictionary!r}"
+                )
+            n_markers = (self.columns * self.rows) // 2
+            dict_size = int(self.dictionary.rsplit("_", 1)[-1]) if self.dictionary[-1].isdigit() else None
+            if dict_size is not None and n_markers > dict_size:
+                raise InputError(
+                    f"Board.dictionary: {self.dictionary} has {dict_size} markers, the board needs {n_markers}"
+                )
+        elif self.marker_mm is not None:
+            raise InputError(f"Board.marker_mm: only ChArUco boards have markers, got {self.marker_mm!r}")
+
+    # -- geometry -------------------------------------------------------------------------------------------------------
+    @property
+    def pattern_size(self) -> tuple[int, int]:
+        """OpenCV's ``patternSize`` ``(per row, per column)``; for ChArUco the inner-corner counts."""
+        if self.kind == "charuco":
+            return (self.columns - 1, self.rows - 1)
+        return (self.columns, self.rows)
+
+    @property
+    def n_points(self) -> int:
+        """Number of features of the whole board."""
+        c, r = self.pattern_size
+        return c * r
+
+    def object_points(self) -> np.ndarray:
+        """Feature positions ``(N, 3)`` in the board frame (mm), in OpenCV's detection order.
+
+        Checkerboards and symmetric grids: row by row, ``(i * pitch, j * pitch, 0)``.
+        Asymmetric grids: ``((2 i + j mod 2) * pitch, j * pitch, 0)`` for circle ``i`` of row ``j``.
+        ChArUco: the inner chessboard corners, ``((i + 1) * pitch, (j + 1) * pitch, 0)``
+        (ids row by row), the board's top-left square corner at the origin.
+        """
+        c, r = self.pattern_size
+        j, i = np.mgrid[0:r, 0:c]
+        if self.kind == "asymmetric_circles":
+            x = (2 * i + j % 2) * self.pitch_mm
+        elif self.kind == "charuco":
+            x, j = (i + 1) * self.pitch_mm, j + 1
+        else:
+            x = i * self.pitch_mm
+        pts = np.stack([x.ravel(), (j * self.pitch_mm).ravel(), np.zeros(c * r)], axis=1)
+        return pts.astype(np.float64)
+
+    def extent_mm(self) -> tuple[float, float, float, float]:
+        """Bounds ``(x_min, x_max, y_min, y_max)`` of the printed pattern (mm), including its outer squares/circles."""
+        p = self.pitch_mm
+        if self.kind == "charuco":
+            return (0.0, self.columns * p, 0.0, self.rows * p)
+        pts = self.object_points()
+        pad = p if self.kind == "checkerboard" else 0.5 * p
+        return (
+            float(pts[:, 0].min() - pad),
+            float(pts[:, 0].max() + pad),
+            float(pts[:, 1].min() - pad),
+            float(pts[:, 1].max() + pad),
+        )
+
+    def circle_radius_mm(self) -> float:
+        """Radius of the printed circles (mm) of circle grids: 0.3 pitch (symmetric) or 0.35 pitch (asymmetric)."""
+        if self.kind == "circles":
+            return 0.3 * self.pitch_mm
+        if self.kind == "asymmetric_circles":
+            return 0.35 * self.pitch_mm
+        raise InputError(f"Board.kind: circle radius asked of a {self.kind!r} board")
+
+    def aruco_board(self) -> Any:
+        """The ``cv2.aruco.CharucoBoard`` of a ChArUco board (board units mm)."""
+        if self.kind != "charuco":
+            raise InputError(f"Board.kind: expected 'charuco' for an ArUco board, got {self.kind!r}")
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
+        return cv2.aruco.CharucoBoard((self.columns, self.rows), self.pitch_mm, self.marker_mm, dictionary)
+
+    def describe(self) -> str:
+        """One line such as ``checkerboard 13x9, 10 mm``."""
+        return f"{self.kind} {self.columns}x{self.rows}, {self.pitch_mm:g} mm"
+
+    # -- files ----------------------------------------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        data: dict[str, Any] = {
+            "kind": self.kind,
+            "columns": self.columns,
+            "rows": self.rows,
+            "pitch_mm": self.pitch_mm,
+        }
+        if self.kind == "charuco":
+            data["marker_mm"] = self.marker_mm
+            data["dictionary"] = self.dictionary
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Board:
+        if not isinstance(data, dict):
+            raise InputError(f"Board: expected a mapping, got {type(data).__name__}")
+        try:
+            return cls(
+                data["kind"],
+                data["columns"],
+                data["rows"],
+                data["pitch_mm"],
+                data.get("marker_mm"),
+                data.get("dictionary", "DICT_4X4_50"),
+            )
+        except KeyError as exc:
+            raise InputError(f"Board: missing key {exc.args[0]!r} (expected kind, columns, rows, pitch_mm)") from None
+
+
+@dataclass(frozen=True, eq=False)
+class BoardDetection:
+    """The board features found in one image.
+
+    Attributes
+    ----------
+    found : bool
+        The board was found (for ChArUco: at least ``min_points`` corners).
+    image_points : (N, 2) float64
+        Sub-pixel feature positions ``(u, v)`` (px); empty ``(0, 2)`` when not found.
+    point_ids : (N,) int64
+        Index of each feature into :meth:`Board.object_points` (all of them, in order,
+        for full-board detections).
+    image_size : ImageSize
+    reason : str
+        Why the board was not found (empty when found).
+    """
+
+    found: bool
+    image_points: np.ndarray
+    point_ids: np.ndarray
+    image_size: ImageSize
+    reason: str = ""
+
+    def __post_init__(self) -> None:
+        pts = np.asarray(self.image_points, dtype=np.float64).reshape(-1, 2)
+        ids = np.asarray(self.point_ids, dtype=np.int64).reshape(-1)
+        if len(ids) != len(pts):
+            raise ShapeError(f"BoardDetection.point_ids: expected {len(pts)} ids, got {len(ids)}")
+        object.__setattr__(self, "image_points", pts)
+        object.__setattr__(self, "point_ids", ids)
+
+    @property
+    def n_points(self) -> int:
+        return len(self.point_ids)
+
+    @classmethod
+    def not_found(cls, image_size: ImageSize, reason: str) -> BoardDetection:
+        return cls(False, np.zeros((0, 2)), np.zeros(0, dtype=np.int64), image_size, reason)
+
+
+def _as_gray_u8(image: np.ndarray) -> np.ndarray:
+    """8-bit grey image for OpenCV's detectors, stretched to the 0.1 / 99.9 % percentiles."""
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] == 3:
+        img = cv2.cvtColor(img.astype(np.float32), cv2.COLOR_RGB2GRAY)
+    if img.ndim != 2:
+        raise ShapeError(f"image: expected a (H, W) grey or (H, W, 3) colour image, got shape {img.shape}")
+    f = img.astype(np.float32)
+    lo, hi = np.percentile(f, [0.1, 99.9])
+    if not np.isfinite(hi - lo) or hi - lo <= 0:
+        return np.zeros(img.shape, dtype=np.uint8)
+    return np.clip((f - lo) * (255.0 / (hi - lo)), 0, 255).astype(np.uint8)
+
+
+def _subpix_window(points: np.ndarray, pattern: tuple[int, int]) -> int:
+    """A cornerSubPix half window that stays inside the squares: a third of the smallest corner spacing."""
+    c, r = pattern
+    grid = points.reshape(r, c, 2)
+    d = []
+    if c > 1:
+        d.append(np.linalg.norm(np.diff(grid, axis=1), axis=-1).min())
+    if r > 1:
+        d.append(np.linalg.norm(np.diff(grid, axis=0), axis=-1).min())
+    spacing = float(min(d)) if d else 3.0 * SUBPIX_HALF_WINDOW_PX
+    return int(max(2, min(SUBPIX_HALF_WINDOW_PX, spacing // 2.5)))
+
+
+def _orient(points: np.ndarray, pattern: tuple[int, int]) -> np.ndarray:
+    """Put the first corner nearest the image's top-left, so symmetric boards get one numbering in all views.
+
+    A checkerboard (or symmetric grid) is the same after a half turn, and OpenCV may number it
+    from either end; reversing the order is the half turn.
+    """
+    if points[0, 0] + points[0, 1] > points[-1, 0] + points[-1, 1]:
+        return points[::-1].copy()
+    return points
+
+
+def detect_board(
+    image: np.ndarray, board: Board, *, refine: bool = True, min_points: int = 6, orient: bool = True
+) -> BoardDetection:
+    """Find ``board`` in ``image`` with sub-pixel refinement.
+
+    Parameters
+    ----------
+    image : (H, W) or (H, W, 3) array
+        Any dtype; it is stretched to 8 bits for detection, refinement runs on the float image.
+    board : Board
+    refine : bool
+        Refine corners with ``cv2.cornerSubPix`` (circle centres are already sub-pixel).
+    min_points : int
+        ChArUco: fewest corners accepted (and at least 6, enough for a homography).
+    orient : bool
+        For checkerboards and symmetric grids, number the features from the end nearest
+        the image's top-left corner (their numbering is otherwise ambiguous by a half turn).
+
+    Returns
+    -------
+    BoardDetection
+        ``found=False`` with a reason when the board is not in the image.
+
+    Raises
+    ------
+    ShapeError
+        If ``image`` is not a 2-D grey or 3-channel image.
+    InputError
+        If ``board`` is not a :class:`Board`.
+    """
+    if not isinstance(board, Board):
+        raise InputError(f"board: expected a Board, got {type(board).__name__}")
+    gray = _as_gray_u8(image)
+    size = ImageSize(gray.shape[1], gray.shape[0])
+    pattern = board.pattern_size
+    if board.kind == "charuco":
+        return _detect_charuco(gray, board, size, max(6, int(min_points)))
+    if board.kind == "checkerboard":
+        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+        ok, corners = cv2.findChessboardCorners(gray, pattern, flags=flags)
+        if not ok:
+            ok, corners = cv2.findChessboardCornersSB(gray, pattern, flags=cv2.CALIB_CB_EXHAUSTIVE)
+        if not ok or corners is None or len(corners) != board.n_points:
+            return BoardDetection.not_found(size, f"no {pattern[0]}x{pattern[1]} checkerboard corners found")
+        pts = corners.reshape(-1, 2).astype(np.float32)
+        if refine:
+            half = _subpix_window(pts.astype(np.float64), pattern)
+            src = np.asarray(image, dtype=np.float32) if np.asarray(image).ndim == 2 else gray.astype(np.float32)
+            pts = cv2.cornerSubPix(src, pts.reshape(-1, 1, 2), (half, half), (-1, -1), _SUBPIX_CRITERIA).reshape(-1, 2)
+        pts64 = pts.astype(np.float64)
+        if orient:
+            pts64 = _orient(pts64, pattern)
+        return BoardDetection(True, pts64, np.arange(board.n_points), size)
+    flag = cv2.CALIB_CB_SYMMETRIC_GRID if board.kind == "circles" else cv2.CALIB_CB_ASYMMETRIC_GRID
+    # circles are dark on a bright board: the blob detector looks for dark blobs by default
+    ok, centres = cv2.findCirclesGrid(gray, pattern, flags=flag | cv2.CALIB_CB_CLUSTERING)
+    if not ok:
+        ok, centres = cv2.findCirclesGrid(gray, pattern, flags=flag)
+    if not ok or centres is None or len(centres) != board.n_points:
+        return BoardDetection.not_found(size, f"no {pattern[0]}x{pattern[1]} {board.kind.replace('_', ' ')} grid found")
+    pts64 = centres.reshape(-1, 2).astype(np.float64)
+    if orient and board.kind == "circles":
+        pts64 = _orient(pts64, pattern)
+    return BoardDetection(True, pts64, np.arange(board.n_points), size)
+
+
+def _detect_charuco(gray: np.ndarray, board: Board, size: ImageSize, min_points: int) -> BoardDetection:
+    detector = cv2.aruco.CharucoDetector(board.aruco_board())
+    corners, ids, _marker_corners, _marker_ids = detector.detectBoard(gray)
+    if ids is None or corners is None or len(ids) < min_points:
+        n = 0 if ids is None else len(ids)
+        return BoardDetection.not_found(size, f"only {n} ChArUco corners found, need {min_points}")
+    return BoardDetection(True, corners.reshape(-1, 2).astype(np.float64), ids.reshape(-1).astype(np.int64), size)

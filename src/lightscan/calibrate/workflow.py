@@ -1,0 +1,564 @@
+"""Calibration workflows: from capture folders on disk or from a live (virtual) rig, to a rig file and a report.
+
+Capture folders
+---------------
+A *calibration folder* holds one sub-folder per board pose (a *sequence*), each with the
+frames of the projected patterns in projection order, e.g. SLStudio's layout::
+
+    calibration/
+      calseq1/frameSeq_00.png ... frameSeq_11.png
+      calseq2/...
+
+For a camera-only calibration the folder may instead hold one image per board pose.
+The board is found in the sequence's *detection image*: the all-white frame when the
+codec has one, else the mean of all frames (for phase-shift sequences the mean of
+every complete set of phase steps is the uniform illumination). Sequences whose board is
+not found, or whose projector coordinates cannot be decoded, are not used; the report
+names them with the reason.
+
+Outputs (in ``out``): ``rig.json`` (the rig calibration file of
+:mod:`lightscan.calibrate.rig_file`) or ``camera.json`` for a camera alone, and the
+report (:mod:`lightscan.calibrate.report`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from lightscan._core.errors import CalibrationError, InputError, MissingFileError
+from lightscan._core.files import atomic_write_text, ensure_new_dir
+from lightscan._core.types import ImageSize
+from lightscan._core.validation import check_choice
+from lightscan.calibrate.boards import Board, detect_board
+from lightscan.calibrate.camera import BoardView, CameraCalibration, LensModel, calibrate_camera
+from lightscan.calibrate.projector import (
+    DEFAULT_WINDOW_PX,
+    ProjectorView,
+    StereoCalibration,
+    calibrate_projector_camera,
+    projector_corners,
+)
+from lightscan.calibrate.report import write_calibration_report
+from lightscan.calibrate.rig_file import save_rig_calibration
+from lightscan.geometry.rig_model import RigModel
+from lightscan.patterns._base import Codec
+
+__all__ = [
+    "SLSTUDIO_BOARD",
+    "CalibrationOptions",
+    "CalibrationRun",
+    "calibrate_camera_folder",
+    "calibrate_rig_folder",
+    "calibrate_virtual",
+    "collect_projector_views",
+    "detection_image",
+    "find_sequences",
+    "slstudio_calibration_codec",
+    "truth_comparison",
+]
+
+#: The board of SLStudio's example calibration sequences: 13 x 9 inner corners, 10 mm squares.
+SLSTUDIO_BOARD = Board("checkerboard", 13, 9, 10.0)
+REFINEMENTS = ("joint", "separate")
+_IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
+
+Progress = Callable[[str, int, int], None]
+
+
+def _no_progress(stage: str, done: int, total: int) -> None:
+    return None
+
+
+@dataclass(frozen=True)
+class CalibrationOptions:
+    """How a calibration is run.
+
+    Attributes
+    ----------
+    board : Board
+    camera_lens, projector_lens : LensModel
+        Parameters to estimate.
+    corner_method : {"local_polynomial", "local_homography"}
+        How projector coordinates are read at the corners (see :mod:`lightscan.calibrate.projector`).
+    window_px : int
+        Half width of the corner window (camera px).
+    refinement : {"joint", "separate"}
+        ``"joint"``: bundle adjustment of both devices after the separate calibrations;
+        ``"separate"``: Zhang per device and ``cv2.stereoCalibrate`` with fixed intrinsics.
+    min_views : int
+    outlier_factor : float or None
+    """
+
+    board: Board = SLSTUDIO_BOARD
+    camera_lens: LensModel = field(default_factory=LensModel)
+    projector_lens: LensModel = field(default_factory=LensModel)
+    corner_method: Literal["local_polynomial", "local_homography"] = "local_polynomial"
+    window_px: int = DEFAULT_WINDOW_PX
+    refinement: Literal["joint", "separate"] = "joint"
+    min_views: int = 3
+    outlier_factor: float | None = 3.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.board, Board):
+            raise InputError(f"CalibrationOptions.board: expected a Board, got {type(self.board).__name__}")
+        check_choice(self.refinement, REFINEMENTS, "refinement")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "board": self.board.to_dict(),
+            "camera_lens": self.camera_lens.to_dict(),
+            "projector_lens": self.projector_lens.to_dict(),
+            "corner_method": self.corner_method,
+            "window_px": self.window_px,
+            "refinement": self.refinement,
+            "min_views": self.min_views,
+            "outlier_factor": self.outlier_factor,
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationRun:
+    """What a calibration workflow produced.
+
+    Attributes
+    ----------
+    result : CameraCalibration or StereoCalibration
+    calibration_path : Path or None
+        ``rig.json`` or ``camera.json`` (``None`` when nothing was written).
+    report_path : Path or None
+    not_used : dict of str to str
+        Sequences or views not used, with the reason (before and during the calibration).
+    extra : dict
+        Further figures (e.g. the comparison with the true rig).
+    views : tuple
+        The board views the calibration started from (:class:`ProjectorView` or
+        :class:`BoardView`), to re-run it with other options without decoding again.
+    """
+
+    result: CameraCalibration | StereoCalibration
+    calibration_path: Path | None
+    report_path: Path | None
+    not_used: dict[str, str]
+    extra: dict[str, Any] = field(default_factory=dict)
+    views: tuple[Any, ...] = ()
+
+
+# -- inputs ---------------------------------------------------------------------------------------------------------------
+def _natural_key(name: str) -> tuple[Any, ...]:
+    from lightscan.scan.images import natural_sort_key
+
+    return natural_sort_key(name)
+
+
+def find_sequences(root: str | os.PathLike[str]) -> list[Path]:
+    """The sub-folders of ``root`` that hold images, in natural order.
+
+    Raises
+    ------
+    MissingFileError
+        ``root`` does not exist or is not a folder.
+    InputError
+        No sub-folder holds images.
+    """
+    p = Path(root)
+    if not p.is_dir():
+        raise MissingFileError(f"folder: calibration folder {str(p)!r} does not exist or is not a folder")
+    subs = [
+        d
+        for d in p.iterdir()
+        if d.is_dir()
+        and not d.name.startswith(".")
+        and any(f.suffix.lower() in _IMAGE_SUFFIXES for f in d.iterdir() if f.is_file())
+    ]
+    if not subs:
+        raise InputError(
+            f"folder: {str(p)!r} has no sub-folders with images; expected one folder of pattern frames per board pose "
+            "(e.g. calseq1/, calseq2/, ...)"
+        )
+    return sorted(subs, key=lambda d: _natural_key(d.name))
+
+
+def detection_image(stack: np.ndarray, codec: Codec | None = None) -> np.ndarray:
+    """The image the board is found in: the codec's all-white frame if it has one, else the mean frame (float32)."""
+    s = np.asarray(stack)
+    white = getattr(codec, "white_index", None) if codec is not None else None
+    if isinstance(white, (int, np.integer)) and 0 <= white < len(s):
+        return s[int(white)].astype(np.float32)
+    return s.astype(np.float32).mean(axis=0)
+
+
+def slstudio_calibration_codec(projector_size: ImageSize) -> Codec:
+    """The codec of SLStudio's calibration sequences (3-step phase, 16 periods + 1-period cue, columns then rows).
+
+    Uses :func:`lightscan.patterns.registry.slstudio_calibration_params` when it exists,
+    else the same parameters given directly to the ``phase_cue`` codec.
+    """
+    try:
+        from lightscan.patterns.registry import codec_from_name, slstudio_calibration_params
+
+        return codec_from_name("phase_cue", projector_size, **slstudio_calibration_params(projector_size))
+    except ImportError:
+        from lightscan.patterns.phase_shift import PhaseCueCodec, PhaseCueParams
+
+        return PhaseCueCodec(PhaseCueParams(projector_size, axes="uv", n_steps=3, n_periods=16))
+
+
+def _check_sizes(sizes: dict[str, tuple[int, ...]]) -> ImageSize:
+    if not sizes:
+        raise CalibrationError("too few views: no captures were given")
+    shapes = list(sizes.values())
+    counts: dict[tuple[int, ...], int] = {}
+    for s in shapes:
+        counts[s] = counts.get(s, 0) + 1
+    common = max(counts, key=lambda s: counts[s])
+    for name, s in sizes.items():
+        if s != common:
+            raise InputError(
+                f"mixed image sizes: {name} is {s[1]}x{s[0]} px but the other captures are {common[1]}x{common[0]} px; "
+                "all views of one camera must have one size"
+            )
+    return ImageSize(common[1], common[0])
+
+
+def _board_not_found_error(board: Board, n: int, reasons: dict[str, str]) -> CalibrationError:
+    what = "inner corners" if board.kind == "checkerboard" else ("squares" if board.kind == "charuco" else "circles")
+    return CalibrationError(
+        f"board not found in any of the {n} views: expected a {board.describe()} board "
+        f"({board.columns} x {board.rows} {what}); check the board size options "
+        f"(first view: {next(iter(reasons.values()), '')})"
+    )
+
+
+def collect_projector_views(
+    sequences: Sequence[tuple[str, np.ndarray]],
+    codec: Codec,
+    options: CalibrationOptions,
+    *,
+    progress: Progress = _no_progress,
+) -> tuple[list[ProjectorView], dict[str, str], ImageSize]:
+    """Find the board and read projector coordinates in every sequence.
+
+    Parameters
+    ----------
+    sequences : sequence of (name, (T, H, W) stack)
+    codec : Codec
+        Decodes each stack into projector columns and rows.
+    options : CalibrationOptions
+
+    Returns
+    -------
+    views : list of ProjectorView
+        The sequences whose board was found.
+    not_used : dict of str to str
+        The others, with the reason.
+    image_size : ImageSize
+
+    Raises
+    ------
+    InputError
+        Mixed image sizes, or a stack with the wrong number of frames.
+    CalibrationError
+        The board is found in no sequence.
+    """
+    board = options.board
+    sizes = {name: tuple(np.shape(stack)[1:3]) for name, stack in sequences}
+    size = _check_sizes(sizes)
+    views: list[ProjectorView] = []
+    not_used: dict[str, str] = {}
+    for k, (name, stack) in enumerate(sequences):
+        if len(stack) != codec.n_frames:
+            raise InputError(f"{name}: expected {codec.n_frames} frames for codec {codec.name!r}, got {len(stack)}")
+        det = detect_board(detection_image(stack, codec), board)
+        if not det.found:
+            not_used[name] = f"board not found ({det.reason})"
+            progress("sequences", k + 1, len(sequences))
+            continue
+        corr = codec.decode(stack)
+        pc = projector_corners(corr, det.image_points, method=options.corner_method, window_px=options.window_px)
+        views.append(ProjectorView(name, board.object_points()[det.point_ids], det.image_points, pc.points))
+        progress("sequences", k + 1, len(sequences))
+    if not views:
+        raise _board_not_found_error(board, len(sequences), not_used)
+    return views, not_used, size
+
+
+def _calibrate_pair(
+    views: list[ProjectorView], size: ImageSize, projector_size: ImageSize, options: CalibrationOptions
+) -> StereoCalibration:
+    return calibrate_projector_camera(
+        views,
+        size,
+        projector_size,
+        camera_lens=options.camera_lens,
+        projector_lens=options.projector_lens,
+        min_views=options.min_views,
+        outlier_factor=options.outlier_factor,
+        joint=options.refinement == "joint",
+    )
+
+
+def _write_rig(
+    out: Path,
+    result: StereoCalibration,
+    not_used: dict[str, str],
+    options: CalibrationOptions,
+    source: str,
+    extra: dict[str, Any],
+    overwrite: bool,
+    fmt: Literal["markdown", "html"],
+) -> tuple[Path, Path]:
+    ensure_new_dir(out, overwrite=overwrite)
+    rig_path = save_rig_calibration(out / "rig.json", result.to_rig_calibration(source), overwrite=overwrite)
+    report = write_calibration_report(
+        out,
+        result,
+        title="Rig calibration report",
+        board_text=options.board.describe(),
+        not_used=not_used,
+        extra=extra,
+        fmt=fmt,
+        overwrite=overwrite,
+    )
+    return rig_path, report
+
+
+def calibrate_rig_folder(
+    folder: str | os.PathLike[str],
+    out: str | os.PathLike[str] | None,
+    *,
+    projector_size: ImageSize,
+    options: CalibrationOptions | None = None,
+    codec: Codec | None = None,
+    pattern: str = "*.png",
+    report_format: Literal["markdown", "html"] = "markdown",
+    overwrite: bool = False,
+    progress: Progress = _no_progress,
+) -> CalibrationRun:
+    """Calibrate a camera and a projector from a folder of calibration sequences.
+
+    Parameters
+    ----------
+    folder : path-like
+        One sub-folder of frames per board pose (SLStudio's ``calseq*`` layout).
+    out : path-like or None
+        Output folder for ``rig.json`` and the report; ``None`` writes nothing.
+    projector_size : ImageSize
+    options : CalibrationOptions, optional
+        Default: SLStudio's board, :class:`LensModel` defaults, joint refinement.
+    codec : Codec, optional
+        The codec of the sequences (default: SLStudio's, :func:`slstudio_calibration_codec`).
+    pattern : str
+        File name pattern of the frames.
+    report_format : {"markdown", "html"}
+    overwrite : bool
+    progress : callable, optional
+        ``progress(stage, done, total)``.
+
+    Returns
+    -------
+    CalibrationRun
+
+    Raises
+    ------
+    MissingFileError, InputError, CalibrationError
+        Missing folder, mixed image sizes, board not found, too few views.
+    """
+    from lightscan.scan.images import read_image_stack
+
+    options = CalibrationOptions() if options is None else options
+    codec = slstudio_calibration_codec(projector_size) if codec is None else codec
+    if codec.projector_size != projector_size:
+        raise InputError(f"codec: expected a codec for the {projector_size} projector, got {codec.projector_size}")
+    seqs = find_sequences(folder)
+    sequences = []
+    for k, d in enumerate(seqs):
+        stack, _ = read_image_stack(d, pattern=pattern, expected_count=codec.n_frames, codec_name=codec.name)
+        sequences.append((d.name, stack))
+        progress("reading", k + 1, len(seqs))
+    views, not_used, size = collect_projector_views(sequences, codec, options, progress=progress)
+    result = _calibrate_pair(views, size, projector_size, options)
+    all_not_used = {**not_used, **result.rejected}
+    used = ", ".join(v.name for v in result.views)
+    source = f"lightscan calibrate rig: {Path(folder).name}, {options.board.describe()}, views {used}"
+    if out is None:
+        return CalibrationRun(result, None, None, all_not_used, {}, tuple(views))
+    rig_path, report = _write_rig(Path(out), result, not_used, options, source, {}, overwrite, report_format)
+    return CalibrationRun(result, rig_path, report, all_not_used, {}, tuple(views))
+
+
+def calibrate_camera_folder(
+    folder: str | os.PathLike[str],
+    out: str | os.PathLike[str] | None,
+    *,
+    options: CalibrationOptions | None = None,
+    pattern: str = "*.png",
+    report_format: Literal["markdown", "html"] = "markdown",
+    overwrite: bool = False,
+    progress: Progress = _no_progress,
+) -> CalibrationRun:
+    """Calibrate a camera alone: from images (one per board pose) or sequence sub-folders (their mean frame).
+
+    Writes ``camera.json`` (the :class:`~lightscan.geometry.CameraModel` with its errors) and the report.
+
+    Raises
+    ------
+    MissingFileError, InputError, CalibrationError
+        Missing folder, no images, mixed image sizes, board not found, too few views.
+    """
+    from lightscan.scan.images import read_image, read_image_stack
+
+    options = CalibrationOptions() if options is None else options
+    root = Path(folder)
+    if not root.is_dir():
+        raise MissingFileError(f"folder: calibration folder {str(root)!r} does not exist or is not a folder")
+    images = sorted(
+        (f for f in root.glob(pattern) if f.is_file() and not f.name.startswith(".")),
+        key=lambda f: _natural_key(f.name),
+    )
+    named: list[tuple[str, np.ndarray]] = []
+    if images:
+        for k, f in enumerate(images):
+            named.append((f.name, read_image(f).astype(np.float32)))
+            progress("reading", k + 1, len(images))
+    else:
+        seqs = find_sequences(root)
+        for k, d in enumerate(seqs):
+            stack, _ = read_image_stack(d, pattern=pattern)
+            named.append((d.name, detection_image(stack)))
+            progress("reading", k + 1, len(seqs))
+    size = _check_sizes({n: tuple(img.shape[:2]) for n, img in named})
+    views, not_used = [], {}
+    for n, img in named:
+        det = detect_board(img, options.board)
+        if det.found:
+            views.append(BoardView.from_detection(n, options.board, det))
+        else:
+            not_used[n] = f"board not found ({det.reason})"
+    if not views:
+        raise _board_not_found_error(options.board, len(named), not_used)
+    result = calibrate_camera(
+        views, size, lens_model=options.camera_lens, min_views=options.min_views, outlier_factor=options.outlier_factor
+    )
+    all_not_used = {**not_used, **result.rejected}
+    if out is None:
+        return CalibrationRun(result, None, None, all_not_used, {}, tuple(views))
+    out_dir = ensure_new_dir(Path(out), overwrite=overwrite)
+    doc = {
+        "format": "lightscan-camera",
+        "version": 1,
+        "camera": result.camera.to_dict(),
+        "rms_px": result.rms_px,
+        "views": list(result.view_names),
+        "not_used": all_not_used,
+        "board": options.board.to_dict(),
+    }
+    cam_path = atomic_write_text(out_dir / "camera.json", json.dumps(doc, indent=2) + "\n", overwrite=overwrite)
+    report = write_calibration_report(
+        out_dir,
+        result,
+        title="Camera calibration report",
+        board_text=options.board.describe(),
+        not_used=not_used,
+        fmt=report_format,
+        overwrite=overwrite,
+    )
+    return CalibrationRun(result, cam_path, report, all_not_used, {}, tuple(views))
+
+
+def truth_comparison(result: StereoCalibration, truth: RigModel, camera_index: int = 0) -> dict[str, float]:
+    """Errors of a camera-projector calibration against the true rig (relative focal errors, px, mm, degrees)."""
+    cam, proj = truth.cameras[camera_index], truth.projector
+    pfc = truth.proj_from_cam(camera_index)
+    d_rot = result.proj_from_cam.rotation @ pfc.rotation.T
+    angle = float(np.degrees(np.arccos(np.clip((np.trace(d_rot) - 1) / 2, -1.0, 1.0))))
+    b_true = float(np.linalg.norm(pfc.translation_mm))
+    return {
+        "camera_fx_rel_error": result.camera.fx / cam.fx - 1,
+        "camera_fy_rel_error": result.camera.fy / cam.fy - 1,
+        "camera_cx_error_px": result.camera.cx - cam.cx,
+        "camera_cy_error_px": result.camera.cy - cam.cy,
+        "projector_fx_rel_error": result.projector.fx / proj.fx - 1,
+        "projector_fy_rel_error": result.projector.fy / proj.fy - 1,
+        "projector_cx_error_px": result.projector.cx - proj.cx,
+        "projector_cy_error_px": result.projector.cy - proj.cy,
+        "baseline_rel_error": result.baseline_mm / b_true - 1,
+        "translation_error_mm": float(np.linalg.norm(result.proj_from_cam.translation_mm - pfc.translation_mm)),
+        "rotation_error_deg": angle,
+    }
+
+
+def calibrate_virtual(
+    out: str | os.PathLike[str] | None,
+    *,
+    rig: RigModel | None = None,
+    n_views: int = 10,
+    options: CalibrationOptions | None = None,
+    codec: Codec | None = None,
+    rng: np.random.Generator | int | None = 0,
+    report_format: Literal["markdown", "html"] = "markdown",
+    overwrite: bool = False,
+    progress: Progress = _no_progress,
+) -> CalibrationRun:
+    """Calibrate the virtual rig from board captures rendered live, and compare with its true parameters.
+
+    Parameters
+    ----------
+    out : path-like or None
+    rig : RigModel, optional
+        The true rig (default: :func:`~lightscan.sim.scaled_rig_model` ``(0.5)``, 640x512 camera).
+    n_views : int
+        Board poses (drawn with :func:`~lightscan.sim.board.random_board_poses`).
+    options : CalibrationOptions, optional
+        Default: a 9 x 7 checkerboard with 12 mm squares.
+    codec : Codec, optional
+        Patterns (default: Gray code on both axes with inverses).
+    rng : Generator, int or None
+        Poses and camera noise.
+
+    Returns
+    -------
+    CalibrationRun
+        ``extra`` holds the errors against the true rig (see :func:`truth_comparison`) and
+        the detection error of the corners against their true pixels.
+    """
+    from lightscan._core.validation import as_rng
+    from lightscan.patterns.registry import codec_from_name
+    from lightscan.sim.board import random_board_poses, render_calibration_captures
+    from lightscan.sim.default_rig import scaled_rig_model
+
+    gen = as_rng(rng)
+    rig = scaled_rig_model(0.5) if rig is None else rig
+    options = CalibrationOptions(board=Board("checkerboard", 9, 7, 12.0)) if options is None else options
+    codec = codec_from_name("gray", rig.projector.size, axes="uv") if codec is None else codec
+    poses = random_board_poses(rig, options.board, n_views, rng=gen)
+    captures = render_calibration_captures(
+        rig, options.board, poses, codec, rng=gen, progress=lambda d, t: progress("rendering", d, t)
+    )
+    sequences = [(v.name, v.stacks[0]) for v in captures.views]
+    views, not_used, size = collect_projector_views(sequences, codec, options, progress=progress)
+    result = _calibrate_pair(views, size, rig.projector.size, options)
+    extra: dict[str, Any] = dict(truth_comparison(result, rig))
+    truth_by_name = {v.name: v for v in captures.views}
+    det_err, prj_err = [], []
+    for v in views:
+        t_img = truth_by_name[v.name].image_points[0]
+        t_prj = truth_by_name[v.name].projector_points
+        if np.nanmax(np.abs(v.image_points - t_img)) > 1.0:  # a symmetric board numbered from the other end
+            t_img, t_prj = t_img[::-1], t_prj[::-1]
+        det_err.append(v.image_points - t_img)
+        prj_err.append((v.projector_points - t_prj)[v.projector_valid])
+    extra["corner_detection_rms_px"] = float(np.sqrt(np.mean(np.sum(np.concatenate(det_err) ** 2, axis=1))))
+    extra["projector_corner_rms_px"] = float(np.sqrt(np.mean(np.sum(np.concatenate(prj_err) ** 2, axis=1))))
+    all_not_used = {**not_used, **result.rejected}
+    if out is None:
+        return CalibrationRun(result, None, None, all_not_used, extra, tuple(views))
+    source = f"lightscan calibrate virtual: {n_views} rendered views, {options.board.describe()}, codec {codec.name}"
+    rig_path, report = _write_rig(Path(out), result, not_used, options, source, extra, overwrite, report_format)
+    return CalibrationRun(result, rig_path, report, all_not_used, extra, tuple(views))
