@@ -158,7 +158,9 @@ def test_bad_projector_size_option(demo_scan: Path, tmp_path: Path) -> None:
     assert "WIDTHxHEIGHT" in result.output
 
 
-@pytest.mark.parametrize(("codec", "extra"), [("heterodyne", ["--steps", "4", "--frequencies", "3"]), ("gray_phase", [])])
+@pytest.mark.parametrize(
+    ("codec", "extra"), [("heterodyne", ["--steps", "4", "--frequencies", "3"]), ("gray_phase", [])]
+)
 def test_scan_with_phase_codecs(tmp_path: Path, codec: str, extra: list[str]) -> None:
     out = tmp_path / codec
     result = _run("scan", "--scene", "plane", "--codec", codec, *extra, "--out", str(out))

@@ -170,6 +170,7 @@ class Board:
         if self.kind != "charuco":
             raise InputError(f"Board.kind: expected 'charuco' for an ArUco board, got {self.kind!r}")
         dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
+        assert self.marker_mm is not None  # validated in __post_init__ for ChArUco boards
         return cv2.aruco.CharucoBoard((self.columns, self.rows), self.pitch_mm, self.marker_mm, dictionary)
 
     def describe(self) -> str:
@@ -333,7 +334,8 @@ def detect_board(
         if refine:
             half = _subpix_window(pts.astype(np.float64), pattern)
             src = np.asarray(image, dtype=np.float32) if np.asarray(image).ndim == 2 else gray.astype(np.float32)
-            pts = cv2.cornerSubPix(src, pts.reshape(-1, 1, 2), (half, half), (-1, -1), _SUBPIX_CRITERIA).reshape(-1, 2)
+            refined = cv2.cornerSubPix(src, pts.reshape(-1, 1, 2), (half, half), (-1, -1), _SUBPIX_CRITERIA)
+            pts = np.asarray(refined, dtype=np.float32).reshape(-1, 2)
         pts64 = pts.astype(np.float64)
         if orient:
             pts64 = _orient(pts64, pattern)

@@ -186,9 +186,7 @@ def calibrate_multi_camera(
                 v.name,
                 v.object_points,
                 v.image_points[i],  # type: ignore[arg-type]
-                v.projector_points[i]
-                if v.projector_points[i] is not None
-                else np.full((len(v.object_points), 2), np.nan),
+                _or_nan(v.projector_points[i], len(v.object_points)),
             )
             for v in views
             if v.image_points[i] is not None
@@ -289,3 +287,8 @@ def calibrate_multi_camera(
         projector_points=tuple(tuple(x) for x in prj_pts),
         projector_residuals_px=tuple(tuple(x) for x in prj_res),
     )
+
+
+def _or_nan(points: np.ndarray | None, n: int) -> np.ndarray:
+    """``points``, or ``n`` NaN rows where a device did not see the view."""
+    return np.full((n, 2), np.nan) if points is None else points

@@ -50,6 +50,13 @@ class Classify(StrEnum):
     bounds = "bounds"
 
 
+class SyncName(StrEnum):
+    software = "software"
+    free_running = "free_running"
+    hardware = "hardware"
+    direct = "direct"
+
+
 class Layout(StrEnum):
     lightscan = "lightscan"
     slstudio = "slstudio"
@@ -176,17 +183,70 @@ def scan(
     frequencies: FrequenciesOpt = 3,
     seed: Annotated[int, typer.Option(help="Seed of the simulated camera noise.")] = 0,
     overwrite: OverwriteOpt = False,
+    projector: Annotated[
+        str | None,
+        typer.Option(
+            help="Real projector: a display index (see 'lightscan devices') or 'preview' for a window. "
+            "Without it the virtual rig is used.",
+            rich_help_panel="Hardware",
+        ),
+    ] = None,
+    camera: Annotated[
+        str | None,
+        typer.Option(
+            help="Real camera: an index, /dev/videoN, genicam:N, a video file or a folder of frames.",
+            rich_help_panel="Hardware",
+        ),
+    ] = None,
+    calibration: Annotated[
+        Path | None,
+        typer.Option(
+            help="Rig calibration of the real devices (from 'lightscan calibrate').", rich_help_panel="Hardware"
+        ),
+    ] = None,
+    sync: Annotated[
+        SyncName,
+        typer.Option(
+            help="software: show, wait the latency, grab; free_running: continuous capture re-ordered from the "
+            "black frame; hardware: the projector's sync output triggers the camera; direct: no wait.",
+            rich_help_panel="Hardware",
+        ),
+    ] = SyncName.software,
+    latency: Annotated[
+        float | None,
+        typer.Option(
+            help="Display-to-capture wait in s for --sync software (default: measure first).",
+            rich_help_panel="Hardware",
+        ),
+    ] = None,
+    period: Annotated[
+        float, typer.Option(help="Seconds each pattern is shown for --sync free_running.", rich_help_panel="Hardware")
+    ] = 0.1,
+    auto_exposure: Annotated[
+        bool, typer.Option(help="Choose the exposure from a white/black pair first.", rich_help_panel="Hardware")
+    ] = False,
+    retries: Annotated[int, typer.Option(help="Capture attempts after a failure.", rich_help_panel="Hardware")] = 1,
+    partial_dir: Annotated[
+        Path | None,
+        typer.Option(help="Where the frames of a failed capture are kept.", rich_help_panel="Hardware"),
+    ] = None,
 ) -> None:
-    """Scan a scene on the built-in virtual rig (no hardware needed) and write a scan folder.
+    """Scan a scene on the built-in virtual rig (no hardware needed), or with a real projector and camera.
 
     The folder holds the captures (PNG), the decoded maps (NPZ), the point cloud
-    (binary PLY and ASCII XYZ), a colour-mapped depth picture and a manifest with the
-    error against the virtual rig's ground truth.
+    (binary PLY and ASCII XYZ), a colour-mapped depth picture and a manifest (on the
+    virtual rig with the error against its ground truth).
     """
     from lightscan.scan.workflow import scan_virtual
 
     if scene is SceneName.mesh and mesh is None:
         raise typer.BadParameter("--scene mesh needs --mesh PATH", param_hint="--mesh")
+    hardware = projector is not None or camera is not None
+    if hardware and (projector is None or camera is None or calibration is None):
+        raise typer.BadParameter(
+            "scanning with real devices needs --projector, --camera and --calibration together",
+            param_hint="--projector",
+        )
     try:
         params = _codec_params(
             Layout.lightscan,
@@ -199,19 +259,45 @@ def scan(
             FringeOptions(steps, pitch, frequencies),
         )
         with progress() as report:
-            summary = scan_virtual(
-                out,
-                scene=scene.value,  # type: ignore[arg-type]
-                codec=codec.value,
-                codec_params=params,
-                mesh_path=mesh,
-                rng=seed,
-                overwrite=overwrite,
-                progress=report,
-            )
+            if hardware:
+                from lightscan.rig.hardware_scan import scan_with_devices
+
+                assert projector is not None and camera is not None and calibration is not None
+                summary = scan_with_devices(
+                    out,
+                    projector=projector,
+                    camera=camera,
+                    codec=codec.value,
+                    codec_params=params,
+                    calibration=calibration,
+                    sync=sync.value,
+                    sync_params={"period_s": period} if sync is SyncName.free_running else None,
+                    latency_s=latency,
+                    auto_expose=auto_exposure,
+                    retries=retries,
+                    partial_dir=partial_dir,
+                    overwrite=overwrite,
+                    progress=report,
+                )
+            else:
+                summary = scan_virtual(
+                    out,
+                    scene=scene.value,  # type: ignore[arg-type]
+                    codec=codec.value,
+                    codec_params=params,
+                    mesh_path=mesh,
+                    rng=seed,
+                    overwrite=overwrite,
+                    progress=report,
+                )
     except LightscanError as exc:
         fail(exc)
-    summary_table(summary, f"scan of the virtual {scene.value!r} scene")
+    title = (
+        f"scan with projector {projector} and camera {camera}"
+        if hardware
+        else f"scan of the virtual {scene.value!r} scene"
+    )
+    summary_table(summary, title)
 
 
 def reconstruct(

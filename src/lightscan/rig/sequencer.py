@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import json
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
-from lightscan._core.errors import DeviceError, InputError, ShapeError
+from lightscan._core.errors import DeviceError, InputError, LightscanError, OutputExistsError, ShapeError
+from lightscan._core.files import atomic_write_bytes, atomic_write_text
 from lightscan.rig.devices import Camera, Projector
+from lightscan.rig.sync import DEFAULT_GRAB_TIMEOUT_S, CaptureContext, DirectSync, SyncStrategy
 
 __all__ = ["CaptureSet", "Sequencer"]
 
@@ -27,8 +33,10 @@ class CaptureSet:
         A name per frame (e.g. ``"gray_x_3"``), or ``None``.
     metadata : dict
         JSON-ready: ``n_frames``, ``projector_size``, ``camera_sizes``, ``bit_depths``,
-        ``shown_timestamps_s`` (T, wall clock when each frame was shown) and
-        ``grab_timestamps_s`` (T lists of one time per camera, when each grab returned).
+        ``shown_timestamps_s`` (T, wall clock when each frame was shown; for a free-running
+        capture, when its frame arrived), ``grab_timestamps_s`` (T lists of one time per
+        camera, when each frame was stored), ``sync`` (the strategy's parameters),
+        ``attempts`` (1 + retries used) and whatever the strategy adds (``free_running``).
     """
 
     stacks: tuple[np.ndarray, ...]
@@ -75,11 +83,27 @@ class Sequencer:
     projector : Projector
     cameras : sequence of Camera
         At least one; each is grabbed once per frame, in order.
+    sync : SyncStrategy, optional
+        How frames and grabs are synchronized (see :mod:`lightscan.rig.sync`); default
+        :class:`~lightscan.rig.sync.DirectSync` (show, then grab).
+    retries : int
+        How many times a capture that failed with a device error is started again from
+        the first frame (0: fail at once).
+    partial_dir : path, optional
+        Where the frames captured before a failure are written (one sub-folder per failed
+        attempt: ``attempt_1/cam0/frame_000.png`` ..., ``attempt_1/capture.json`` with the
+        error; the raw stream of a free-running capture in ``cam0_stream/``). Must be
+        absent or empty when :meth:`run` starts.
+    grab_timeout_s : float or None
+        Longest wait for one frame (s); a camera that stops delivering ends the capture
+        with a DeviceError instead of a hang. ``None`` waits forever.
+    clock, sleep : callables, optional
+        ``time.monotonic`` and ``time.sleep`` by default; injectable for tests.
 
     Raises
     ------
     InputError
-        If a device does not implement its protocol or there is no camera.
+        If a device does not implement its protocol, there is no camera, or an option is bad.
 
     Examples
     --------
@@ -91,7 +115,18 @@ class Sequencer:
     (2, 128, 160)
     """
 
-    def __init__(self, projector: Projector, cameras: Sequence[Camera]) -> None:
+    def __init__(
+        self,
+        projector: Projector,
+        cameras: Sequence[Camera],
+        *,
+        sync: SyncStrategy | None = None,
+        retries: int = 0,
+        partial_dir: str | os.PathLike[str] | None = None,
+        grab_timeout_s: float | None = DEFAULT_GRAB_TIMEOUT_S,
+        clock: Callable[[], float] | None = None,
+        sleep: Callable[[float], None] | None = None,
+    ) -> None:
         if not isinstance(projector, Projector):
             raise InputError(f"projector: expected a Projector (size, show), got {type(projector).__name__}")
         cams = tuple(cameras)
@@ -100,8 +135,26 @@ class Sequencer:
         for i, cam in enumerate(cams):
             if not isinstance(cam, Camera):
                 raise InputError(f"cameras[{i}]: expected a Camera (size, bit_depth, grab), got {type(cam).__name__}")
+        strategy = DirectSync() if sync is None else sync
+        if not callable(getattr(strategy, "capture", None)):
+            raise InputError(f"sync: expected a synchronization strategy (see lightscan.rig.sync), got {sync!r}")
+        if isinstance(retries, bool) or not isinstance(retries, (int, np.integer)) or retries < 0:
+            raise InputError(f"retries: expected an integer >= 0, got {retries!r}")
+        if grab_timeout_s is not None:
+            try:
+                ok = float(grab_timeout_s) > 0 and np.isfinite(float(grab_timeout_s))
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise InputError(f"grab_timeout_s: expected a number > 0 (s) or None, got {grab_timeout_s!r}")
         self.projector = projector
         self.cameras = cams
+        self.sync = strategy
+        self.retries = int(retries)
+        self.partial_dir = None if partial_dir is None else Path(partial_dir)
+        self.grab_timeout_s = None if grab_timeout_s is None else float(grab_timeout_s)
+        self._clock = time.monotonic if clock is None else clock
+        self._sleep = time.sleep if sleep is None else sleep
 
     def run(
         self,
@@ -110,7 +163,7 @@ class Sequencer:
         labels: Sequence[str] | None = None,
         progress: Callable[[int, int], None] | None = None,
     ) -> CaptureSet:
-        """Show every frame and grab every camera after each.
+        """Show every frame and grab every camera after each (as the sync strategy says).
 
         Parameters
         ----------
@@ -119,7 +172,7 @@ class Sequencer:
         labels : sequence of str, optional
             One name per frame, kept in the result.
         progress : callable, optional
-            Called as ``progress(done, total)`` after each frame.
+            Called as ``progress(done, total)`` as frames are captured.
 
         Returns
         -------
@@ -132,9 +185,12 @@ class Sequencer:
             If the frames are not (T, Hp, Wp[, 3]) of the projector size.
         InputError
             If the frames are not uint8, there are none, or ``labels`` has the wrong length.
+        OutputExistsError
+            If ``partial_dir`` exists and is not empty (checked before any capture).
         DeviceError
-            If the projector or a camera fails, or a camera returns an image of the wrong
-            shape; the message names the frame and the device.
+            If the projector or a camera fails, times out, returns an image of the wrong
+            shape, or the strategy cannot vouch for the frame order, after all retries;
+            the message names the frame and the device, and where the partial frames went.
         """
         frames = np.asarray(frames)
         size = self.projector.size
@@ -151,53 +207,102 @@ class Sequencer:
         label_tuple = None if labels is None else tuple(str(x) for x in labels)
         if label_tuple is not None and len(label_tuple) != n:
             raise InputError(f"labels: expected {n} labels (one per frame), got {len(label_tuple)}")
+        if self.partial_dir is not None and self.partial_dir.exists():
+            if not self.partial_dir.is_dir() or any(self.partial_dir.iterdir()):
+                raise OutputExistsError(
+                    f"partial_dir: {str(self.partial_dir)!r} exists and is not an empty folder; "
+                    "choose a new folder for the frames of a failed capture"
+                )
 
-        stacks: list[np.ndarray | None] = [None] * len(self.cameras)
-        shown_ts: list[float] = []
-        grab_ts: list[list[float]] = []
-        for t in range(n):
-            name = f"frame {t}" + ("" if label_tuple is None else f" ({label_tuple[t]!r})")
+        attempts = self.retries + 1
+        for attempt in range(1, attempts + 1):
+            ctx = CaptureContext(
+                self.projector,
+                self.cameras,
+                frames,
+                label_tuple,
+                grab_timeout_s=self.grab_timeout_s,
+                clock=self._clock,
+                sleep=self._sleep,
+                progress=progress,
+            )
             try:
-                self.projector.show(frames[t])
-            except Exception as exc:
-                raise DeviceError(f"{name}: the projector failed to show it: {exc}") from exc
-            shown_ts.append(time.time())
-            stamps = []
-            for c, cam in enumerate(self.cameras):
-                try:
-                    image = np.asarray(cam.grab())
-                except Exception as exc:
-                    raise DeviceError(f"{name}: camera {c} failed to grab: {exc}") from exc
-                stamps.append(time.time())
-                stacks[c] = self._store(stacks[c], image, t, n, c, name, cam)
-            grab_ts.append(stamps)
-            if progress is not None:
-                progress(t + 1, n)
+                self.sync.capture(ctx)
+                ctx.check_complete()
+            except DeviceError as exc:
+                saved = self._save_partial(ctx, attempt, exc)
+                if attempt < attempts:
+                    continue
+                notes = []
+                if attempts > 1:
+                    notes.append(f"failed {attempts} attempts")
+                if saved:
+                    notes.append(saved)
+                if not notes:
+                    raise
+                raise DeviceError(f"{exc} ({'; '.join(notes)})") from (exc.__cause__ or exc)
+            break
 
-        metadata = {
+        metadata: dict[str, Any] = {
             "n_frames": n,
             "projector_size": size.to_dict(),
             "camera_sizes": [cam.size.to_dict() for cam in self.cameras],
             "bit_depths": [int(cam.bit_depth) for cam in self.cameras],
-            "shown_timestamps_s": shown_ts,
-            "grab_timestamps_s": grab_ts,
+            "shown_timestamps_s": [float(x) for x in ctx.shown_timestamps_s if x is not None],
+            "grab_timestamps_s": [[float(x) for x in row if x is not None] for row in ctx.grab_timestamps_s],
+            "sync": self.sync.to_dict() if callable(getattr(self.sync, "to_dict", None)) else str(self.sync),
+            "attempts": attempt,
+            **ctx.extra,
         }
-        return CaptureSet(tuple(s for s in stacks if s is not None), label_tuple, metadata)
+        return CaptureSet(tuple(s for s in ctx.stacks if s is not None), label_tuple, metadata)
 
-    @staticmethod
-    def _store(
-        stack: np.ndarray | None, image: np.ndarray, t: int, n: int, c: int, name: str, cam: Camera
-    ) -> np.ndarray:
-        h, w = cam.size.shape
-        if image.shape not in ((h, w), (h, w, 3)):
-            raise DeviceError(
-                f"{name}: camera {c} returned shape {image.shape}, expected ({h}, {w}) or ({h}, {w}, 3) for its size {cam.size}"
-            )
-        if stack is None:
-            stack = np.empty((n, *image.shape), dtype=image.dtype)
-        elif image.shape != stack.shape[1:] or image.dtype != stack.dtype:
-            raise DeviceError(
-                f"{name}: camera {c} returned {image.shape} {image.dtype}, expected {stack.shape[1:]} {stack.dtype} like its first frame"
-            )
-        stack[t] = image
-        return stack
+    def _save_partial(self, ctx: CaptureContext, attempt: int, exc: BaseException) -> str:
+        """Write what ``ctx`` holds into ``partial_dir/attempt_<k>``; return a note for the error message."""
+        if self.partial_dir is None:
+            return ""
+        folder = self.partial_dir / f"attempt_{attempt}"
+        written = 0
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            counts = []
+            for c, stack in enumerate(ctx.partial_stacks()):
+                counts.append(0 if stack is None else int(stack.shape[0]))
+                if stack is not None and stack.shape[0]:
+                    _write_frames(folder / f"cam{c}", stack)
+                    written += int(stack.shape[0])
+            stream_counts = []
+            for c, stream in enumerate(ctx.streams):
+                stream_counts.append(len(stream))
+                if stream:
+                    _write_frames(folder / f"cam{c}_stream", np.stack(stream))
+            info = {
+                "error": str(exc),
+                "attempt": attempt,
+                "n_frames": ctx.n_frames,
+                "frames_captured": counts,
+                "stream_frames": stream_counts,
+                "labels": None if ctx.labels is None else list(ctx.labels),
+                "sync": self.sync.to_dict() if callable(getattr(self.sync, "to_dict", None)) else str(self.sync),
+            }
+            atomic_write_text(folder / "capture.json", json.dumps(info, indent=2) + "\n")
+        except (LightscanError, OSError) as save_exc:
+            return f"saving the partial frames to {str(folder)!r} failed: {save_exc}"
+        return f"the {written} frame(s) captured so far are saved in {str(folder)!r}"
+
+
+def _write_frames(folder: Path, stack: np.ndarray) -> None:
+    """Lossless PNG frames: grey through ``write_image_stack``, colour (RGB) frame by frame."""
+    from lightscan.scan.images import write_image_stack
+
+    if stack.ndim == 3:
+        write_image_stack(folder, stack)
+        return
+    if stack.dtype not in (np.uint8, np.uint16):
+        raise InputError(f"stack: expected dtype uint8 or uint16 (lossless PNG), got {stack.dtype}")
+    folder.mkdir(parents=True, exist_ok=True)
+    width = max(3, len(str(stack.shape[0] - 1)))
+    for i, frame in enumerate(stack):
+        ok, buf = cv2.imencode(".png", np.ascontiguousarray(frame[:, :, ::-1]))
+        if not ok:
+            raise InputError(f"stack: OpenCV could not encode frame {i} as PNG")
+        atomic_write_bytes(folder / f"frame_{i:0{width}d}.png", buf.tobytes())

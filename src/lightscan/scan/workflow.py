@@ -36,6 +36,7 @@ __all__ = [
     "decode_captures",
     "decode_stack",
     "reconstruct_captures",
+    "reconstruct_stack",
     "scan_virtual",
 ]
 
@@ -144,11 +145,13 @@ def _finish(
     extra_stats: dict[str, Any],
     notes: str,
     progress: ProgressCallback,
+    extra_outputs: dict[str, str] | None = None,
 ) -> ScanSummary:
     texture = stack[0] if getattr(codec, "white_index", None) is None else stack[codec.white_index]  # type: ignore[attr-defined]
     outputs = _write_outputs(folder, corr, pmap, texture=texture, progress=progress)
     outputs["captures"] = "cam0/captures"
     outputs["calibration"] = "rig.json"
+    outputs.update(extra_outputs or {})
     stats = {**_point_stats(pmap), **extra_stats}
     folder.write_manifest(_manifest(codec, stack, rig_source=rig_source, outputs=outputs, stats=stats, notes=notes))
     return ScanSummary(folder.path, pmap.count, float(pmap.valid.mean()), outputs, stats)
@@ -292,39 +295,78 @@ def reconstruct_captures(
         For a missing folder, unreadable or mixed-size images, or the wrong frame count.
     CalibrationError
         When the calibration's camera size differs from the captures'.
+    OutputExistsError
+        When ``out`` is a non-empty folder and ``overwrite`` is False.
     """
-    report = progress or _no_progress
     calib = calibration if isinstance(calibration, RigCalibration) else load_rig_calibration(calibration)
-    model = calib.model
-    if codec.projector_size != model.projector.size:
+    if codec.projector_size != calib.model.projector.size:
         raise InputError(
-            f"codec: made for a {codec.projector_size} projector, the calibration's projector is {model.projector.size}"
+            f"codec: made for a {codec.projector_size} projector, "
+            f"the calibration's projector is {calib.model.projector.size}"
         )
     stack, _files = read_image_stack(
         captures_dir, pattern=pattern, expected_count=codec.n_frames, codec_name=codec.name
     )
-    model.check_capture_size(0, stack.shape[1], stack.shape[2])
+    calib.model.check_capture_size(0, stack.shape[1], stack.shape[2])
     folder = ScanFolder.create(out, overwrite=overwrite)
+    source = str(calibration) if not isinstance(calibration, RigCalibration) else (calib.source or "in memory")
+    return reconstruct_stack(
+        stack,
+        calib,
+        codec,
+        folder,
+        rig_source=source,
+        notes=f"reconstructed from {captures_dir}",
+        free_running=free_running,
+        progress=progress,
+    )
+
+
+def reconstruct_stack(
+    stack: np.ndarray,
+    calib: RigCalibration,
+    codec: Codec,
+    folder: ScanFolder,
+    *,
+    rig_source: str,
+    notes: str = "",
+    free_running: bool = False,
+    extra_outputs: dict[str, str] | None = None,
+    progress: ProgressCallback | None = None,
+) -> ScanSummary:
+    """Write a capture stack into an open scan folder, decode, triangulate and export.
+
+    ``extra_outputs`` names files the caller already wrote into the folder (relative
+    paths) so that the manifest lists them.
+    """
+    report = progress or _no_progress
+    if codec.projector_size != calib.model.projector.size:
+        raise InputError(
+            f"codec: made for a {codec.projector_size} projector, "
+            f"the calibration's projector is {calib.model.projector.size}"
+        )
+    calib.model.check_capture_size(0, stack.shape[1], stack.shape[2])
     folder.write_captures(0, stack)
     save_rig_calibration(folder.path_of("rig.json"), calib, overwrite=True)
     report("decode", 0, 1)
     corr = decode_stack(codec, stack, free_running=free_running)
     report("decode", 1, 1)
     report("triangulate", 0, 1)
-    pmap = triangulate(corr, model, 0)
+    pmap = triangulate(corr, calib.model, 0)
     report("triangulate", 1, 1)
-    source = str(calibration) if not isinstance(calibration, RigCalibration) else (calib.source or "in memory")
-    return _finish(
+    summary = _finish(
         folder,
         codec,
         corr,
         pmap,
-        rig_source=source,
+        rig_source=rig_source,
         stack=stack,
         extra_stats={},
-        notes=f"reconstructed from {captures_dir}",
+        notes=notes,
         progress=report,
+        extra_outputs=extra_outputs,
     )
+    return summary
 
 
 def decode_captures(

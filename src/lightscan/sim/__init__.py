@@ -39,6 +39,13 @@ from lightscan.sim.scene import (
     make_scene,
     step_block,
 )
+from lightscan.sim.threaded import (
+    ThreadedCamera,
+    ThreadedProjector,
+    ThreadedRig,
+    free_running_stream,
+    make_threaded_rig,
+)
 
 __all__ = [
     "DEFAULT_BASELINE_MM",
@@ -57,12 +64,17 @@ __all__ = [
     "Scene",
     "SceneObject",
     "Sphere",
+    "ThreadedCamera",
+    "ThreadedProjector",
+    "ThreadedRig",
     "VirtualCamera",
     "VirtualProjector",
     "VirtualRig",
     "default_rig_model",
     "dumbbell",
+    "free_running_stream",
     "make_scene",
+    "make_threaded_rig",
     "random_board_poses",
     "render_calibration_captures",
     "make_virtual_rig",
