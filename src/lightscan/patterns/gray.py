@@ -20,7 +20,7 @@ of the column code.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -31,6 +31,7 @@ from lightscan._core.validation import check_choice
 from lightscan.decode.binarize import classify, contrast_mask, default_min_contrast
 from lightscan.decode.correspondence import Correspondence
 from lightscan.decode.filters import jump_mask, spill_mask
+from lightscan.patterns._params import params_from_dict, params_to_dict
 
 __all__ = [
     "GrayCodeCodec",
@@ -188,13 +189,7 @@ class GrayCodeParams:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready parameters (``projector_size`` as a dict)."""
-        out: dict[str, Any] = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            out[f.name] = value.to_dict() if isinstance(value, ImageSize) else value
-        out["inverse"] = bool(out["inverse"])
-        out["drop_lsb"] = int(out["drop_lsb"])
-        return out
+        return params_to_dict(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> GrayCodeParams:
@@ -205,18 +200,7 @@ class GrayCodeParams:
         InputError
             If ``projector_size`` is missing or a key is unknown (lists the valid keys).
         """
-        if not isinstance(data, dict):
-            raise InputError(f"data: expected a mapping of GrayCodeParams fields, got {type(data).__name__}")
-        names = [f.name for f in fields(cls)]
-        unknown = sorted(set(data) - set(names))
-        if unknown:
-            raise InputError(f"GrayCodeParams: unknown keys {unknown}; expected some of {names}")
-        if "projector_size" not in data:
-            raise InputError("GrayCodeParams: expected key 'projector_size', got none")
-        kwargs = dict(data)
-        size = kwargs["projector_size"]
-        kwargs["projector_size"] = size if isinstance(size, ImageSize) else ImageSize.from_dict(size)
-        return cls(**kwargs)
+        return params_from_dict(cls, data)
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ its coarse estimate is off by more than 0.75 periods.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 import numpy as np
@@ -71,6 +71,7 @@ from lightscan.decode.unwrap import (
     spatial_unwrap,
     unwrap_with_reference,
 )
+from lightscan.patterns._params import params_from_dict, params_to_dict
 from lightscan.patterns.gray import gray_encode, n_code_bits
 
 __all__ = [
@@ -345,15 +346,7 @@ class FringeParams:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready parameters (``projector_size`` as a dict, tuples as lists)."""
-        out: dict[str, Any] = {}
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, ImageSize):
-                value = value.to_dict()
-            elif isinstance(value, tuple):
-                value = list(value)
-            out[f.name] = value
-        return out
+        return params_to_dict(self)
 
     _TUPLE_FIELDS: ClassVar[tuple[str, ...]] = ("intensity_range",)
 
@@ -366,21 +359,7 @@ class FringeParams:
         InputError
             If ``projector_size`` is missing or a key is unknown (lists the valid keys).
         """
-        if not isinstance(data, dict):
-            raise InputError(f"data: expected a mapping of {cls.__name__} fields, got {type(data).__name__}")
-        names = [f.name for f in fields(cls)]
-        unknown = sorted(set(data) - set(names))
-        if unknown:
-            raise InputError(f"{cls.__name__}: unknown keys {unknown}; expected some of {names}")
-        if "projector_size" not in data:
-            raise InputError(f"{cls.__name__}: expected key 'projector_size', got none")
-        kwargs = dict(data)
-        size = kwargs["projector_size"]
-        kwargs["projector_size"] = size if isinstance(size, ImageSize) else ImageSize.from_dict(size)
-        for name in cls._TUPLE_FIELDS:
-            if isinstance(kwargs.get(name), list):
-                kwargs[name] = tuple(kwargs[name])
-        return cls(**kwargs)
+        return params_from_dict(cls, data, cls._TUPLE_FIELDS)
 
 
 @dataclass(frozen=True)
