@@ -166,6 +166,19 @@ ClassifyOpt = Annotated[
 ContrastOpt = Annotated[
     float | None, typer.Option(help="Minimum white-black contrast in camera DN (default 4 % of full scale).")
 ]
+LayoutOpt = Annotated[
+    Layout,
+    typer.Option(
+        help=(
+            "Frame layout: lightscan (this codec's own order) or slstudio (--codec gray: white, black, bits; "
+            "--codec phase_cue: SLStudio's 12-frame calibration sequence, 3-step, 16 periods + cue, u then v)."
+        )
+    ),
+]
+PatternOpt = Annotated[str, typer.Option(help="File name pattern of the frames.")]
+FreeRunningOpt = Annotated[
+    bool, typer.Option(help="Frames come from a free-running camera: re-order from the all-black frame.")
+]
 OverwriteOpt = Annotated[bool, typer.Option(help="Allow writing into an existing, non-empty scan folder.")]
 
 
@@ -307,15 +320,7 @@ def reconstruct(
         typer.Option("--calibration", "-c", help="Rig calibration: lightscan JSON or OpenCV XML/YAML (e.g. SLStudio)."),
     ],
     out: Annotated[Path, typer.Option(help="Scan folder to create.")] = Path("scans/reconstruction"),
-    layout: Annotated[
-        Layout,
-        typer.Option(
-            help=(
-                "Frame layout: lightscan (this codec's own order) or slstudio (--codec gray: white, black, bits; "
-                "--codec phase_cue: SLStudio's 12-frame calibration sequence, 3-step, 16 periods + cue, u then v)."
-            )
-        ),
-    ] = Layout.lightscan,
+    layout: LayoutOpt = Layout.lightscan,
     codec: CodecOpt = CodecName.gray,
     axes: AxesOpt = Axes.u,
     inverse: InverseOpt = True,
@@ -324,10 +329,8 @@ def reconstruct(
     steps: StepsOpt = 4,
     pitch: PitchOpt = 16.0,
     frequencies: FrequenciesOpt = 3,
-    pattern: Annotated[str, typer.Option(help="File name pattern of the frames.")] = "*.png",
-    free_running: Annotated[
-        bool, typer.Option(help="Frames come from a free-running camera: re-order from the all-black frame.")
-    ] = False,
+    pattern: PatternOpt = "*.png",
+    free_running: FreeRunningOpt = False,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Reconstruct a point cloud from captures on disk with a calibration file."""
@@ -362,15 +365,7 @@ def decode(
         str, typer.Option("--projector-size", help="Projector resolution WIDTHxHEIGHT, e.g. 1824x1140.")
     ],
     out: Annotated[Path, typer.Option(help="Folder to write the decoded maps into.")] = Path("scans/decoded"),
-    layout: Annotated[
-        Layout,
-        typer.Option(
-            help=(
-                "Frame layout: lightscan (this codec's own order) or slstudio (--codec gray: white, black, bits; "
-                "--codec phase_cue: SLStudio's 12-frame calibration sequence, 3-step, 16 periods + cue, u then v)."
-            )
-        ),
-    ] = Layout.lightscan,
+    layout: LayoutOpt = Layout.lightscan,
     codec: CodecOpt = CodecName.gray,
     axes: AxesOpt = Axes.u,
     inverse: InverseOpt = True,
@@ -379,10 +374,8 @@ def decode(
     steps: StepsOpt = 4,
     pitch: PitchOpt = 16.0,
     frequencies: FrequenciesOpt = 3,
-    pattern: Annotated[str, typer.Option(help="File name pattern of the frames.")] = "*.png",
-    free_running: Annotated[
-        bool, typer.Option(help="Frames come from a free-running camera: re-order from the all-black frame.")
-    ] = False,
+    pattern: PatternOpt = "*.png",
+    free_running: FreeRunningOpt = False,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Decode captures on disk to projector coordinates per camera pixel (no calibration needed)."""
