@@ -220,27 +220,12 @@ def rig_cmd(
          refine, min_views, pattern, report_format, overwrite)  # fmt: skip
 
 
-@calibrate_app.command("projector")
-def projector_cmd(
-    folder: FolderArg,
-    projector_size: ProjectorSizeOpt = "1824x1140",
-    out: OutOpt = Path("calibration/rig"),
-    board: BoardOpt = BoardKind.checkerboard,
-    columns: ColumnsOpt = 13,
-    rows: RowsOpt = 9,
-    pitch_mm: PitchOpt = 10.0,
-    marker_mm: MarkerOpt = None,
-    camera_lens: CameraLensOpt = LensPreset.standard,
-    projector_lens: ProjectorLensOpt = LensPreset.standard,
-    refine: RefineOpt = Refinement.joint,
-    min_views: MinViewsOpt = 3,
-    pattern: PatternOpt = "*.png",
-    report_format: FormatOpt = ReportFormat.markdown,
-    overwrite: OverwriteOpt = False,
-) -> None:
-    """Calibrate the projector as an inverse camera (with the camera that watched it; writes the rig file)."""
-    _rig(folder, projector_size, out, board, columns, rows, pitch_mm, marker_mm, camera_lens, projector_lens,
-         refine, min_views, pattern, report_format, overwrite)  # fmt: skip
+# The projector is calibrated as an inverse camera together with the camera that watched
+# it, so "projector" is the same command as "rig" under the name a user looks for.
+calibrate_app.command(
+    "projector",
+    help="Calibrate the projector as an inverse camera (with the camera that watched it; writes the rig file).",
+)(rig_cmd)
 
 
 @calibrate_app.command("virtual")
