@@ -64,6 +64,14 @@ def ensure_venv() -> None:
         return
     run([str(PY), "-m", "pip", "install", "-q", "--upgrade", "pip"])
     run([str(PY), "-m", "pip", "install", "-q", "-e", f"{ROOT}[dev]"])
+    # compile the numba kernels once now (cached on disk) so the first scan does not pay for it
+    run(
+        [
+            str(PY),
+            "-c",
+            "from lightscan.decode.kernels import warm_up; t = warm_up(); print(f'kernels compiled in {sum(t.values()):.1f} s')",
+        ]
+    )
     STAMP.write_text(digest)
 
 

@@ -336,7 +336,7 @@ class GrayCodeCodec:
             raise InputError(f"captures: expected an integer or floating-point dtype, got {stack.dtype}")
         return stack
 
-    def decode(self, captures: np.ndarray) -> Correspondence:
+    def decode(self, captures: np.ndarray, *, backend: Literal["numba", "numpy"] = "numba") -> Correspondence:
         """Decode a capture stack into projector coordinates.
 
         Parameters
@@ -344,6 +344,10 @@ class GrayCodeCodec:
         captures : (T, H, W) array, any integer or float dtype
             The frames in the order of :meth:`frame_labels` (DN, unchanged dtype).
             Colour stacks are refused: convert them to grey first.
+        backend : {"numba", "numpy"}
+            "numba" (default): the fused compiled kernel of
+            :mod:`lightscan.decode.kernels`, identical results; "numpy": this readable
+            reference implementation.
 
         Returns
         -------
@@ -363,6 +367,11 @@ class GrayCodeCodec:
         InputError
             For a colour stack or a non-numeric dtype.
         """
+        check_choice(backend, ("numba", "numpy"), "backend")
+        if backend == "numba":
+            from lightscan.decode.kernels import decode_gray_fast
+
+            return decode_gray_fast(self, captures)
         p = self._params
         stack = self._check_captures(captures)
         is_float = np.issubdtype(stack.dtype, np.floating)

@@ -1,0 +1,173 @@
+"""Numba kernels for N-step phase shifting: fast atan2, phase + modulation, two-level temporal unwrapping.
+
+Both kernels run one ``prange`` iteration per block of rows; a row is accumulated
+frame by frame into row buffers (contiguous, vectorizable loops), then turned into
+phase, modulation (and, for the two-level kernel, the unwrapped projector coordinate
+and its mask) in one loop over the columns. Nothing full-size is allocated besides
+the outputs. ``fastmath`` is limited to FMA contraction, so NaN tests stay valid.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = [
+    "ATAN_COEFFS",
+    "atan2_2pi",
+    "atan2_pi",
+    "fast_atan2_kernel",
+    "nstep_kernel",
+    "two_level_kernel",
+]
+
+_FASTMATH = {"contract"}
+PI = math.pi
+HALF_PI = 0.5 * math.pi
+TWO_PI = 2.0 * math.pi
+
+#: Odd polynomial ``atan(t) ~ t * sum_k c_k t**(2k)`` on [0, 1] (8 terms, near-minimax by Lawson's
+#: iteration on 20001 Chebyshev nodes): max |error| 3.75e-8 rad measured on 2e6 points.
+ATAN_COEFFS = (
+    0.9999993355803192,
+    -0.33329860786788446,
+    0.19946565649074602,
+    -0.13908629446446796,
+    0.09642196901566585,
+    -0.05591231932574053,
+    0.021862951846567003,
+    -0.004054565353339998,
+)
+_C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7 = ATAN_COEFFS
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _atan_first_octant(y, x):
+    """``(atan2(|y|, |x|) folded, flags)``: angle in [0, pi/2] before the quadrant signs."""
+    ax = abs(x)
+    ay = abs(y)
+    swap = ay > ax
+    mx = ay if swap else ax
+    mn = ax if swap else ay
+    t = mn / (mx if mx > 0.0 else 1.0)
+    s = t * t
+    p = _C7
+    p = p * s + _C6
+    p = p * s + _C5
+    p = p * s + _C4
+    p = p * s + _C3
+    p = p * s + _C2
+    p = p * s + _C1
+    p = p * s + _C0
+    r = p * t
+    return HALF_PI - r if swap else r
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def atan2_pi(y, x):
+    """Polynomial ``atan2(y, x)`` in (-pi, pi] (rad); NaN if either is not finite."""
+    r = _atan_first_octant(y, x)
+    r = PI - r if x < 0.0 else r
+    r = -r if y < 0.0 else r
+    return r + ((x - x) + (y - y))  # NaN unless both are finite (branch-free, keeps the loop vectorized)
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def atan2_2pi(y, x):
+    """Polynomial ``atan2(y, x)`` wrapped into [0, 2 pi) (rad); NaN if either is not finite."""
+    r = _atan_first_octant(y, x)
+    r = PI - r if x < 0.0 else r
+    r = TWO_PI - r if y < 0.0 else r
+    r = r - TWO_PI if r >= TWO_PI else r
+    return r + ((x - x) + (y - y))  # NaN unless both are finite (branch-free, keeps the loop vectorized)
+
+
+@njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")
+def fast_atan2_kernel(y, x, out):
+    """``out = atan2_pi(y, x)`` over flat float64 arrays."""
+    n = y.size
+    nb = 64 if n >= 65536 else 1
+    for b in prange(nb):
+        for i in range(b * n // nb, (b + 1) * n // nb):
+            out[i] = atan2_pi(y[i], x[i])
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _accumulate(frames, r, first, coef1, coef2, acc1, acc2, W):
+    """``acc1 = sum_k coef1[k] * frames[first + k, r]`` (and acc2), float64."""
+    for c in range(W):
+        acc1[c] = 0.0
+        acc2[c] = 0.0
+    for k in range(coef1.shape[0]):
+        k1 = coef1[k]
+        k2 = coef2[k]
+        for c in range(W):
+            v = np.float64(frames[first + k, r, c])
+            acc1[c] += k1 * v
+            acc2[c] += k2 * v
+
+
+@njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")
+def nstep_kernel(frames, coef1, coef2, nblocks, phase_out, mod_out):
+    """Wrapped phase ``atan2(a2, a1)`` in [0, 2 pi) and modulation ``hypot(a1, a2)`` per pixel.
+
+    ``a1 = sum coef1[k] I_k = B cos(phi)``, ``a2 = sum coef2[k] I_k = B sin(phi)``.
+    """
+    H = frames.shape[1]
+    W = frames.shape[2]
+    for blk in prange(nblocks):
+        acc1 = np.empty(W, np.float64)
+        acc2 = np.empty(W, np.float64)
+        for r in range(blk * H // nblocks, (blk + 1) * H // nblocks):
+            _accumulate(frames, r, 0, coef1, coef2, acc1, acc2, W)
+            for c in range(W):
+                a1 = acc1[c]
+                a2 = acc2[c]
+                phase_out[r, c] = atan2_2pi(a2, a1)
+                mod_out[r, c] = math.sqrt(a1 * a1 + a2 * a2)
+
+
+@njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")
+def two_level_kernel(
+    frames, coef1_f, coef2_f, coef1_c, coef2_c, pitch_f, pitch_c, heterodyne, min_mod, max_err, extent, nblocks,
+    coord_out, mod_out, valid_out,
+):  # fmt: skip
+    """Fine phase unwrapped by a coarse one (a heterodyne beat or a single-period cue), in one pass.
+
+    Frames ``[0, Nf)`` carry the fine fringes (pitch ``pitch_f`` px), ``[Nf, Nf + Nc)``
+    the second set. ``heterodyne``: the coarse phase is ``phi_f - phi_2`` with the beat
+    pitch ``pitch_c``; else it is ``phi_2`` itself (pitch ``pitch_c``).
+    """
+    H = frames.shape[1]
+    W = frames.shape[2]
+    nf = coef1_f.shape[0]
+    to_f = pitch_f / TWO_PI
+    to_c = pitch_c / TWO_PI
+    inv_pf = 1.0 / pitch_f
+    hi = extent - 0.5
+    for blk in prange(nblocks):
+        f1 = np.empty(W, np.float64)
+        f2 = np.empty(W, np.float64)
+        c1 = np.empty(W, np.float64)
+        c2 = np.empty(W, np.float64)
+        for r in range(blk * H // nblocks, (blk + 1) * H // nblocks):
+            _accumulate(frames, r, 0, coef1_f, coef2_f, f1, f2, W)
+            _accumulate(frames, r, nf, coef1_c, coef2_c, c1, c2, W)
+            for c in range(W):
+                phf = atan2_2pi(f2[c], f1[c])
+                phc = atan2_2pi(c2[c], c1[c])
+                if heterodyne:
+                    beat = phf - phc
+                    phc = beat + TWO_PI if beat < 0.0 else beat
+                uc = phc * to_c
+                uf = phf * to_f
+                u = uf + math.floor((uc - uf) * inv_pf + 0.5) * pitch_f
+                err = (uc - u) * inv_pf
+                mf = math.sqrt(f1[c] * f1[c] + f2[c] * f2[c])
+                mc = math.sqrt(c1[c] * c1[c] + c2[c] * c2[c])
+                ok = (mf >= min_mod) & (mc >= min_mod) & (abs(err) <= max_err) & (u >= -0.5) & (u <= hi)
+                coord_out[r, c] = u if ok else np.nan
+                mod_out[r, c] = mf
+                valid_out[r, c] = ok

@@ -1,0 +1,891 @@
+"""Fused, compiled decoding kernels (numba): Gray code, N-step phase, two-level unwrapping, streaming.
+
+The NumPy implementations stay the readable specification; every kernel here is
+checked against one of them:
+
+================================  =====================================  ==========================
+kernel                            reference                              agreement
+================================  =====================================  ==========================
+:func:`decode_gray_fast`          :meth:`GrayCodeCodec.decode`           identical (bit for bit)
+:class:`StreamingGrayDecoder`     :meth:`GrayCodeCodec.decode`           identical
+:func:`nstep_phase`               :func:`nstep_phase_numpy`              phase within
+                                                                         :data:`FAST_ATAN2_MAX_ERROR_RAD`
+                                                                         (+ float32 rounding)
+:func:`unwrap_two_level`          :func:`unwrap_two_level_numpy`         same mask, coordinate within
+                                                                         the atan2 error x pitch / 2 pi
+================================  =====================================  ==========================
+
+Design (see ``lightscan/decode/_kernels``): one ``prange`` iteration per block of rows
+(both cores), rows streamed frame by frame through row buffers, all masks computed in
+the same pass through a rolling window of rows, no full-size temporary besides the
+outputs, compiled with ``cache=True`` (the first call after installation compiles and
+writes the cache next to the sources; :func:`warm_up` does it up front and reports
+the times).
+
+Supported capture dtypes: uint8, uint16, float32, float64 (others: :func:`decode_gray_fast`
+falls back to the NumPy reference; the other functions raise :class:`InputError`).
+
+Phase conventions (until ``decode/phase.py`` / ``decode/unwrap.py`` are wired in):
+frame ``k`` of an N-step set is ``I_k = A + B cos(phi - delta_k)`` with
+``delta_k = 2 pi k / N`` unless ``shifts`` is given (the convention of
+``decode/phase.py``), and a fringe of pitch ``p`` px gives ``phi = 2 pi u / p`` at
+projector column (or row) ``u`` (pixel-centre convention, phase 0 at ``u = 0``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numba
+import numpy as np
+
+from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.validation import check_choice, check_positive
+from lightscan.decode._kernels import gray as _gk
+from lightscan.decode._kernels import phase as _pk
+from lightscan.decode.binarize import contrast_mask, default_min_contrast
+from lightscan.decode.correspondence import Correspondence
+from lightscan.decode.filters import spill_mask
+
+__all__ = [
+    "FAST_ATAN2_MAX_ERROR_RAD",
+    "SUPPORTED_DTYPES",
+    "PhaseMaps",
+    "StreamingGrayDecoder",
+    "UnwrappedMaps",
+    "decode_gray_fast",
+    "decode_gray_into",
+    "fast_atan2",
+    "nstep_phase",
+    "nstep_phase_numpy",
+    "unwrap_two_level",
+    "unwrap_two_level_numpy",
+    "warm_up",
+]
+
+#: Largest error of the polynomial atan2 (rad): 3.75e-8 measured on 2e6 points of [0, 1], rounded up.
+#: The phase noise of a good fringe decode is ~1e-3 rad, so this is >= 10^4 times below it.
+FAST_ATAN2_MAX_ERROR_RAD = 5e-8
+#: Capture dtypes the kernels are compiled for.
+SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32), np.dtype(np.float64))
+
+_METHOD_CODES = {"inverse": _gk.INVERSE, "per_pixel": _gk.PER_PIXEL, "global": _gk.GLOBAL, "bounds": _gk.BOUNDS}
+_EMPTY_F32 = np.zeros((0, 0), np.float32)
+_OUT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+
+
+def _n_blocks(height: int) -> int:
+    """Row blocks for the ``prange`` loops: 4 per thread (load balance) but at least 16 rows each."""
+    return max(1, min(4 * numba.get_num_threads(), height // 16))
+
+
+def _check_dtype(stack: np.ndarray, name: str) -> None:
+    if stack.dtype not in SUPPORTED_DTYPES:
+        listed = ", ".join(str(d) for d in SUPPORTED_DTYPES)
+        raise InputError(f"{name}: expected one of the dtypes {listed}, got {stack.dtype}")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Gray / binary code
+# ---------------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _GrayPlan:
+    """Frame indices and parameters of a GrayCodeCodec, in the form the kernels take."""
+
+    axes: str
+    white: int
+    black: int
+    bit_idx: np.ndarray  # (A, B) int64, MSB first, -1 padded
+    inv_idx: np.ndarray  # (A, B) int64, -1 without inverse frames
+    nbits: np.ndarray  # (A,) int64
+    sizes: np.ndarray  # (A,) int64
+    method: str
+    is_gray: bool
+    drop: int
+    m32: np.float32
+    hi32: np.float32
+    lo32: np.float32
+    spill_on: bool
+    ratio32: np.float32
+    jump_on: bool
+    limit: float
+    unc_k32: np.float32
+    n_frames: int
+
+
+def _gray_plan(codec) -> _GrayPlan:
+    from lightscan.patterns.gray import UNIFORM_STD_PER_PX, GrayCodeCodec
+
+    if not isinstance(codec, GrayCodeCodec):
+        raise InputError(f"codec: expected a GrayCodeCodec, got {type(codec).__name__}")
+    p = codec.params
+    labels = codec.frame_labels()
+    axes = p.axes
+    n_max = max(p.n_bits(a) - p.drop_lsb for a in axes)
+    bit_idx = np.full((len(axes), n_max), -1, np.int64)
+    inv_idx = np.full((len(axes), n_max), -1, np.int64)
+    nbits = np.zeros(len(axes), np.int64)
+    sizes = np.zeros(len(axes), np.int64)
+    for a, axis in enumerate(axes):
+        bits = range(p.n_bits(axis) - 1, p.drop_lsb - 1, -1)
+        for k, bit in enumerate(bits):
+            bit_idx[a, k] = labels.index(f"{axis} bit {bit}")
+            if p.inverse:
+                inv_idx[a, k] = labels.index(f"{axis} bit {bit} inverse")
+        nbits[a] = len(bits)
+        sizes[a] = p.projector_size.width if axis == "u" else p.projector_size.height
+    m = float(p.bounds_margin)
+    stripe = 1 << p.drop_lsb
+    return _GrayPlan(
+        axes=axes,
+        white=codec.white_index,
+        black=codec.black_index,
+        bit_idx=bit_idx,
+        inv_idx=inv_idx,
+        nbits=nbits,
+        sizes=sizes,
+        method=p.method,
+        is_gray=p.code == "gray",
+        drop=int(p.drop_lsb),
+        m32=np.float32(m),
+        hi32=np.float32(0.5 + m),
+        lo32=np.float32(0.5 - m),
+        spill_on=p.min_relative_contrast is not None,
+        ratio32=np.float32(p.min_relative_contrast if p.min_relative_contrast is not None else 0.5),
+        jump_on=p.max_jump_stripes is not None,
+        limit=float(p.max_jump_stripes * stripe) if p.max_jump_stripes is not None else 1.0,
+        unc_k32=np.float32(UNIFORM_STD_PER_PX),
+        n_frames=codec.n_frames,
+    )
+
+
+def _min_contrast32(codec, dtype: np.dtype) -> np.float32:
+    mc = codec.params.min_contrast
+    return np.float32(mc if mc is not None else default_min_contrast(dtype))
+
+
+def _global_threshold(codec, white: np.ndarray, black: np.ndarray) -> float:
+    """The "global" threshold exactly as :meth:`GrayCodeCodec.decode` computes it (NumPy, not on the hot path)."""
+    from lightscan.patterns.gray import SPILL_WINDOW_PX
+
+    p = codec.params
+    if p.global_threshold is not None:
+        return float(p.global_threshold)
+    mc = p.min_contrast if p.min_contrast is not None else default_min_contrast(white.dtype)
+    contrast, valid = contrast_mask(white, black, mc)
+    if p.min_relative_contrast is not None:
+        valid &= ~spill_mask(contrast, valid, p.min_relative_contrast, SPILL_WINDOW_PX)
+    mid = (white.astype(np.float32) + black.astype(np.float32)) * np.float32(0.5)
+    return float(mid[valid].mean(dtype=np.float64)) if valid.any() else 0.0
+
+
+def _threshold_arg(threshold: float, dtype: np.dtype):
+    """The threshold in the precision NumPy compares it with ``dtype`` (float32 frames: float32)."""
+    return np.float32(threshold) if dtype == np.float32 else np.float64(threshold)
+
+
+def _check_outputs(shape, n_axes, coords_out, valid_out, contrast_out, uncertainty_out):
+    h, w = shape
+    if (
+        not isinstance(coords_out, np.ndarray)
+        or coords_out.shape != (n_axes, h, w)
+        or coords_out.dtype not in _OUT_DTYPES
+    ):
+        raise ShapeError(
+            f"coords_out: expected a float32 or float64 array of shape {(n_axes, h, w)}, got "
+            f"{getattr(coords_out, 'shape', None)} {getattr(coords_out, 'dtype', type(coords_out).__name__)}"
+        )
+    if not isinstance(valid_out, np.ndarray) or valid_out.shape != (h, w) or valid_out.dtype != np.bool_:
+        raise ShapeError(f"valid_out: expected a bool array of shape {(h, w)}, got {getattr(valid_out, 'shape', None)}")
+    for name, arr in (("contrast_out", contrast_out), ("uncertainty_out", uncertainty_out)):
+        if arr is not None and (not isinstance(arr, np.ndarray) or arr.shape != (h, w) or arr.dtype != np.float32):
+            raise ShapeError(
+                f"{name}: expected None or a float32 array of shape {(h, w)}, got {getattr(arr, 'shape', None)}"
+            )
+    for name, arr in (("coords_out", coords_out), ("valid_out", valid_out)):
+        if not arr.flags.writeable:
+            raise InputError(f"{name}: expected a writeable array")
+
+
+def decode_gray_into(
+    codec,
+    captures: np.ndarray,
+    coords_out: np.ndarray,
+    valid_out: np.ndarray,
+    contrast_out: np.ndarray | None = None,
+    uncertainty_out: np.ndarray | None = None,
+) -> None:
+    """Decode a Gray/binary capture stack into preallocated arrays (the real-time form).
+
+    The same result as :meth:`GrayCodeCodec.decode` (classification, Gray -> binary,
+    contrast mask, code range, spill and jump masks), in one pass over the stack.
+
+    Parameters
+    ----------
+    codec : GrayCodeCodec
+    captures : (T, H, W) uint8, uint16, float32 or float64
+        The frames in the order of ``codec.frame_labels()`` (DN).
+    coords_out : (A, H, W) float32 or float64
+        Written: the stripe centre per decoded axis (``A = len(codec.params.axes)``, in
+        the order of ``axes``), projector px, NaN where invalid. float32 is exact
+        (centres are multiples of 0.5 below 2**16).
+    valid_out : (H, W) bool
+        Written: the validity mask.
+    contrast_out : (H, W) float32 or None
+        Written when given: white - black (DN), everywhere.
+    uncertainty_out : (H, W) float32 or None
+        Written when given: stripe width / sqrt(12) (px), NaN where invalid.
+
+    Raises
+    ------
+    ShapeError
+        For a stack of the wrong frame count or outputs of the wrong shape or dtype.
+    InputError
+        For an unsupported dtype, a colour stack or a non-GrayCodeCodec.
+    """
+    plan = _gray_plan(codec)
+    stack = codec._check_captures(captures)
+    _check_dtype(stack, "captures")
+    stack = np.ascontiguousarray(stack)
+    _check_outputs(stack.shape[1:], len(plan.axes), coords_out, valid_out, contrast_out, uncertainty_out)
+    threshold = 0.0
+    if plan.method == "global":
+        threshold = _global_threshold(codec, stack[plan.white], stack[plan.black])
+    _gk.gray_batch_kernel(
+        stack, plan.white, plan.black, plan.bit_idx, plan.inv_idx, plan.nbits, plan.sizes,
+        _METHOD_CODES[plan.method], plan.is_gray, plan.drop, _threshold_arg(threshold, stack.dtype),
+        plan.m32, plan.hi32, plan.lo32, _min_contrast32(codec, stack.dtype), stack.dtype.kind == "f",
+        plan.spill_on, plan.ratio32, plan.jump_on, plan.limit, plan.unc_k32, _n_blocks(stack.shape[1]),
+        coords_out, valid_out,
+        _EMPTY_F32 if contrast_out is None else contrast_out,
+        _EMPTY_F32 if uncertainty_out is None else uncertainty_out,
+    )  # fmt: skip
+
+
+def _correspondence(codec, coords, valid, contrast, uncertainty) -> Correspondence:
+    axes = codec.params.axes
+    return Correspondence(
+        u_proj=coords[axes.index("u")] if "u" in axes else None,
+        v_proj=coords[axes.index("v")] if "v" in axes else None,
+        valid=valid,
+        projector_size=codec.projector_size,
+        contrast=contrast,
+        uncertainty_px=uncertainty,
+    )
+
+
+def decode_gray_fast(codec, captures: np.ndarray, *, quality: bool = True) -> Correspondence:
+    """:meth:`GrayCodeCodec.decode`, compiled and fused: the identical Correspondence, much faster.
+
+    Parameters
+    ----------
+    codec : GrayCodeCodec
+    captures : (T, H, W) array
+        The frames in the order of ``codec.frame_labels()``. Dtypes other than
+        uint8, uint16, float32 and float64 are decoded by the NumPy reference.
+    quality : bool, default True
+        Also fill ``contrast`` and ``uncertainty_px``; ``False`` leaves them ``None``
+        (less memory traffic).
+
+    Returns
+    -------
+    Correspondence
+        Equal, array for array, to ``codec.decode(captures)`` (with ``quality=True``).
+        ``u_proj`` and ``v_proj`` are views of one (A, H, W) float64 array.
+
+    Raises
+    ------
+    ShapeError, InputError
+        As :meth:`GrayCodeCodec.decode`.
+
+    Examples
+    --------
+    >>> from lightscan._core.types import ImageSize
+    >>> from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
+    >>> codec = GrayCodeCodec(GrayCodeParams(ImageSize(64, 8)))
+    >>> corr = decode_gray_fast(codec, codec.generate())
+    >>> bool((corr.u_proj[0] == np.arange(64)).all())
+    True
+    """
+    stack = codec._check_captures(captures)
+    if stack.dtype not in SUPPORTED_DTYPES:
+        corr = codec.decode(stack, backend="numpy")  # the NumPy reference
+        return corr if quality else _drop_quality(corr)
+    h, w = stack.shape[1:]
+    coords = np.empty((len(codec.params.axes), h, w), np.float64)
+    valid = np.empty((h, w), bool)
+    contrast = np.empty((h, w), np.float32) if quality else None
+    uncertainty = np.empty((h, w), np.float32) if quality else None
+    decode_gray_into(codec, stack, coords, valid, contrast, uncertainty)
+    return _correspondence(codec, coords, valid, contrast, uncertainty)
+
+
+def _drop_quality(corr: Correspondence) -> Correspondence:
+    return Correspondence(corr.u_proj, corr.v_proj, corr.valid, corr.projector_size)
+
+
+class StreamingGrayDecoder:
+    """Decode Gray/binary captures frame by frame, as they arrive from the Sequencer.
+
+    Each :meth:`push` folds the frame into per-pixel accumulators (the code so far, the
+    Gray running bit, a per-pixel ok flag) as soon as everything its classification
+    needs has arrived; the last push runs the final contrast / range / spill / jump
+    pass, so the Correspondence is ready right after the last frame. The result is
+    identical to :meth:`GrayCodeCodec.decode` of the whole stack.
+
+    How much work is left for the last frame depends on the frame order: with
+    inverse frames ("inverse" classification) or with ``references="first"`` every
+    bit frame is folded on arrival; with ``references="last"`` and a classification
+    that needs white and black ("per_pixel", "bounds", "global"), the bit frames are
+    kept (copied) until the references arrive and folded then.
+
+    Parameters
+    ----------
+    codec : GrayCodeCodec
+
+    Examples
+    --------
+    >>> from lightscan._core.types import ImageSize
+    >>> from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
+    >>> codec = GrayCodeCodec(GrayCodeParams(ImageSize(64, 8)))
+    >>> stream = StreamingGrayDecoder(codec)
+    >>> for frame in codec.generate():
+    ...     stream.push(frame)
+    >>> bool((stream.result().u_proj[0] == np.arange(64)).all())
+    True
+    """
+
+    def __init__(self, codec) -> None:
+        self._codec = codec
+        self._plan = _gray_plan(codec)
+        self._needs_refs = self._plan.method in ("per_pixel", "bounds", "global")
+        self._needs_inverse = self._plan.method in ("inverse", "bounds") and codec.params.inverse
+        # frame index -> (axis, position in that axis's bit order)
+        self._role: dict[int, tuple[int, int]] = {}
+        self._inverse_of: dict[int, int] = {}
+        for a in range(len(self._plan.axes)):
+            for k in range(int(self._plan.nbits[a])):
+                self._role[int(self._plan.bit_idx[a, k])] = (a, k)
+                if self._plan.inv_idx[a, k] >= 0:
+                    self._inverse_of[int(self._plan.inv_idx[a, k])] = int(self._plan.bit_idx[a, k])
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every pushed frame (the accumulators are reused for the next sequence)."""
+        self._n = 0
+        self._frames: dict[int, np.ndarray] = {}
+        self._owned: set[int] = set()
+        self._next = [0] * len(self._plan.axes)
+        self._threshold: float | None = None
+        self._result: Correspondence | None = None
+        self._shape: tuple[int, int] | None = getattr(self, "_shape", None)
+        self._dtype: np.dtype | None = None
+        if self._shape is not None:
+            self._code.fill(0)
+            self._ok.fill(1)
+
+    @property
+    def n_pushed(self) -> int:
+        """Frames pushed since the start (or the last :meth:`reset`)."""
+        return self._n
+
+    @property
+    def done(self) -> bool:
+        """True once every frame of the codec has been pushed."""
+        return self._result is not None
+
+    def push(self, frame: np.ndarray) -> None:
+        """Add the next frame (in the order of ``codec.frame_labels()``).
+
+        Parameters
+        ----------
+        frame : (H, W) uint8, uint16, float32 or float64
+            Kept by reference only while it is being folded; frames that must wait
+            (a bit frame before its inverse, white/black) are copied.
+
+        Raises
+        ------
+        InputError
+            After the last frame (call :meth:`reset` first), or for an unsupported or changing dtype.
+        ShapeError
+            For a frame that is not 2-D or not the size of the first one.
+        """
+        if self._result is not None:
+            raise InputError(
+                f"push: all {self._plan.n_frames} frames were pushed already; call reset() to start a new sequence"
+            )
+        f = np.asarray(frame)
+        if f.ndim != 2:
+            raise ShapeError(f"frame: expected a grey-level (H, W) image, got shape {f.shape}")
+        _check_dtype(f, "frame")
+        if self._shape is None or (self._n == 0 and self._shape != f.shape):
+            self._allocate(f.shape)
+        if f.shape != self._shape:
+            raise ShapeError(f"frame: expected shape {self._shape} like the first frame, got {f.shape}")
+        if self._dtype is None:
+            self._dtype = f.dtype
+        elif f.dtype != self._dtype:
+            raise InputError(f"frame: expected dtype {self._dtype} like the first frame, got {f.dtype}")
+        index = self._n
+        self._n += 1
+        plan = self._plan
+        self._frames[index] = np.ascontiguousarray(f)  # by reference while it is folded
+        if self._needs_refs and plan.method == "global" and self._threshold is None and self._has_refs():
+            self._threshold = _global_threshold(self._codec, self._frames[plan.white], self._frames[plan.black])
+        self._fold_ready()
+        if self._n == plan.n_frames:
+            self._finalize()
+            return
+        for i in list(self._frames):
+            if i in (plan.white, plan.black) or not self._folded(i):
+                if i not in self._owned:  # kept beyond this call: take a copy (the caller may reuse its buffer)
+                    self._frames[i] = self._frames[i].copy()
+                    self._owned.add(i)
+            else:
+                del self._frames[i]
+                self._owned.discard(i)
+
+    def result(self) -> Correspondence:
+        """The Correspondence, once every frame has been pushed.
+
+        Raises
+        ------
+        InputError
+            If frames are still missing.
+        """
+        if self._result is None:
+            raise InputError(f"result: expected {self._plan.n_frames} frames pushed, got {self._n}")
+        return self._result
+
+    # --- internals --------------------------------------------------------------------------------------------
+
+    def _allocate(self, shape: tuple[int, int]) -> None:
+        n_axes = len(self._plan.axes)
+        self._shape = shape
+        self._code = np.zeros((n_axes, *shape), np.int32)
+        self._ok = np.ones(shape, np.uint8)
+
+    def _has_refs(self) -> bool:
+        return self._plan.white in self._frames and self._plan.black in self._frames
+
+    def _folded(self, index: int) -> bool:
+        if index in self._role:
+            a, k = self._role[index]
+            return self._next[a] > k
+        if index in self._inverse_of:
+            return self._folded(self._inverse_of[index])
+        return True
+
+    def _fold_ready(self) -> None:
+        plan = self._plan
+        method = plan.method
+        for a in range(len(plan.axes)):
+            while self._next[a] < plan.nbits[a]:
+                k = self._next[a]
+                f_idx = int(plan.bit_idx[a, k])
+                g_idx = int(plan.inv_idx[a, k])
+                if f_idx not in self._frames:
+                    break
+                if self._needs_inverse and g_idx not in self._frames:
+                    break
+                if self._needs_refs and not self._has_refs():
+                    break
+                frame = self._frames[f_idx]
+                has_inv = self._needs_inverse
+                inverse = self._frames[g_idx] if has_inv else frame
+                white = self._frames[plan.white] if self._needs_refs else frame
+                black = self._frames[plan.black] if self._needs_refs else frame
+                thr = _threshold_arg(self._threshold if self._threshold is not None else 0.0, frame.dtype)
+                _gk.gray_stream_bit_kernel(
+                    frame, inverse, white, black, has_inv, _METHOD_CODES[method], plan.is_gray, thr,
+                    plan.m32, plan.hi32, plan.lo32, frame.dtype.kind == "f",
+                    self._code[a], self._ok,
+                )  # fmt: skip
+                self._next[a] = k + 1
+
+    def _finalize(self) -> None:
+        plan = self._plan
+        white = self._frames[plan.white]
+        black = self._frames[plan.black]
+        assert self._shape is not None  # set by the first push
+        h, w = self._shape
+        coords = np.empty((len(plan.axes), h, w), np.float64)
+        valid = np.empty((h, w), bool)
+        contrast = np.empty((h, w), np.float32)
+        uncertainty = np.empty((h, w), np.float32)
+        _gk.gray_stream_finalize_kernel(
+            white, black, self._code, self._ok, plan.sizes, plan.drop, _min_contrast32(self._codec, white.dtype),
+            plan.spill_on, plan.ratio32, plan.jump_on, plan.limit, plan.unc_k32, _n_blocks(h),
+            coords, valid, contrast, uncertainty,
+        )  # fmt: skip
+        self._result = _correspondence(self._codec, coords, valid, contrast, uncertainty)
+        self._frames.clear()
+        self._owned.clear()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Phase shifting
+# ---------------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PhaseMaps:
+    """Wrapped phase and modulation of an N-step stack.
+
+    Attributes
+    ----------
+    phase : (H, W) float32 or float64
+        Wrapped phase in [0, 2 pi) (rad), NaN where a frame is not finite.
+    modulation : (H, W) float32 or float64
+        Fringe amplitude ``B`` (DN).
+    """
+
+    phase: np.ndarray
+    modulation: np.ndarray
+
+
+@dataclass(frozen=True)
+class UnwrappedMaps:
+    """A projector coordinate from two-level temporal unwrapping.
+
+    Attributes
+    ----------
+    coord_px : (H, W) float32 or float64
+        Projector column (or row) in px, NaN where invalid.
+    modulation : (H, W) float32 or float64
+        Modulation of the fine fringes (DN).
+    valid : (H, W) bool
+        Both modulations >= ``min_modulation_dn``, the fine and the coarse coordinate
+        agree within ``max_error_periods`` fine periods, and the coordinate lies on
+        the projector (``[-0.5, extent_px - 0.5]``).
+    """
+
+    coord_px: np.ndarray
+    modulation: np.ndarray
+    valid: np.ndarray
+
+
+def _shift_coefficients(n_steps: int, shifts) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``a1`` (B cos phi) and ``a2`` (B sin phi) of the least-squares operator of the shift set."""
+    d = np.asarray(2.0 * np.pi * np.arange(n_steps) / n_steps if shifts is None else shifts, dtype=np.float64).reshape(
+        -1
+    )
+    if d.size != n_steps or d.size < 3 or not np.all(np.isfinite(d)):
+        raise InputError(f"shifts: expected {n_steps} finite phase shifts (rad), got {np.round(d, 6).tolist()}")
+    x = np.stack([np.ones_like(d), np.cos(d), np.sin(d)], axis=1)
+    if np.linalg.matrix_rank(x) < 3:
+        raise InputError(
+            f"shifts: expected at least 3 distinct phase shifts modulo 2 pi, got {np.round(d, 6).tolist()}"
+        )
+    op = np.linalg.pinv(x)
+    return np.ascontiguousarray(op[1]), np.ascontiguousarray(op[2])
+
+
+def _check_frames(frames: np.ndarray, n: int | None, name: str = "frames") -> np.ndarray:
+    stack = np.asarray(frames)
+    if stack.ndim != 3 or (n is not None and stack.shape[0] != n):
+        want = f"({n}, H, W)" if n is not None else "(N, H, W)"
+        raise ShapeError(f"{name}: expected shape {want}, got {stack.shape}")
+    _check_dtype(stack, name)
+    return np.ascontiguousarray(stack)
+
+
+def _out_array(out: np.ndarray | None, shape, dtype, name: str) -> np.ndarray:
+    if out is None:
+        return np.empty(shape, dtype)
+    if not isinstance(out, np.ndarray) or out.shape != tuple(shape) or out.dtype not in _OUT_DTYPES:
+        raise ShapeError(
+            f"{name}: expected a float32 or float64 array of shape {tuple(shape)}, got {getattr(out, 'shape', None)}"
+        )
+    return out
+
+
+def nstep_phase(
+    frames: np.ndarray,
+    shifts: np.ndarray | None = None,
+    *,
+    dtype: type = np.float32,
+    phase_out: np.ndarray | None = None,
+    modulation_out: np.ndarray | None = None,
+) -> PhaseMaps:
+    """Wrapped phase and modulation of an N-step stack, in one compiled pass.
+
+    Parameters
+    ----------
+    frames : (N, H, W) uint8, uint16, float32 or float64
+        ``I_k = A + B cos(phi - delta_k)`` (DN), N >= 3.
+    shifts : (N,) float or None
+        ``delta_k`` (rad); ``None`` is ``2 pi k / N``. Any set that determines the model
+        (least squares).
+    dtype : float32 or float64
+        Output dtype when ``phase_out`` / ``modulation_out`` are not given.
+    phase_out, modulation_out : (H, W) float32/float64 arrays or None
+        Preallocated outputs (reused in a real-time loop).
+
+    Returns
+    -------
+    PhaseMaps
+        Phase in [0, 2 pi) within :data:`FAST_ATAN2_MAX_ERROR_RAD` of
+        :func:`nstep_phase_numpy` (plus the float32 rounding, <= 2.4e-7 rad, for float32 outputs).
+
+    Raises
+    ------
+    ShapeError, InputError
+        For a stack that is not (N, H, W) of a supported dtype, bad shifts or outputs.
+    """
+    stack = _check_frames(frames, None)
+    coef1, coef2 = _shift_coefficients(stack.shape[0], shifts)
+    shape = stack.shape[1:]
+    phase = _out_array(phase_out, shape, dtype, "phase_out")
+    modulation = _out_array(modulation_out, shape, dtype, "modulation_out")
+    _pk.nstep_kernel(stack, coef1, coef2, _n_blocks(shape[0]), phase, modulation)
+    return PhaseMaps(phase, modulation)
+
+
+def nstep_phase_numpy(frames: np.ndarray, shifts: np.ndarray | None = None) -> PhaseMaps:
+    """NumPy reference of :func:`nstep_phase` (float64): ``atan2(a2, a1)`` wrapped into [0, 2 pi), ``hypot(a1, a2)``.
+
+    ``a1 = sum_k c1_k I_k``, ``a2 = sum_k c2_k I_k`` with ``c1, c2`` the rows of the
+    least-squares operator of the shift set (``2/N cos(delta_k)``, ``2/N sin(delta_k)``
+    for equal shifts: the standard N-step formula).
+    """
+    stack = _check_frames(frames, None)
+    coef1, coef2 = _shift_coefficients(stack.shape[0], shifts)
+    f = stack.astype(np.float64)
+    a1 = np.tensordot(coef1, f, axes=1)
+    a2 = np.tensordot(coef2, f, axes=1)
+    phase = np.mod(np.arctan2(a2, a1), 2.0 * np.pi)
+    phase = np.where(phase >= 2.0 * np.pi, phase - 2.0 * np.pi, phase)
+    return PhaseMaps(phase, np.hypot(a1, a2))
+
+
+Method2 = Literal["heterodyne", "cue"]
+
+
+def _two_level_setup(
+    frames, n_steps, pitch_fine_px, pitch_second_px, method, extent_px, min_modulation_dn, max_error_periods
+):
+    check_choice(method, ("heterodyne", "cue"), "method")
+    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 3:
+        raise InputError(f"n_steps: expected an integer >= 3, got {n_steps!r}")
+    stack = _check_frames(frames, 2 * int(n_steps))
+    pf = check_positive(pitch_fine_px, "pitch_fine_px")
+    p2 = check_positive(pitch_second_px, "pitch_second_px")
+    extent = check_positive(extent_px, "extent_px")
+    if method == "heterodyne":
+        if not p2 > pf:
+            raise InputError(
+                f"pitch_second_px: expected a pitch > pitch_fine_px = {pf} px for a heterodyne beat, got {p2}"
+            )
+        pc = pf * p2 / (p2 - pf)
+    else:
+        pc = p2
+    if pc < extent * (1 - 1e-9):  # rounding of p1 p2 / (p2 - p1)
+        raise InputError(
+            f"pitch_second_px: the coarse pitch ({'beat ' if method == 'heterodyne' else ''}{pc:.6g} px) must cover "
+            f"extent_px = {extent:g} px to be unambiguous, got pitch_second_px = {p2}"
+        )
+    mm = default_min_contrast(stack.dtype) / 2.0 if min_modulation_dn is None else float(min_modulation_dn)
+    if not math.isfinite(mm):
+        raise InputError(f"min_modulation_dn: expected a finite number (DN) or None, got {min_modulation_dn!r}")
+    me = float(max_error_periods)
+    if not 0.0 < me <= 0.5:
+        raise InputError(f"max_error_periods: expected a number in (0, 0.5], got {max_error_periods!r}")
+    return stack, pf, pc, extent, mm, me
+
+
+def unwrap_two_level(
+    frames: np.ndarray,
+    *,
+    n_steps: int,
+    pitch_fine_px: float,
+    pitch_second_px: float,
+    extent_px: float,
+    method: Method2 = "heterodyne",
+    min_modulation_dn: float | None = None,
+    max_error_periods: float = 0.25,
+    dtype: type = np.float32,
+    coord_out: np.ndarray | None = None,
+    modulation_out: np.ndarray | None = None,
+    valid_out: np.ndarray | None = None,
+) -> UnwrappedMaps:
+    """Projector coordinate from two N-step fringe sets: phase, modulation and unwrapping in one pass.
+
+    Parameters
+    ----------
+    frames : (2 N, H, W) uint8, uint16, float32 or float64
+        First the N frames of the fine fringes (pitch ``pitch_fine_px``), then the N
+        frames of the second set, each with shifts ``2 pi k / N`` (see the module notes).
+    n_steps : int
+        N >= 3.
+    pitch_fine_px, pitch_second_px : float
+        Fringe pitches (projector px per period).
+    extent_px : float
+        Projector width (columns) or height (rows) decoded.
+    method : {"heterodyne", "cue"}
+        ``"heterodyne"`` (seed 002): the coarse phase is the beat ``phi_fine - phi_second``
+        of pitch ``p1 p2 / (p2 - p1)``; ``"cue"``: the second set is a phase cue whose
+        pitch covers the projector (one period). Either coarse pitch must be >= ``extent_px``.
+    min_modulation_dn : float or None
+        Smallest accepted modulation of each set (DN); ``None``: 2 % of the dtype's full
+        scale (half of the Gray default contrast).
+    max_error_periods : float in (0, 0.5]
+        Largest accepted disagreement between the coarse and the unwrapped coordinate,
+        in fine periods (the consistency check).
+    dtype : float32 or float64
+        Output dtype of the coordinate and the modulation when not given.
+    coord_out, modulation_out, valid_out : arrays or None
+        Preallocated outputs.
+
+    Returns
+    -------
+    UnwrappedMaps
+
+    Raises
+    ------
+    ShapeError, InputError
+        For bad frames, pitches that do not cover ``extent_px`` or bad outputs.
+    """
+    stack, pf, pc, extent, mm, me = _two_level_setup(
+        frames, n_steps, pitch_fine_px, pitch_second_px, method, extent_px, min_modulation_dn, max_error_periods
+    )
+    coef1, coef2 = _shift_coefficients(int(n_steps), None)
+    shape = stack.shape[1:]
+    coord = _out_array(coord_out, shape, dtype, "coord_out")
+    modulation = _out_array(modulation_out, shape, dtype, "modulation_out")
+    if valid_out is None:
+        valid = np.empty(shape, bool)
+    elif not isinstance(valid_out, np.ndarray) or valid_out.shape != shape or valid_out.dtype != np.bool_:
+        raise ShapeError(f"valid_out: expected a bool array of shape {shape}, got {getattr(valid_out, 'shape', None)}")
+    else:
+        valid = valid_out
+    _pk.two_level_kernel(
+        stack, coef1, coef2, coef1, coef2, pf, pc, method == "heterodyne", mm, me, extent, _n_blocks(shape[0]),
+        coord, modulation, valid,
+    )  # fmt: skip
+    return UnwrappedMaps(coord, modulation, valid)
+
+
+def unwrap_two_level_numpy(
+    frames: np.ndarray,
+    *,
+    n_steps: int,
+    pitch_fine_px: float,
+    pitch_second_px: float,
+    extent_px: float,
+    method: Method2 = "heterodyne",
+    min_modulation_dn: float | None = None,
+    max_error_periods: float = 0.25,
+) -> UnwrappedMaps:
+    """NumPy reference of :func:`unwrap_two_level` (float64), the readable specification.
+
+    ``u_c = phi_c p_c / 2 pi`` (coarse), ``u_f = phi_f p_f / 2 pi`` (fine, wrapped),
+    ``u = u_f + floor((u_c - u_f) / p_f + 1/2) p_f``; valid where both modulations reach
+    ``min_modulation_dn``, ``|u_c - u| <= max_error_periods p_f`` and u is on the projector.
+    """
+    stack, pf, pc, extent, mm, me = _two_level_setup(
+        frames, n_steps, pitch_fine_px, pitch_second_px, method, extent_px, min_modulation_dn, max_error_periods
+    )
+    n = int(n_steps)
+    fine = nstep_phase_numpy(stack[:n])
+    second = nstep_phase_numpy(stack[n:])
+    phc = second.phase
+    if method == "heterodyne":
+        beat = fine.phase - second.phase
+        phc = np.where(beat < 0, beat + 2 * np.pi, beat)
+    uc = phc * (pc / (2 * np.pi))
+    uf = fine.phase * (pf / (2 * np.pi))
+    u = uf + np.floor((uc - uf) * (1.0 / pf) + 0.5) * pf
+    err = (uc - u) * (1.0 / pf)
+    with np.errstate(invalid="ignore"):
+        valid = (
+            (fine.modulation >= mm)
+            & (second.modulation >= mm)
+            & (np.abs(err) <= me)
+            & (u >= -0.5)
+            & (u <= extent - 0.5)
+        )
+    return UnwrappedMaps(np.where(valid, u, np.nan), fine.modulation, valid)
+
+
+def fast_atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The kernels' polynomial ``atan2`` in (-pi, pi] (float64), within :data:`FAST_ATAN2_MAX_ERROR_RAD` of ``np.arctan2``.
+
+    NaN where ``y`` or ``x`` is not finite. Inputs broadcast.
+    """
+    yb, xb = np.broadcast_arrays(np.asarray(y, dtype=np.float64), np.asarray(x, dtype=np.float64))
+    yf = np.ascontiguousarray(yb).reshape(-1)
+    xf = np.ascontiguousarray(xb).reshape(-1)
+    out = np.empty(yf.size, np.float64)
+    _pk.fast_atan2_kernel(yf, xf, out)
+    return out.reshape(yb.shape)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Warm-up
+# ---------------------------------------------------------------------------------------------------------------
+
+
+def warm_up(dtypes: tuple = (np.uint8, np.uint16)) -> dict[str, float]:
+    """Compile (or load from the cache) every kernel for the common capture dtypes.
+
+    With the on-disk cache filled (after the first run after installation) this takes
+    well under a second; with an empty cache it compiles, which is the cold-start cost.
+
+    Parameters
+    ----------
+    dtypes : tuple of dtypes
+        Capture dtypes to prepare (each among :data:`SUPPORTED_DTYPES`).
+
+    Returns
+    -------
+    dict of str to float
+        Seconds spent per kernel group (``"gray"``, ``"gray_stream"``, ``"phase"``,
+        ``"unwrap"``, ``"triangulate"``) and ``"total"``.
+    """
+    from lightscan._core.types import ImageSize
+    from lightscan.geometry.fast_triangulate import _warm_up as _warm_tri
+    from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
+
+    times: dict[str, float] = {}
+    codec = GrayCodeCodec(GrayCodeParams(ImageSize(16, 4)))
+    frames = codec.generate()
+    start_all = time.perf_counter()
+    for name in ("gray", "gray_stream", "phase", "unwrap"):
+        times[name] = 0.0
+    for dt in dtypes:
+        dt = np.dtype(dt)
+        if dt not in SUPPORTED_DTYPES:
+            raise InputError(f"dtypes: expected dtypes among {[str(d) for d in SUPPORTED_DTYPES]}, got {dt}")
+        scale = 1.0 / 255.0 if dt.kind == "f" else (257 if dt == np.uint16 else 1)
+        stack = (frames.astype(np.float64) * scale).astype(dt)
+        t = time.perf_counter()
+        decode_gray_fast(codec, stack)
+        h, w = stack.shape[1:]
+        decode_gray_into(codec, stack, np.empty((1, h, w), np.float32), np.empty((h, w), bool))
+        times["gray"] += time.perf_counter() - t
+        t = time.perf_counter()
+        stream = StreamingGrayDecoder(codec)
+        for f in stack:
+            stream.push(f)
+        times["gray_stream"] += time.perf_counter() - t
+        fr = np.zeros((8, 4, 16), dt)
+        t = time.perf_counter()
+        nstep_phase(fr[:4])
+        nstep_phase(fr[:4], dtype=np.float64)
+        times["phase"] += time.perf_counter() - t
+        t = time.perf_counter()
+        for n in (3, 4):
+            unwrap_two_level(fr[: 2 * n], n_steps=n, pitch_fine_px=4, pitch_second_px=16, extent_px=16, method="cue")
+        times["unwrap"] += time.perf_counter() - t
+    t = time.perf_counter()
+    _warm_tri()
+    fast_atan2(np.zeros(1), np.ones(1))
+    times["triangulate"] = time.perf_counter() - t
+    times["total"] = time.perf_counter() - start_all
+    return times

@@ -1,0 +1,351 @@
+"""The compiled kernels against their NumPy references: Gray exactly, phase within the atan2 error."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.types import ImageSize
+from lightscan.decode import kernels
+from lightscan.decode.kernels import (
+    FAST_ATAN2_MAX_ERROR_RAD,
+    StreamingGrayDecoder,
+    decode_gray_fast,
+    decode_gray_into,
+    fast_atan2,
+    nstep_phase,
+    nstep_phase_numpy,
+    unwrap_two_level,
+    unwrap_two_level_numpy,
+    warm_up,
+)
+from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
+
+SEED = 20240601
+CAM_H, CAM_W = 60, 88
+#: float32 rounding of a phase in [0, 2 pi): half an ulp at 2 pi (rad).
+F32_PHASE_ROUNDING_RAD = float(np.spacing(np.float32(2 * np.pi))) / 2
+#: float64 rounding of the phase sums and of the wrap (rad), far below the atan2 error.
+F64_ROUNDING_RAD = 1e-12
+
+
+def _projector_maps(proj: ImageSize, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Projector (u, v) seen by each camera pixel: a tilted view with a depth step and a region off the projector."""
+    rows, cols = np.mgrid[0:CAM_H, 0:CAM_W].astype(np.float64)
+    u = (cols - 4) * (proj.width / (CAM_W - 12)) * (1 + 0.002 * rows)
+    u[:, CAM_W // 2 :] += 7.3  # a depth edge: the code jumps
+    v = (rows - 3) * (proj.height / (CAM_H - 8)) + 0.05 * cols
+    return u, v
+
+
+def _gray_captures(codec: GrayCodeCodec, dtype, rng: np.random.Generator, nan: bool = False) -> np.ndarray:
+    """The codec's frames through a simple camera: nearest projector pixel, albedo, ambient, noise, shadow."""
+    proj = codec.projector_size
+    u, v = _projector_maps(proj, rng)
+    ui = np.clip(np.rint(u).astype(int), 0, proj.width - 1)
+    vi = np.clip(np.rint(v).astype(int), 0, proj.height - 1)
+    off = (u < -0.5) | (u > proj.width - 0.5) | (v < -0.5) | (v > proj.height - 0.5)
+    frames = codec.generate().astype(np.float64) / 255.0
+    seen = frames[:, vi, ui]
+    seen[:, off] = 0.0
+    albedo = rng.uniform(0.15, 1.0, (CAM_H, CAM_W))
+    albedo[10:20, 10:30] = 0.02  # dark patch: fails the contrast mask
+    albedo[30:34, 50:60] = 0.2  # next to bright: spill check
+    albedo[30:34, 60:64] = 1.0
+    signal = 0.03 + albedo * 0.9 * seen + rng.normal(0.0, 0.01, seen.shape)
+    if np.dtype(dtype).kind == "f":
+        out = signal.astype(dtype)
+        if nan:
+            out[3, 5, 7] = np.nan
+            out[codec.white_index, 6, 8] = np.nan
+            out[0, 7, 9] = np.inf
+        return out
+    full = np.iinfo(dtype).max
+    return np.clip(np.rint(signal * full), 0, full).astype(dtype)
+
+
+def _assert_same_correspondence(fast, ref) -> None:
+    assert fast.axes == ref.axes
+    np.testing.assert_array_equal(fast.valid, ref.valid)
+    for name in ("u_proj", "v_proj", "contrast", "uncertainty_px"):
+        a, b = getattr(fast, name), getattr(ref, name)
+        assert (a is None) == (b is None), name
+        if a is not None:
+            assert a.dtype == b.dtype, name
+            np.testing.assert_array_equal(a, b, err_msg=name)
+
+
+GRAY_CASES = [
+    # (params, dtype)
+    (dict(), np.uint8),
+    (dict(code="binary"), np.uint8),
+    (dict(axes="uv", references="first"), np.uint8),
+    (dict(axes="v", drop_lsb=2), np.uint8),
+    (dict(inverse=False), np.uint8),  # per_pixel
+    (dict(classify="per_pixel"), np.uint16),
+    (dict(classify="global"), np.uint8),
+    (dict(classify="global", global_threshold=120.5, inverse=False), np.uint8),
+    (dict(classify="bounds", bounds_margin=0.15), np.uint8),
+    (dict(classify="bounds", inverse=False, axes="uv", drop_lsb=1), np.uint16),
+    (dict(max_jump_stripes=None, min_relative_contrast=None), np.uint8),
+    (dict(min_contrast=30.0, max_jump_stripes=2.5), np.uint8),
+    (dict(axes="uv"), np.float32),
+    (dict(classify="bounds"), np.float64),
+    (dict(classify="global", inverse=False), np.float32),
+]
+
+
+@pytest.mark.parametrize(("kw", "dtype"), GRAY_CASES)
+def test_gray_fast_identical_to_numpy(kw, dtype):
+    rng = np.random.default_rng(SEED)
+    codec = GrayCodeCodec(GrayCodeParams(ImageSize(100, 40), **kw))
+    captures = _gray_captures(codec, dtype, rng, nan=np.dtype(dtype).kind == "f")
+    ref = codec.decode(captures, backend="numpy")
+    fast = decode_gray_fast(codec, captures)
+    _assert_same_correspondence(fast, ref)
+    # a meaningful case: many valid pixels, some masked
+    assert 0.05 < ref.valid_fraction < 0.99
+
+
+def test_gray_fast_projector_identity_and_quality_off():
+    codec = GrayCodeCodec(GrayCodeParams(ImageSize(77, 9), axes="uv"))
+    corr = decode_gray_fast(codec, codec.generate(), quality=False)
+    assert corr.contrast is None and corr.uncertainty_px is None
+    rows, cols = np.mgrid[0:9, 0:77]
+    np.testing.assert_array_equal(corr.u_proj, cols)
+    np.testing.assert_array_equal(corr.v_proj, rows)
+
+
+def test_gray_into_float32_outputs_match():
+    rng = np.random.default_rng(SEED + 1)
+    codec = GrayCodeCodec(GrayCodeParams(ImageSize(100, 40), axes="uv"))
+    captures = _gray_captures(codec, np.uint8, rng)
+    ref = codec.decode(captures, backend="numpy")
+    coords = np.empty((2, CAM_H, CAM_W), np.float32)
+    valid = np.empty((CAM_H, CAM_W), bool)
+    decode_gray_into(codec, captures, coords, valid)
+    np.testing.assert_array_equal(valid, ref.valid)
+    np.testing.assert_array_equal(coords[0], ref.u_proj.astype(np.float32))
+    np.testing.assert_array_equal(coords[1], ref.v_proj.astype(np.float32))
+
+
+def test_gray_fast_other_dtype_falls_back():
+    rng = np.random.default_rng(SEED + 2)
+    codec = GrayCodeCodec(GrayCodeParams(ImageSize(100, 40)))
+    captures = _gray_captures(codec, np.uint16, rng).astype(np.int32)
+    _assert_same_correspondence(decode_gray_fast(codec, captures), codec.decode(captures, backend="numpy"))
+
+
+def test_gray_errors():
+    codec = GrayCodeCodec(GrayCodeParams(ImageSize(64, 8)))
+    frames = codec.generate()
+    with pytest.raises(ShapeError):
+        decode_gray_fast(codec, frames[:-1])
+    with pytest.raises(InputError, match="GrayCodeCodec"):
+        decode_gray_into(object(), frames, np.empty((1, 8, 64)), np.empty((8, 64), bool))
+    with pytest.raises(ShapeError, match="coords_out"):
+        decode_gray_into(codec, frames, np.empty((2, 8, 64)), np.empty((8, 64), bool))
+    with pytest.raises(InputError, match="dtype"):
+        decode_gray_into(codec, frames.astype(np.int16), np.empty((1, 8, 64)), np.empty((8, 64), bool))
+
+
+STREAM_CASES = [
+    (dict(), np.uint8),  # inverse, references last: folded on arrival
+    (dict(axes="uv", references="first", inverse=False), np.uint8),  # per_pixel with references first
+    (dict(inverse=False), np.uint16),  # per_pixel, references last: kept until white/black
+    (dict(classify="global"), np.uint8),
+    (dict(classify="bounds", axes="uv"), np.float32),
+]
+
+
+@pytest.mark.parametrize(("kw", "dtype"), STREAM_CASES)
+def test_streaming_equals_batch(kw, dtype):
+    rng = np.random.default_rng(SEED + 3)
+    codec = GrayCodeCodec(GrayCodeParams(ImageSize(100, 40), **kw))
+    captures = _gray_captures(codec, dtype, rng, nan=np.dtype(dtype).kind == "f")
+    stream = StreamingGrayDecoder(codec)
+    buffer = np.empty(captures.shape[1:], captures.dtype)  # a camera that reuses its buffer
+    for i, frame in enumerate(captures):
+        assert not stream.done
+        buffer[...] = frame
+        stream.push(buffer)
+        assert stream.n_pushed == i + 1
+    assert stream.done
+    _assert_same_correspondence(stream.result(), codec.decode(captures, backend="numpy"))
+    # a second sequence after reset gives the same answer
+    stream.reset()
+    for frame in captures:
+        stream.push(frame)
+    _assert_same_correspondence(stream.result(), codec.decode(captures, backend="numpy"))
+
+
+def test_streaming_errors():
+    codec = GrayCodeCodec(GrayCodeParams(ImageSize(64, 8)))
+    frames = codec.generate()
+    stream = StreamingGrayDecoder(codec)
+    with pytest.raises(InputError, match="result"):
+        stream.result()
+    stream.push(frames[0])
+    with pytest.raises(ShapeError):
+        stream.push(frames[1][:, :10])
+    with pytest.raises(InputError, match="dtype"):
+        stream.push(frames[1].astype(np.uint16))
+    for frame in frames[1:]:
+        stream.push(frame)
+    with pytest.raises(InputError, match="reset"):
+        stream.push(frames[0])
+
+
+# --- phase ---------------------------------------------------------------------------------------------------
+
+
+def test_fast_atan2_error_bound():
+    angles = np.linspace(-np.pi, np.pi, 400_001)
+    radius = np.random.default_rng(SEED).uniform(1e-3, 1e3, angles.size)
+    y, x = radius * np.sin(angles), radius * np.cos(angles)
+    err = np.abs(fast_atan2(y, x) - np.arctan2(y, x))
+    err = np.minimum(err, 2 * np.pi - err)  # +-pi are the same angle
+    assert err.max() <= FAST_ATAN2_MAX_ERROR_RAD
+    # exact cases: axes, origin, non-finite
+    y = np.array([0.0, 1.0, 0.0, -1.0, 0.0, np.nan, 1.0])
+    x = np.array([1.0, 0.0, -1.0, 0.0, 0.0, 1.0, np.inf])
+    got = fast_atan2(y, x)
+    np.testing.assert_allclose(got[:5], np.arctan2(y[:5], x[:5]), atol=FAST_ATAN2_MAX_ERROR_RAD)
+    assert np.isnan(got[5:]).all()
+
+
+def _fringes(u: np.ndarray, pitch: float, n: int, rng, a=110.0, b=80.0, noise=1.0, shifts=None, dtype=np.uint8):
+    d = 2 * np.pi * np.arange(n) / n if shifts is None else np.asarray(shifts)
+    phi = 2 * np.pi * u / pitch
+    frames = a + b * np.cos(phi[None] - d[:, None, None]) + rng.normal(0, noise, (n, *u.shape))
+    if np.dtype(dtype).kind == "f":
+        return frames.astype(dtype)
+    return np.clip(np.rint(frames), 0, np.iinfo(dtype).max).astype(dtype)
+
+
+def _phase_error(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = np.abs(a.astype(np.float64) - b)
+    return np.minimum(d, 2 * np.pi - d)  # 0 and 2 pi are the same phase
+
+
+@pytest.mark.parametrize(
+    ("n", "dtype", "shifts"),
+    [(3, np.uint8, None), (4, np.uint8, None), (4, np.uint16, None), (5, np.float32, None), (6, np.float64, "random")],
+)
+def test_nstep_phase_matches_reference(n, dtype, shifts):
+    rng = np.random.default_rng(SEED + n)
+    u = np.add.outer(np.arange(CAM_H) * 0.3, np.arange(CAM_W) * 1.7)
+    d = None if shifts is None else np.sort(rng.uniform(0, 2 * np.pi, n))
+    frames = _fringes(u, 23.0, n, rng, shifts=d, dtype=dtype)
+    ref = nstep_phase_numpy(frames, d)
+    fast64 = nstep_phase(frames, d, dtype=np.float64)
+    assert _phase_error(fast64.phase, ref.phase).max() <= FAST_ATAN2_MAX_ERROR_RAD + F64_ROUNDING_RAD
+    np.testing.assert_allclose(fast64.modulation, ref.modulation, rtol=1e-12, atol=1e-9)
+    assert ((fast64.phase >= 0) & (fast64.phase < 2 * np.pi)).all()
+    fast32 = nstep_phase(frames, d)
+    assert fast32.phase.dtype == np.float32
+    bound32 = FAST_ATAN2_MAX_ERROR_RAD + F32_PHASE_ROUNDING_RAD + F64_ROUNDING_RAD
+    assert _phase_error(fast32.phase, ref.phase).max() <= bound32
+    # and the decode is right: the noise-free phase within a few noise sigmas (sigma = sqrt(2/N) sigma_I / B)
+    sigma = math.sqrt(2 / n) * 1.0 / 80.0
+    if shifts is None:
+        truth = np.mod(2 * np.pi * u / 23.0, 2 * np.pi)
+        assert np.sqrt(np.mean(_phase_error(ref.phase, truth) ** 2)) < 1.3 * sigma + 0.003
+
+
+def test_nstep_phase_nan_and_outputs():
+    rng = np.random.default_rng(SEED)
+    frames = _fringes(np.ones((4, 5)), 10.0, 4, rng, dtype=np.float64)
+    frames[2, 1, 1] = np.nan
+    out = np.empty((4, 5), np.float64)
+    maps = nstep_phase(frames, phase_out=out, modulation_out=np.empty((4, 5), np.float32))
+    assert maps.phase is out
+    assert np.isnan(out[1, 1]) and np.isfinite(np.delete(out.ravel(), 6)).all()
+    with pytest.raises(ShapeError):
+        nstep_phase(frames, phase_out=np.empty((3, 5)))
+    with pytest.raises(InputError, match="shifts"):
+        nstep_phase(frames, np.zeros(4))
+    with pytest.raises(ShapeError):
+        nstep_phase(frames[0])
+
+
+def test_nstep_phase_agrees_with_decode_phase_module():
+    phase_mod = pytest.importorskip("lightscan.decode.phase")
+    if not hasattr(phase_mod, "wrapped_phase"):
+        pytest.skip("decode/phase.py has no wrapped_phase yet")
+    rng = np.random.default_rng(SEED)
+    u = np.add.outer(np.arange(CAM_H) * 0.3, np.arange(CAM_W) * 1.7)
+    for n in (3, 4, 7):
+        frames = _fringes(u, 19.0, n, rng)
+        shifts = 2 * np.pi * np.arange(n) / n
+        ref = phase_mod.wrapped_phase(frames, shifts)
+        fast = nstep_phase(frames, shifts, dtype=np.float64)
+        assert _phase_error(fast.phase, ref.phase).max() <= FAST_ATAN2_MAX_ERROR_RAD + F64_ROUNDING_RAD
+        np.testing.assert_allclose(fast.modulation, ref.modulation, rtol=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("method", "n", "pitch_f", "pitch_2", "dtype"),
+    [
+        ("heterodyne", 4, 20.0, 21.0, np.uint8),
+        ("cue", 3, 16.0, 400.0, np.uint8),
+        ("heterodyne", 3, 24.0, 25.5, np.float32),
+    ],
+)
+def test_two_level_unwrap(method, n, pitch_f, pitch_2, dtype):
+    extent = 400.0
+    rng = np.random.default_rng(SEED + 7)
+    u = np.add.outer(np.arange(CAM_H) * 0.8, np.arange(CAM_W) * 4.3) - 3.0  # some pixels off the projector (u < -0.5)
+    frames = np.concatenate([_fringes(u, pitch_f, n, rng, dtype=dtype), _fringes(u, pitch_2, n, rng, dtype=dtype)])
+    off = (u < -0.5) | (u > extent - 0.5)  # no projector light there: ambient only
+    frames[:, off] = 30
+    frames[:, 40:50, 5:15] = (
+        frames[:, 40:50, 5:15] // 32 if dtype == np.uint8 else frames[:, 40:50, 5:15] / 32
+    )  # low modulation
+    kw = dict(n_steps=n, pitch_fine_px=pitch_f, pitch_second_px=pitch_2, extent_px=extent, method=method)
+    kw["min_modulation_dn"] = 10.0
+    ref = unwrap_two_level_numpy(frames, **kw)
+    fast = unwrap_two_level(frames, dtype=np.float64, **kw)
+    np.testing.assert_array_equal(fast.valid, ref.valid)
+    # the coordinate error of the fast atan2 is its phase error times pitch / 2 pi
+    tol = (FAST_ATAN2_MAX_ERROR_RAD + F64_ROUNDING_RAD) * pitch_f / (2 * np.pi) + 1e-9
+    np.testing.assert_allclose(fast.coord_px[fast.valid], ref.coord_px[ref.valid], rtol=0, atol=tol)
+    assert np.isnan(fast.coord_px[~fast.valid]).all()
+    # the unwrapping is right: every valid pixel within 1 px of the truth, no period errors, masks where they belong
+    assert np.abs(ref.coord_px[ref.valid] - u[ref.valid]).max() < 1.0
+    assert not ref.valid[40:50, 5:15].any()
+    assert not ref.valid[off].any()
+    inside = (u > 2) & (u < extent - 3)
+    inside[40:50, 5:15] = False
+    assert ref.valid[inside].mean() > 0.99
+    fast32 = unwrap_two_level(frames, **kw)
+    assert fast32.coord_px.dtype == np.float32
+    np.testing.assert_array_equal(fast32.valid, ref.valid)
+
+
+def test_two_level_errors():
+    frames = np.zeros((8, 4, 4), np.uint8)
+    with pytest.raises(InputError, match="cover"):
+        unwrap_two_level(frames, n_steps=4, pitch_fine_px=10, pitch_second_px=11, extent_px=1000)
+    with pytest.raises(InputError, match="pitch_second_px"):
+        unwrap_two_level(frames, n_steps=4, pitch_fine_px=10, pitch_second_px=9, extent_px=10)
+    with pytest.raises(ShapeError):
+        unwrap_two_level(frames, n_steps=3, pitch_fine_px=10, pitch_second_px=1000, extent_px=100, method="cue")
+    with pytest.raises(InputError, match="method"):
+        unwrap_two_level(frames, n_steps=4, pitch_fine_px=10, pitch_second_px=1000, extent_px=100, method="gray")
+
+
+def test_warm_up_reports_times():
+    times = warm_up((np.uint8, np.uint16))
+    assert set(times) == {"gray", "gray_stream", "phase", "unwrap", "triangulate", "total"}
+    assert all(t >= 0 for t in times.values())
+    with pytest.raises(InputError):
+        warm_up((np.int8,))
+
+
+def test_public_names():
+    for name in kernels.__all__:
+        assert hasattr(kernels, name), name
