@@ -25,9 +25,12 @@ the codecs' own frames through a simple camera model of the default rig, uint8):
 - **heterodyne**: two-frequency 4-step, one axis (columns), on the frames ``fringes``
   encodes itself (noise added); lightscan's fused kernel vs its NumPy reference and
   ``fringes.Fringes.decode``.
-- **point map**: 3-step fringes + a 3-step phase cue -> unwrapped columns -> 3D points
-  (a float64 PointMap), with the ``TriangulationTable``; vs the NumPy path
-  (``unwrap_two_level_numpy`` + ``triangulate``).
+- **point map**: 3-step fringes + a 3-step phase cue -> 3D points. The real-time path is
+  ``phase_to_points`` (one fused pass from the 6 frames to float32 points + mask, with the
+  coarse-grid ``GridTriangulationTable``; float32 arithmetic, and float64 for comparison);
+  the old unfused path (``unwrap_two_level`` -> u map -> per-pixel ``TriangulationTable``,
+  float64 points) and the NumPy path (``unwrap_two_level_numpy`` + ``triangulate``) are kept
+  as comparisons, and the fused points are checked against ``triangulate`` (exact) in mm.
 - **floor**: for each task, the time to read its inputs (best of a parallel numba byte
   max and ``np.max``) plus to write its outputs (parallel fill of preallocated arrays of
   the output sizes), best of N. ``x floor`` is time / floor.
@@ -45,6 +48,7 @@ import argparse
 import gc
 import logging
 import math
+import os
 import sys
 import time
 import tracemalloc
@@ -65,6 +69,7 @@ from lightscan.decode import kernels as K
 from lightscan.decode.correspondence import Correspondence
 from lightscan.geometry import PointMap, triangulate
 from lightscan.geometry.fast_triangulate import TriangulationTable
+from lightscan.geometry.grid_triangulate import GridTriangulationTable
 from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
 
 __all__ = ["BenchResult", "Row", "Target", "main", "render", "run_suite"]
@@ -409,11 +414,13 @@ def _pointmap(res: BenchResult, view, rng, repeat: int) -> None:
     caps = np.concatenate(
         [capture_fringes(view, PITCH_CUE_FINE_PX, 3, rng), capture_fringes(view, PROJECTOR.width, 3, rng)]
     )
+    grid = GridTriangulationTable.build(view.rig, 0, "u")
     table = TriangulationTable.build(view.rig, 0, "u")
     coord = np.empty((h, w), np.float32)
     mod = np.empty((h, w), np.float32)
     valid = np.empty((h, w), bool)
     pm = PointMap(np.empty((h, w, 3)), np.empty((h, w), bool), "world")
+    pm32 = PointMap(np.empty((h, w, 3), np.float32), np.empty((h, w), bool), "world")
     kw = dict(
         n_steps=3,
         pitch_fine_px=PITCH_CUE_FINE_PX,
@@ -421,33 +428,66 @@ def _pointmap(res: BenchResult, view, rng, repeat: int) -> None:
         extent_px=PROJECTOR.width,
         method="cue",
     )
+    kw_pts = {k: v for k, v in kw.items() if k != "extent_px"}
 
-    def fast() -> None:
+    def fused() -> None:
+        K.phase_to_points(caps, grid, out=pm32, **kw_pts)
+
+    def unfused() -> None:
         K.unwrap_two_level(caps, coord_out=coord, modulation_out=mod, valid_out=valid, **kw)
         table.points(coord, valid, out=pm)
 
-    floor = memory_floor([caps], [pm.points_mm, pm.valid], repeat)
-    res.rows.append(Row(g, "memory floor (read 6, write points f64 + mask)", floor, floor))
-    t = best_of(fast, repeat)
+    floor = memory_floor([caps], [pm32.points_mm, pm32.valid], repeat)
+    res.rows.append(Row(g, "memory floor (read 6, write points f32 + mask)", floor, floor))
+    t = best_of(fused, 3 * repeat)
     res.rows.append(
-        Row(
-            g,
-            "lightscan kernels (unwrap + TriangulationTable)",
-            t,
-            floor,
+        Row(g, "lightscan fused phase_to_points (f32 points + mask)", t, floor,
             "lightscan NumPy (unwrap + triangulate)",
-            f"{1 / t:.0f} point maps/s",
-        )
-    )
+            f"{1 / t:.0f} point maps/s; grid table {grid.nbytes / 1e6:.2f} MB (step {grid.step_px} px)")
+    )  # fmt: skip
+    t64 = best_of(lambda: K.phase_to_points(caps, grid, out=pm32, compute_dtype=np.float64, **kw_pts), repeat)
+    res.rows.append(
+        Row(g, "  same, float64 arithmetic", t64, floor, "lightscan NumPy (unwrap + triangulate)",
+            f"{1 / t64:.0f} point maps/s")
+    )  # fmt: skip
+    floor64 = memory_floor([caps], [pm.points_mm, pm.valid], repeat)
+    t = best_of(unfused, repeat)
+    res.rows.append(
+        Row(g, "lightscan unfused (unwrap + TriangulationTable, f64 points)", t, floor64,
+            "lightscan NumPy (unwrap + triangulate)", f"{1 / t:.0f} point maps/s; vs its own floor")
+    )  # fmt: skip
+    t_un = best_of(lambda: K.unwrap_two_level(caps, coord_out=coord, modulation_out=mod, valid_out=valid, **kw), repeat)
+    res.rows.append(Row(g, "  of which unwrap_two_level (u, B f32 + mask)", t_un, None))
     t_tri = best_of(lambda: table.points(coord, valid, out=pm), repeat)
     res.rows.append(
-        Row(g, "  of which TriangulationTable.points", t_tri, None, None, f"table {table.nbytes / 1e6:.0f} MB")
+        Row(
+            g, "  of which TriangulationTable.points", t_tri, None, None, f"per-pixel table {table.nbytes / 1e6:.0f} MB"
+        )
     )
+    t_grid = best_of(lambda: grid.points(coord, valid, out=pm32), repeat)
+    res.rows.append(Row(g, "  GridTriangulationTable.points (f32 points) on that u", t_grid, None))
     truth = view.u_map
     err = np.abs(coord[valid] - truth[valid])
     res.notes.append(
         f"point map: {100 * valid.mean():.1f} % valid, {100 * view.lit.mean():.1f} % lit, "
         f"max |u - truth| = {err.max():.3f} px, period errors (> {PITCH_CUE_FINE_PX / 2:.0f} px): {int((err > PITCH_CUE_FINE_PX / 2).sum())}"
+    )
+    # accuracy of the fused path against the exact reference (same coordinates: unwrap in float64)
+    un = K.unwrap_two_level(caps, dtype=np.float64, **kw)
+    ref = triangulate(Correspondence(un.coord_px, None, un.valid, view.rig.projector.size), view.rig, 0, method="u")
+    acc = []
+    for cdt in (np.float32, np.float64):
+        out = K.phase_to_points(caps, grid, compute_dtype=cdt, dtype=np.float64, **kw_pts)
+        both = out.valid & ref.valid
+        d = np.linalg.norm(out.points_mm[both] - ref.points_mm[both], axis=-1)
+        acc.append(
+            f"{np.dtype(cdt).name}: max {d.max():.1e} mm, mask differs at {int((out.valid != ref.valid).sum())} px"
+        )
+    noise_mm = float(np.nanmedian(np.linalg.norm(ref.points_mm - _truth_points(view), axis=-1)[ref.valid]))
+    res.notes.append(
+        f"fused vs triangulate(exact) on the same decode: {'; '.join(acc)}; grid build error: rays "
+        f"{grid.max_ray_error_px:.1e} camera px, projector correction {grid.max_correction_error_px:.1e} px; "
+        f"median |point - truth| from the phase noise: {noise_mm:.3f} mm"
     )
 
     def slow() -> None:
@@ -456,7 +496,13 @@ def _pointmap(res: BenchResult, view, rng, repeat: int) -> None:
         triangulate(corr, view.rig, 0, method="u")
 
     t = best_of(slow, 1, warm=False)
-    res.rows.append(Row(g, "lightscan NumPy (unwrap + triangulate)", t, floor))
+    res.rows.append(Row(g, "lightscan NumPy (unwrap + triangulate)", t, floor64))
+
+
+def _truth_points(view) -> np.ndarray:
+    """The synthetic surface's points (world = camera frame) from the view's projector map, by triangulation."""
+    corr = Correspondence(view.u_map, None, view.lit, view.rig.projector.size)
+    return triangulate(corr, view.rig, 0, method="u").points_mm
 
 
 def _memory(res: BenchResult, view, rng) -> None:
@@ -543,7 +589,7 @@ def _targets(res: BenchResult) -> None:
         )
     )
     g = "captures -> point map (3-step + 3-step cue)"
-    t = res.time(g, "lightscan kernels (unwrap + TriangulationTable)")
+    t = res.time(g, "lightscan fused phase_to_points (f32 points + mask)")
     res.targets.append(
         Target("captures -> point map, 3-step + cue: >= 100 point maps/s", f"{1 / t:.0f} /s", 1 / t >= 100)
     )
@@ -562,6 +608,7 @@ def run_suite(
     rng = np.random.default_rng(SEED)
     res = BenchResult(camera_size, repeat)
     t0 = time.perf_counter()
+    load_start = os.getloadavg()
     warm = K.warm_up((np.uint8,))
     res.notes.append(
         f"warm_up(): {warm['total']:.2f} s ({'cache filled' if warm['total'] < 5 else 'compiled: cold cache'}); "
@@ -580,7 +627,12 @@ def run_suite(
     say("memory")
     _memory(res, view, rng)
     _targets(res)
-    res.notes.append(f"suite time {time.perf_counter() - t0:.1f} s")
+    load_end = os.getloadavg()
+    res.notes.append(
+        f"suite time {time.perf_counter() - t0:.1f} s; load average (1, 5, 15 min) at start "
+        f"{', '.join(f'{x:.2f}' for x in load_start)}, at end {', '.join(f'{x:.2f}' for x in load_end)} "
+        f"on {os.cpu_count()} CPUs"
+    )
     return res
 
 

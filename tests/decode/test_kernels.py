@@ -10,6 +10,7 @@ import pytest
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan.decode import kernels
+from lightscan.decode.correspondence import Correspondence
 from lightscan.decode.kernels import (
     FAST_ATAN2_MAX_ERROR_RAD,
     StreamingGrayDecoder,
@@ -18,6 +19,7 @@ from lightscan.decode.kernels import (
     fast_atan2,
     nstep_phase,
     nstep_phase_numpy,
+    phase_to_points,
     unwrap_two_level,
     unwrap_two_level_numpy,
     warm_up,
@@ -340,7 +342,7 @@ def test_two_level_errors():
 
 def test_warm_up_reports_times():
     times = warm_up((np.uint8, np.uint16))
-    assert set(times) == {"gray", "gray_stream", "phase", "unwrap", "triangulate", "total"}
+    assert set(times) == {"gray", "gray_stream", "phase", "unwrap", "triangulate", "points", "total"}
     assert all(t >= 0 for t in times.values())
     with pytest.raises(InputError):
         warm_up((np.int8,))
@@ -349,3 +351,126 @@ def test_warm_up_reports_times():
 def test_public_names():
     for name in kernels.__all__:
         assert hasattr(kernels, name), name
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# captures -> points (fused) against decode -> triangulate
+# ---------------------------------------------------------------------------------------------------------------
+
+#: Fused float32 arithmetic: float32 rounding of u (~6e-5 px at 1000 px) plus the float32 atan2 (3e-7 rad x pitch / 2 pi).
+F32_COORD_PX = 1.5e-4
+#: ... and of the depth (the denominator's cancellation: ~1e-6 relative).
+F32_DEPTH_RELATIVE = 2e-6
+#: A pixel may flip between the float32 and the float64 masks only this close to a threshold (periods, DN, px).
+TIE_PERIODS, TIE_DN, TIE_PX = 1e-4, 1e-3, 1e-3
+
+
+def _points_setup(n: int, method: str, rng):
+    from lightscan.geometry.grid_triangulate import GridTriangulationTable
+    from lightscan.sim.default_rig import default_rig_model
+
+    rig = default_rig_model(camera_size=ImageSize(320, 240), projector_size=ImageSize(400, 250))
+    cam = rig.cameras[0]
+    grid = cam.pixel_grid()
+    depth = 470.0 + 40.0 * grid[..., 0] / 320 + 20.0 * np.sin(grid[..., 1] / 17.0)
+    u = rig.projector.project(rig.proj_from_cam(0).apply(cam.unproject(grid, depth)))[..., 0]
+    pitch_f, pitch_2 = (16.0, 400.0) if method == "cue" else (20.0, 21.0)
+    frames = np.concatenate([_fringes(u, pitch_f, n, rng), _fringes(u, pitch_2, n, rng)])
+    frames[:, 100:120, 30:60] //= 16  # a dark patch: low modulation
+    kw = dict(n_steps=n, pitch_fine_px=pitch_f, pitch_second_px=pitch_2, method=method, min_modulation_dn=10.0)
+    return rig, GridTriangulationTable.build(rig), frames, kw
+
+
+def _mm_per_px(rig) -> float:
+    """Point motion bound (mm) per px of ray or projector-coordinate error: 1.25 z^2 / (f b) at 560 mm."""
+    f = min(rig.cameras[0].matrix[0, 0], rig.projector.matrix[0, 0])
+    return 1.25 * 560.0**2 / (f * np.linalg.norm(rig.proj_from_cam(0).translation_mm))
+
+
+def _near_tie(frames, kw, extent) -> np.ndarray:
+    """Pixels whose float64 unwrapping lies within float32 rounding of one of its thresholds."""
+    n = kw["n_steps"]
+    fine, second = nstep_phase_numpy(frames[:n]), nstep_phase_numpy(frames[n:])
+    pf, p2 = kw["pitch_fine_px"], kw["pitch_second_px"]
+    if kw["method"] == "heterodyne":
+        phc, pc = np.mod(fine.phase - second.phase, 2 * np.pi), pf * p2 / (p2 - pf)
+    else:
+        phc, pc = second.phase, p2
+    uc, uf = phc * pc / (2 * np.pi), fine.phase * pf / (2 * np.pi)
+    u = uf + np.floor((uc - uf) / pf + 0.5) * pf
+    err = (uc - u) / pf
+    mm = kw["min_modulation_dn"]
+    return (
+        (np.abs(np.abs(err) - 0.25) < TIE_PERIODS)
+        | (np.abs(np.minimum(fine.modulation, second.modulation) - mm) < TIE_DN)
+        | (np.abs(u + 0.5) < TIE_PX)
+        | (np.abs(u - (extent - 0.5)) < TIE_PX)
+        | (np.abs(np.mod((uc - uf) / pf + 0.5 + TIE_PERIODS, 1.0)) < 2 * TIE_PERIODS)  # the period choice
+    )
+
+
+@pytest.mark.parametrize(("n", "method"), [(3, "cue"), (4, "heterodyne")])
+def test_phase_to_points_equals_decode_then_triangulate(n, method):
+    from lightscan.geometry import triangulate
+    from lightscan.geometry.fast_triangulate import TriangulationTable
+
+    rng = np.random.default_rng(SEED + n)
+    rig, table, frames, kw = _points_setup(n, method, rng)
+    extent = rig.projector.size.width
+    un = unwrap_two_level(frames, extent_px=extent, dtype=np.float64, **kw)
+    corr = Correspondence(un.coord_px, None, un.valid, rig.projector.size)
+    ref = triangulate(corr, rig, 0, method="u", projector_distortion="exact")
+    assert ref.valid.mean() > 0.8
+    assert not ref.valid[100:120, 30:60].any()
+    mm_px = _mm_per_px(rig)
+    bound_mm = mm_px * (table.max_ray_error_px + table.max_correction_error_px)
+    assert bound_mm < 0.05  # this small camera (f = 625 px) is coarse; at 1920x1200 the bound is < 1e-3 mm
+    # float64 arithmetic: the very mask of unwrap_two_level + triangulate, points within the grid's error
+    ties = _near_tie(frames, kw, extent)
+    assert ties.mean() < 1e-3  # the allowance is a handful of pixels, not a loophole
+    fused = phase_to_points(frames, table, dtype=np.float64, compute_dtype=np.float64, **kw)
+    assert fused.frame == "world" and fused.points_mm.dtype == np.float64
+    assert not ((fused.valid != ref.valid) & ~ties).any()
+    ref_valid = ref.valid & fused.valid
+    diff = np.linalg.norm(fused.points_mm[ref_valid] - ref.points_mm[ref_valid], axis=-1)
+    assert diff.max() <= bound_mm
+    assert np.isnan(fused.points_mm[~fused.valid]).all()
+    # the same arithmetic unfused: the grid table's own kernel on the decoded coordinate
+    unfused = table.points(un.coord_px, un.valid, dtype=np.float64)
+    np.testing.assert_array_equal(unfused.valid, ref.valid)
+    assert np.abs(unfused.points_mm[ref_valid] - fused.points_mm[ref_valid]).max() < 1e-9
+    # the per-pixel TriangulationTable path (decode -> table): the same within both tables' errors
+    per_pixel = TriangulationTable.build(rig).points(un.coord_px, un.valid)
+    np.testing.assert_array_equal(per_pixel.valid, ref.valid)
+    dpp = np.linalg.norm(fused.points_mm[ref_valid] - per_pixel.points_mm[ref_valid], axis=-1)
+    assert dpp.max() <= bound_mm + mm_px * TriangulationTable.build(rig).max_fit_error_px
+    # float32 arithmetic and points (the real-time default): masks differ at most at threshold ties
+    fast = phase_to_points(frames, table, **kw)
+    assert fast.points_mm.dtype == np.float32
+    assert not ((fast.valid != ref.valid) & ~ties).any()
+    both = fast.valid & ref.valid
+    d32 = np.linalg.norm(fast.points_mm[both] - ref.points_mm[both], axis=-1)
+    assert d32.max() <= bound_mm + mm_px * F32_COORD_PX + 560.0 * F32_DEPTH_RELATIVE
+
+
+def test_phase_to_points_out_and_errors():
+    from lightscan.geometry import PointMap
+    from lightscan.geometry.fast_triangulate import TriangulationTable
+
+    rng = np.random.default_rng(SEED)
+    rig, table, frames, kw = _points_setup(3, "cue", rng)
+    out = PointMap(np.empty((240, 320, 3), np.float32), np.empty((240, 320), bool), "world")
+    assert phase_to_points(frames, table, out=out, **kw) is out
+    np.testing.assert_array_equal(out.valid, phase_to_points(frames, table, **kw).valid)
+    with pytest.raises(InputError, match="table"):
+        phase_to_points(frames, TriangulationTable.build(rig), **kw)
+    with pytest.raises(Exception, match="320x240"):
+        phase_to_points(frames[:, :100], table, **kw)
+    with pytest.raises(InputError, match="compute_dtype"):
+        phase_to_points(frames, table, compute_dtype=np.int32, **kw)
+    with pytest.raises(InputError, match="dtype"):
+        phase_to_points(frames, table, dtype=np.int32, **kw)
+    with pytest.raises(ShapeError):
+        phase_to_points(frames[:5], table, **kw)
+    with pytest.raises(InputError, match="cover"):
+        phase_to_points(frames, table, **{**kw, "pitch_second_px": 100.0})

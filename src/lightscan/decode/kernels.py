@@ -1,4 +1,4 @@
-"""Fused, compiled decoding kernels (numba): Gray code, N-step phase, two-level unwrapping, streaming.
+"""Fused, compiled decoding kernels (numba): Gray code, N-step phase, two-level unwrapping, captures -> points, streaming.
 
 The NumPy implementations stay the readable specification; every kernel here is
 checked against one of them:
@@ -13,6 +13,10 @@ kernel                            reference                              agreeme
                                                                          (+ float32 rounding)
 :func:`unwrap_two_level`          :func:`unwrap_two_level_numpy`         same mask, coordinate within
                                                                          the atan2 error x pitch / 2 pi
+:func:`phase_to_points`           :func:`unwrap_two_level` +             same mask up to threshold ties,
+                                  ``triangulate(..., "exact")``          points within the grid
+                                                                         table's error (+ 1e-3 mm for
+                                                                         float32 arithmetic)
 ================================  =====================================  ==========================
 
 Design (see ``lightscan/decode/_kernels``): one ``prange`` iteration per block of rows
@@ -61,6 +65,7 @@ __all__ = [
     "fast_atan2",
     "nstep_phase",
     "nstep_phase_numpy",
+    "phase_to_points",
     "unwrap_two_level",
     "unwrap_two_level_numpy",
     "warm_up",
@@ -813,6 +818,104 @@ def unwrap_two_level_numpy(
     return UnwrappedMaps(np.where(valid, u, np.nan), fine.modulation, valid)
 
 
+def phase_to_points(
+    frames: np.ndarray,
+    table,
+    *,
+    n_steps: int,
+    pitch_fine_px: float,
+    pitch_second_px: float,
+    method: Method2 = "cue",
+    min_modulation_dn: float | None = None,
+    max_error_periods: float = 0.25,
+    dtype: type = np.float32,
+    compute_dtype: type = np.float32,
+    out=None,
+):
+    """Captures straight to a point map: N-step phase, two-level unwrapping and triangulation fused in one pass.
+
+    The real-time path of a phase scan: per block of rows (both cores) the two phases,
+    the unwrapped projector coordinate and its mask (exactly as :func:`unwrap_two_level`)
+    and the depth along each pixel's ray (from a coarse-grid
+    :class:`~lightscan.geometry.grid_triangulate.GridTriangulationTable`) are computed
+    and ``(x, y, z)`` is written once; no coordinate map is materialized.
+
+    Parameters
+    ----------
+    frames : (2 N, H, W) uint8, uint16, float32 or float64
+        N fine frames then N frames of the second set (see :func:`unwrap_two_level`), of
+        the table's camera size.
+    table : GridTriangulationTable
+        Built for this camera and the decoded axis (its projector extent is ``extent_px``).
+    n_steps, pitch_fine_px, pitch_second_px, method, min_modulation_dn, max_error_periods
+        As :func:`unwrap_two_level` (``method`` defaults to ``"cue"`` here).
+    dtype : float32 or float64
+        Dtype of the points when ``out`` is None. float32 (the default) halves the output
+        (27.6 MB instead of 55 MB at 1920x1200) and rounds to ~6e-8 relative (3e-5 mm at 500 mm).
+    compute_dtype : float32 or float64
+        Arithmetic of the kernel. float32 (the default, the real-time path: 8 SIMD lanes, ~1.8x
+        faster) computes the phases within ~3e-7 rad, the coordinate within ~1e-4 px and the
+        points within ~1e-3 mm of the float64 kernel. float64 reproduces :func:`unwrap_two_level`'s
+        coordinate within 1e-12 px. Either mask equals :func:`unwrap_two_level`'s (and
+        ``triangulate``'s) except at pixels that lie on a threshold within rounding — uint8
+        frames make exact ties happen: 1-2 px of 2.3 million in the benchmark, as between
+        :func:`unwrap_two_level` and :func:`unwrap_two_level_numpy` themselves.
+    out : PointMap or None
+        A point map of the camera's size (C-contiguous float32/float64 points) to overwrite.
+
+    Returns
+    -------
+    PointMap
+        ``points_mm (H, W, 3)`` in the rig's world frame (``frame="world"``), NaN where
+        invalid; ``valid`` = the unwrapping mask and a point in front of both devices.
+
+    Raises
+    ------
+    ShapeError, InputError
+        For bad frames, pitches, ``dtype`` or ``out``, or a table that is not a GridTriangulationTable.
+    CalibrationError
+        When the frames are not the size of the table's camera.
+
+    Examples
+    --------
+    >>> from lightscan.sim.default_rig import scaled_rig_model
+    >>> from lightscan.geometry.grid_triangulate import GridTriangulationTable
+    >>> rig = scaled_rig_model(0.125)
+    >>> table = GridTriangulationTable.build(rig)
+    >>> h, w = rig.cameras[0].size.shape
+    >>> pm = phase_to_points(np.zeros((6, h, w), np.uint8), table, n_steps=3, pitch_fine_px=16,
+    ...                      pitch_second_px=rig.projector.size.width)
+    >>> pm.points_mm.dtype, bool(pm.valid.any())
+    (dtype('float32'), False)
+    """
+    from lightscan._core.errors import CalibrationError
+    from lightscan.decode._kernels import fused as _fk
+    from lightscan.geometry.grid_triangulate import GridTriangulationTable, n_blocks
+    from lightscan.geometry.pointmap import PointMap
+
+    if not isinstance(table, GridTriangulationTable):
+        raise InputError(f"table: expected a GridTriangulationTable, got {type(table).__name__}")
+    stack, pf, pc, extent, mm, me = _two_level_setup(
+        frames, n_steps, pitch_fine_px, pitch_second_px, method, table.extent_px, min_modulation_dn, max_error_periods
+    )
+    h, w = table.camera_size.shape
+    if stack.shape[1:] != (h, w):
+        raise CalibrationError(
+            f"frames: the table is for {w}x{h} images, the frames are {stack.shape[2]}x{stack.shape[1]}"
+        )
+    cdt = np.dtype(compute_dtype)
+    if cdt not in (np.float32, np.float64):
+        raise InputError(f"compute_dtype: expected float32 or float64, got {cdt}")
+    coef1, coef2 = _shift_coefficients(int(n_steps), None)
+    points, valid = table.check_out(out, dtype)
+    kernel = _fk.phase_points_kernel32 if cdt == np.float32 else _fk.phase_points_kernel
+    kernel(
+        stack, coef1, coef2, coef1, coef2, pf, pc, method == "heterodyne", mm * mm if mm > 0 else -1.0, me, extent,
+        *table.kernel_args(), n_blocks(h), points, valid,
+    )  # fmt: skip
+    return out if out is not None else PointMap(points, valid, "world", None)
+
+
 def fast_atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
     """The kernels' polynomial ``atan2`` in (-pi, pi] (float64), within :data:`FAST_ATAN2_MAX_ERROR_RAD` of ``np.arctan2``.
 
@@ -846,10 +949,11 @@ def warm_up(dtypes: tuple = (np.uint8, np.uint16)) -> dict[str, float]:
     -------
     dict of str to float
         Seconds spent per kernel group (``"gray"``, ``"gray_stream"``, ``"phase"``,
-        ``"unwrap"``, ``"triangulate"``) and ``"total"``.
+        ``"unwrap"``, ``"triangulate"``, ``"points"`` (:func:`phase_to_points`)) and ``"total"``.
     """
     from lightscan._core.types import ImageSize
     from lightscan.geometry.fast_triangulate import _warm_up as _warm_tri
+    from lightscan.geometry.grid_triangulate import _warm_up as _warm_grid
     from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
 
     times: dict[str, float] = {}
@@ -885,7 +989,31 @@ def warm_up(dtypes: tuple = (np.uint8, np.uint16)) -> dict[str, float]:
         times["unwrap"] += time.perf_counter() - t
     t = time.perf_counter()
     _warm_tri()
+    _warm_grid()
     fast_atan2(np.zeros(1), np.ones(1))
     times["triangulate"] = time.perf_counter() - t
+    t = time.perf_counter()
+    _warm_fused(dtypes)
+    times["points"] = time.perf_counter() - t
     times["total"] = time.perf_counter() - start_all
     return times
+
+
+def _warm_fused(dtypes) -> None:
+    """Compile :func:`phase_to_points` for the capture dtypes (float32 and float64 paths), with and without distortion."""
+    from lightscan._core.types import ImageSize
+    from lightscan.geometry.camera import CameraModel
+    from lightscan.geometry.grid_triangulate import GridTriangulationTable
+    from lightscan.geometry.pose import Pose
+    from lightscan.geometry.rig_model import RigModel
+
+    cam = CameraModel.from_fov(ImageSize(16, 4), 0.8, distortion=[-0.05, 0, 0, 0, 0])
+    for pd in ([0.02, 0, 0, 0, 0], [0, 0, 0, 0, 0]):
+        proj = CameraModel.from_fov(ImageSize(16, 4), 0.7, distortion=pd)
+        table = GridTriangulationTable.build(
+            RigModel.single(cam, proj, Pose.from_rvec_tvec([0, -0.2, 0], [-100, 0, 0]))
+        )
+        for dt in dtypes:
+            fr = np.zeros((6, 4, 16), np.dtype(dt))
+            for cdt in (np.float32, np.float64):  # float32 points from float32 arithmetic, float64 from float64
+                phase_to_points(fr, table, n_steps=3, pitch_fine_px=4, pitch_second_px=16, dtype=cdt, compute_dtype=cdt)

@@ -38,6 +38,12 @@ projection, no iteration), over the projector width plus a margin.
 
 Without projector distortion the closed form is exact and neither runs.
 
+The per-pixel table is 40 bytes per pixel (92 MB at 1920x1200): reading it dominates
+:meth:`TriangulationTable.points`. :class:`lightscan.geometry.grid_triangulate.GridTriangulationTable`
+stores the same quantities on a coarse pixel grid (0.6 MB) and interpolates them, within
+1e-3 camera px / 1e-4 projector px; it is the table of the fused real-time path
+:func:`lightscan.decode.kernels.phase_to_points`.
+
 Agreement with :func:`lightscan.geometry.triangulate` (same correspondence, same
 rig, ``"exact"`` or no projector distortion): same valid mask, points within
 :data:`TABLE_TOLERANCE_MM` (floating-point rounding of a different but exact formula). Not done: ray-ray (``"uv"``)
@@ -198,9 +204,16 @@ def _project_axis(points_proj: np.ndarray, projector, iaxis: int, distort: bool)
     return k[1, 1] * xy[..., 1] + k[1, 2]
 
 
-def _fit_correction(x, y, consts, rot, tr, projector, iaxis, centre, half, rows_per_chunk=1 << 15):
-    """Per-pixel least-squares polynomial of ``u - u_d`` in ``s = (u_d - centre) / half``; returns (coeffs (N, deg + 1) f32, max error px)."""
+def _fit_correction(x, y, consts, rot, tr, projector, iaxis, centre, half, rows_per_chunk=1 << 15, checks=False):
+    """Per-pixel least-squares polynomial of ``u - u_d`` in ``s = (u_d - centre) / half``; returns (coeffs (N, deg + 1) f32, max error px).
+
+    With ``checks=True`` also the exact check samples ``(s_c, delta_c)`` (each (N, nodes), NaN where
+    there is none) between the fit nodes, and the coefficients in float64.
+    """
     n = x.size
+    chk_s = np.full((n, _FIT_NODES), np.nan) if checks else None
+    chk_d = np.full((n, _FIT_NODES), np.nan) if checks else None
+    out64 = np.full((n, CORRECTION_DEGREE + 1), np.nan) if checks else None
     deg = CORRECTION_DEGREE
     lo, hi = -0.5 - _FIT_MARGIN * 2 * half, 2 * half - 0.5 + _FIT_MARGIN * 2 * half
     # Chebyshev nodes on [0, 1] for the fit, the midpoints between them for the check
@@ -251,6 +264,10 @@ def _fit_correction(x, y, consts, rot, tr, projector, iaxis, centre, half, rows_
         coef[~solvable] = np.nan
         out[sl] = coef
         sc = (ud_c - centre) / half
+        if checks:
+            chk_s[sl] = sc
+            chk_d[sl] = delta_c
+            out64[sl] = coef
         c32 = coef.astype(np.float32).astype(np.float64)  # as stored
         fit_c = c32[:, deg, None]
         for p in range(deg - 1, -1, -1):
@@ -259,6 +276,8 @@ def _fit_correction(x, y, consts, rot, tr, projector, iaxis, centre, half, rows_
             err = np.abs(fit_c - delta_c)
         if np.isfinite(err).any():
             max_err = max(max_err, float(np.nanmax(err)))
+    if checks:
+        return out, max_err, chk_s, chk_d, out64
     return out, max_err
 
 

@@ -1,0 +1,364 @@
+"""Numba kernel from two N-step fringe sets straight to 3D points: phase, unwrapping and triangulation in one pass.
+
+One ``prange`` iteration per block of rows; per row: the four phase sums are accumulated
+frame by frame into row buffers (as in :func:`~lightscan.decode._kernels.phase.two_level_kernel`),
+then one loop over the columns computes both phases, the unwrapped projector coordinate,
+its mask, and the depth along the pixel's ray from the coarse-grid triangulation table
+(:mod:`lightscan.geometry.grid_triangulate`: rays and projector-distortion correction
+interpolated from node rows expanded once per grid cell row), and a last loop writes the
+interleaved ``(x, y, z)``. No full-size intermediate (no coordinate map) is written.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from lightscan.decode._kernels.phase import ATAN_COEFFS, HALF_PI, PI, TWO_PI, _accumulate
+from lightscan.geometry.fast_triangulate import _newton_depth
+from lightscan.geometry.grid_triangulate import depth_row, expand_grid_rows, newton_row, write_points_row
+
+__all__ = ["atan2_2pi_pair", "atan2_2pi_pair32", "phase_points_kernel", "phase_points_kernel32"]
+
+_FASTMATH = {"contract"}
+_C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7 = ATAN_COEFFS
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _octant_poly(t, swap):
+    s = t * t
+    p = _C7
+    p = p * s + _C6
+    p = p * s + _C5
+    p = p * s + _C4
+    p = p * s + _C3
+    p = p * s + _C2
+    p = p * s + _C1
+    p = p * s + _C0
+    r = p * t
+    return HALF_PI - r if swap else r
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _wrap_2pi(r, y, x):
+    r = PI - r if x < 0.0 else r
+    r = TWO_PI - r if y < 0.0 else r
+    r = r - TWO_PI if r >= TWO_PI else r
+    return r + ((x - x) + (y - y))
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def atan2_2pi_pair(y1, x1, y2, x2):
+    """``(atan2_2pi(y1, x1), atan2_2pi(y2, x2))`` with one division for both (the phase kernels' polynomial).
+
+    ``t_i = min_i / max_i`` is computed as ``min_1 max_2 / (max_1 max_2)``: 2 more roundings
+    (< 1e-15 rad), one division fewer. Inputs must be far below 1e150 (DN sums are).
+    """
+    ax1 = abs(x1)
+    ay1 = abs(y1)
+    swap1 = ay1 > ax1
+    mx1 = ay1 if swap1 else ax1
+    mn1 = ax1 if swap1 else ay1
+    mx1 = mx1 if mx1 > 0.0 else 1.0
+    ax2 = abs(x2)
+    ay2 = abs(y2)
+    swap2 = ay2 > ax2
+    mx2 = ay2 if swap2 else ax2
+    mn2 = ax2 if swap2 else ay2
+    mx2 = mx2 if mx2 > 0.0 else 1.0
+    inv = 1.0 / (mx1 * mx2)
+    r1 = _octant_poly(mn1 * mx2 * inv, swap1)
+    r2 = _octant_poly(mn2 * mx1 * inv, swap2)
+    return _wrap_2pi(r1, y1, x1), _wrap_2pi(r2, y2, x2)
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _unwrap_px(f1, f2, c1, c2, to_f, to_c, pitch_f, inv_pf, heterodyne, min_mod2, max_err, hi):
+    """Projector coordinate from the phase sums of both sets, NaN where rejected (``two_level_kernel``'s rules)."""
+    phf, phc = atan2_2pi_pair(f2, f1, c2, c1)
+    beat = phf - phc
+    beat = beat + TWO_PI if beat < 0.0 else beat
+    phc = beat if heterodyne else phc  # a select, not a branch: the loop stays vectorized
+    uc = phc * to_c
+    uf = phf * to_f
+    u = uf + math.floor((uc - uf) * inv_pf + 0.5) * pitch_f
+    err = (uc - u) * inv_pf
+    mf = f1 * f1 + f2 * f2
+    mc = c1 * c1 + c2 * c2
+    ok = (mf >= min_mod2) & (mc >= min_mod2) & (abs(err) <= max_err) & (u >= -0.5) & (u <= hi)
+    return u if ok else np.nan
+
+
+@njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")
+def phase_points_kernel(
+    frames, coef1_f, coef2_f, coef1_c, coef2_c, pitch_f, pitch_c, heterodyne, min_mod2, max_err, extent,
+    grid, col_cell, col_frac, row_cell, row_frac, corrected, consts, corr_c, corr_inv_hw, newton, rot, tr, kp, dist,
+    axis, rw, tw, nblocks, points, valid_out,
+):  # fmt: skip
+    """Frames ``(Nf + Nc, H, W)`` -> ``points (H, W, 3)`` (world frame, NaN where invalid) and ``valid_out``.
+
+    The unwrapping follows ``two_level_kernel`` (same coordinate up to ~1e-13 px, same mask but
+    at exact ties: one division serves both phases, and the modulation test compares squared
+    modulations with ``min_mod2`` = ``min_modulation_dn ** 2`` (-1 for a threshold <= 0)),
+    the triangulation is ``grid_triangulate._grid_points_kernel``'s. Two 3-step sets are read
+    straight from the frames in the column loop (no phase-sum row buffers).
+    """
+    H = frames.shape[1]
+    W = frames.shape[2]
+    nf = coef1_f.shape[0]
+    nq = grid.shape[0]
+    to_f = pitch_f / TWO_PI
+    to_c = pitch_c / TWO_PI
+    inv_pf = 1.0 / pitch_f
+    hi = extent - 0.5
+    direct3 = nf == 3 and coef1_c.shape[0] == 3
+    a0, a1, a2 = coef1_f[0], coef1_f[1 % nf], coef1_f[2 % nf]
+    b0, b1, b2 = coef2_f[0], coef2_f[1 % nf], coef2_f[2 % nf]
+    for blk in prange(nblocks):
+        f1 = np.empty(W, np.float64)
+        f2 = np.empty(W, np.float64)
+        c1 = np.empty(W, np.float64)
+        c2 = np.empty(W, np.float64)
+        top = np.empty((nq, W), np.float64)
+        diff = np.empty((nq, W), np.float64)
+        ur = np.empty(W, np.float64)
+        zr = np.empty(W, np.float64)
+        xyz = np.empty((3, W), points.dtype)
+        cur = -1
+        for r in range(blk * H // nblocks, (blk + 1) * H // nblocks):
+            iy = row_cell[r]
+            if iy != cur:
+                expand_grid_rows(grid, iy, col_cell, col_frac, top, diff)
+                cur = iy
+            fy = row_frac[r]
+            # the unwrapped coordinate of the row, NaN where the unwrapping rejects it
+            if direct3:
+                fr0 = frames[0, r]
+                fr1 = frames[1, r]
+                fr2 = frames[2, r]
+                fr3 = frames[3, r]
+                fr4 = frames[4, r]
+                fr5 = frames[5, r]
+                for c in range(W):
+                    i0 = np.float64(fr0[c])
+                    i1 = np.float64(fr1[c])
+                    i2 = np.float64(fr2[c])
+                    j0 = np.float64(fr3[c])
+                    j1 = np.float64(fr4[c])
+                    j2 = np.float64(fr5[c])
+                    ur[c] = _unwrap_px(
+                        a0 * i0 + a1 * i1 + a2 * i2, b0 * i0 + b1 * i1 + b2 * i2,
+                        a0 * j0 + a1 * j1 + a2 * j2, b0 * j0 + b1 * j1 + b2 * j2,
+                        to_f, to_c, pitch_f, inv_pf, heterodyne, min_mod2, max_err, hi,
+                    )  # fmt: skip
+            else:
+                _accumulate(frames, r, 0, coef1_f, coef2_f, f1, f2, W)
+                _accumulate(frames, r, nf, coef1_c, coef2_c, c1, c2, W)
+                for c in range(W):
+                    ur[c] = _unwrap_px(
+                        f1[c], f2[c], c1[c], c2[c], to_f, to_c, pitch_f, inv_pf, heterodyne, min_mod2, max_err, hi
+                    )
+            vr = valid_out[r]
+            depth_row(ur, fy, top, diff, corrected, consts, corr_c, corr_inv_hw, zr, vr)
+            if newton:
+                newton_row(ur, fy, top, diff, consts, rot, tr, kp, dist, axis, zr, vr)
+            write_points_row(points, r, fy, top, diff, zr, rw, tw, xyz)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# float32 arithmetic (8 lanes per AVX2 vector instead of 4): the real-time path
+# ---------------------------------------------------------------------------------------------------------------
+
+_F = np.float32
+_D0, _D1, _D2, _D3, _D4, _D5, _D6, _D7 = (_F(c) for c in ATAN_COEFFS)
+_ZERO = _F(0.0)
+_ONE = _F(1.0)
+_HALF = _F(0.5)
+_PI32 = _F(PI)
+_HALF_PI32 = _F(HALF_PI)
+_TWO_PI32 = _F(TWO_PI)
+_NAN32 = _F(np.nan)
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _octant_poly32(t, swap):
+    s = t * t
+    p = _D7
+    p = p * s + _D6
+    p = p * s + _D5
+    p = p * s + _D4
+    p = p * s + _D3
+    p = p * s + _D2
+    p = p * s + _D1
+    p = p * s + _D0
+    r = p * t
+    return _HALF_PI32 - r if swap else r
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _wrap_2pi32(r, y, x):
+    r = _PI32 - r if x < _ZERO else r
+    r = _TWO_PI32 - r if y < _ZERO else r
+    r = r - _TWO_PI32 if r >= _TWO_PI32 else r
+    return r + ((x - x) + (y - y))
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def atan2_2pi_pair32(y1, x1, y2, x2):
+    """float32 :func:`atan2_2pi_pair`: error <= ~3e-7 rad (the polynomial's 4e-8 plus float32 rounding)."""
+    ax1 = abs(x1)
+    ay1 = abs(y1)
+    swap1 = ay1 > ax1
+    mx1 = ay1 if swap1 else ax1
+    mn1 = ax1 if swap1 else ay1
+    mx1 = mx1 if mx1 > _ZERO else _ONE
+    ax2 = abs(x2)
+    ay2 = abs(y2)
+    swap2 = ay2 > ax2
+    mx2 = ay2 if swap2 else ax2
+    mn2 = ax2 if swap2 else ay2
+    mx2 = mx2 if mx2 > _ZERO else _ONE
+    inv = _ONE / (mx1 * mx2)
+    r1 = _octant_poly32(mn1 * mx2 * inv, swap1)
+    r2 = _octant_poly32(mn2 * mx1 * inv, swap2)
+    return _wrap_2pi32(r1, y1, x1), _wrap_2pi32(r2, y2, x2)
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _unwrap_px32(f1, f2, c1, c2, to_f, to_c, pitch_f, inv_pf, heterodyne, min_mod2, max_err, lo, hi):
+    """float32 :func:`_unwrap_px` (every operand float32)."""
+    phf, phc = atan2_2pi_pair32(f2, f1, c2, c1)
+    beat = phf - phc
+    beat = beat + _TWO_PI32 if beat < _ZERO else beat
+    phc = beat if heterodyne else phc
+    uc = phc * to_c
+    uf = phf * to_f
+    u = uf + np.floor((uc - uf) * inv_pf + _HALF) * pitch_f
+    err = (uc - u) * inv_pf
+    mf = f1 * f1 + f2 * f2
+    mc = c1 * c1 + c2 * c2
+    ok = (mf >= min_mod2) & (mc >= min_mod2) & (abs(err) <= max_err) & (u >= lo) & (u <= hi)
+    return u if ok else _NAN32
+
+
+@njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")
+def phase_points_kernel32(
+    frames, coef1_f, coef2_f, coef1_c, coef2_c, pitch_f, pitch_c, heterodyne, min_mod2, max_err, extent,
+    grid, col_cell, col_frac, row_cell, row_frac, corrected, consts, corr_c, corr_inv_hw, newton, rot, tr, kp, dist,
+    axis, rw, tw, nblocks, points, valid_out,
+):  # fmt: skip
+    """:func:`phase_points_kernel` in float32 arithmetic (float64 inputs are rounded once here).
+
+    The phase sums, both phases, the unwrapping, the interpolation and the depth are float32:
+    the coordinate within ~1e-4 px of the float64 kernel (float32 rounding of u ~ 1000 px:
+    6e-5 px), the depth within ~1e-6 relative (cancellation in the denominator), so points
+    within ~1e-3 mm at 1 m. ``newton`` refines in float64. ``points`` may be float32 or float64.
+    """
+    H = frames.shape[1]
+    W = frames.shape[2]
+    nf = coef1_f.shape[0]
+    nc = coef1_c.shape[0]
+    nq = grid.shape[0]
+    to_f = _F(pitch_f / TWO_PI)
+    to_c = _F(pitch_c / TWO_PI)
+    pf = _F(pitch_f)
+    inv_pf = _F(1.0 / pitch_f)
+    lo = _F(-0.5)
+    hi = _F(extent - 0.5)
+    mm2 = _F(min_mod2)
+    me = _F(max_err)
+    k32 = consts.astype(np.float32)
+    cc32 = _F(corr_c)
+    ci32 = _F(corr_inv_hw)
+    rw32 = rw.astype(np.float32)
+    tw32 = tw.astype(np.float32)
+    cf1 = coef1_f.astype(np.float32)
+    cf2 = coef2_f.astype(np.float32)
+    cc1 = coef1_c.astype(np.float32)
+    cc2 = coef2_c.astype(np.float32)
+    direct3 = nf == 3 and nc == 3
+    a0, a1, a2 = cf1[0], cf1[1 % nf], cf1[2 % nf]
+    b0, b1, b2 = cf2[0], cf2[1 % nf], cf2[2 % nf]
+    for blk in prange(nblocks):
+        s1 = np.empty(W, np.float32)
+        s2 = np.empty(W, np.float32)
+        s3 = np.empty(W, np.float32)
+        s4 = np.empty(W, np.float32)
+        top = np.empty((nq, W), np.float32)
+        diff = np.empty((nq, W), np.float32)
+        ur = np.empty(W, np.float32)
+        zr = np.empty(W, np.float32)
+        xyz = np.empty((3, W), np.float32)
+        cur = -1
+        for r in range(blk * H // nblocks, (blk + 1) * H // nblocks):
+            iy = row_cell[r]
+            if iy != cur:
+                expand_grid_rows(grid, iy, col_cell, col_frac, top, diff)
+                cur = iy
+            fy = _F(row_frac[r])
+            if direct3:
+                fr0 = frames[0, r]
+                fr1 = frames[1, r]
+                fr2 = frames[2, r]
+                fr3 = frames[3, r]
+                fr4 = frames[4, r]
+                fr5 = frames[5, r]
+                for c in range(W):
+                    i0 = _F(fr0[c])
+                    i1 = _F(fr1[c])
+                    i2 = _F(fr2[c])
+                    j0 = _F(fr3[c])
+                    j1 = _F(fr4[c])
+                    j2 = _F(fr5[c])
+                    ur[c] = _unwrap_px32(
+                        a0 * i0 + a1 * i1 + a2 * i2, b0 * i0 + b1 * i1 + b2 * i2,
+                        a0 * j0 + a1 * j1 + a2 * j2, b0 * j0 + b1 * j1 + b2 * j2,
+                        to_f, to_c, pf, inv_pf, heterodyne, mm2, me, lo, hi,
+                    )  # fmt: skip
+            else:
+                _accumulate32(frames, r, 0, cf1, cf2, s1, s2, W)
+                _accumulate32(frames, r, nf, cc1, cc2, s3, s4, W)
+                for c in range(W):
+                    ur[c] = _unwrap_px32(
+                        s1[c], s2[c], s3[c], s4[c], to_f, to_c, pf, inv_pf, heterodyne, mm2, me, lo, hi
+                    )
+            vr = valid_out[r]
+            depth_row(ur, fy, top, diff, corrected, k32, cc32, ci32, zr, vr)
+            if newton:
+                _newton_row32(
+                    ur, r, row_frac, top, diff, col_cell, col_frac, grid, consts, rot, tr, kp, dist, axis, zr, vr
+                )
+            write_points_row(points, r, fy, top, diff, zr, rw32, tw32, xyz)
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _accumulate32(frames, r, first, coef1, coef2, acc1, acc2, W):
+    """float32 ``_accumulate``."""
+    for c in range(W):
+        acc1[c] = _ZERO
+        acc2[c] = _ZERO
+    for k in range(coef1.shape[0]):
+        k1 = coef1[k]
+        k2 = coef2[k]
+        for c in range(W):
+            v = _F(frames[first + k, r, c])
+            acc1[c] += k1 * v
+            acc2[c] += k2 * v
+
+
+@njit(cache=True, error_model="numpy")
+def _newton_row32(ur, r, row_frac, top, diff, col_cell, col_frac, grid, consts, rot, tr, kp, dist, axis, zr, valid_row):
+    """Newton refinement of a float32 row, with the ray re-interpolated in float64 from the grid."""
+    fy = row_frac[r]
+    tz = consts[7]
+    for c in range(ur.shape[0]):
+        if valid_row[c]:
+            x = np.float64(top[0, c]) + fy * np.float64(diff[0, c])
+            y = np.float64(top[1, c]) + fy * np.float64(diff[1, c])
+            az = consts[3] * x + consts[4] * y + consts[5]
+            z = _newton_depth(np.float64(zr[c]), x, y, np.float64(ur[c]), axis, rot, tr, kp, dist)
+            ok = (z > 0.0) & (z < np.inf) & (z * az + tz > 0.0)
+            zr[c] = z if ok else np.nan
+            valid_row[c] = ok

@@ -1,0 +1,528 @@
+"""A compact triangulation table: the per-pixel coefficients on a coarse grid of camera pixels, interpolated.
+
+:class:`~lightscan.geometry.fast_triangulate.TriangulationTable` stores, per camera
+pixel, the undistorted ray ``(x, y)`` (float64) and the degree-5 projector-distortion
+correction (6 float32): 40 bytes per pixel, 92 MB at 1920x1200 — reading it costs more
+than the triangulation itself. Both quantities are smooth functions of the camera
+pixel (lens distortions are low-order polynomials), so :class:`GridTriangulationTable`
+stores them only at the nodes of a grid every ``step_px`` pixels (columns
+``0, s, 2 s, ..., W - 1`` and the same for rows; default ``s`` = :data:`GRID_STEP_PX`)
+and interpolates bilinearly: the rays' coordinates and the correction's coefficients
+(so the correction at a fixed projector coordinate is interpolated bilinearly too).
+At 1920x1200 and ``s = 16`` the table holds 121 x 76 nodes x 8 float64 = 0.6 MB (``s = 8``: 2.4 MB).
+
+Error (measured at build time, at the centre of every grid cell — where bilinear
+interpolation is worst — against the exact per-pixel values):
+
+- :attr:`GridTriangulationTable.max_ray_error_px`: the ray, in camera px
+  (``f |d(x, y)|``). Default rig (k1 = -0.05) at 1920x1200, ``s = 16``: 1.1e-3 px
+  (``s = 8``: 2.7e-4); at 1280x1024: 1.7e-3 px. It moves a point by about
+  ``z^2 / (f b)`` mm per px along the depth: ~1e-3 mm at 500 mm.
+- :attr:`GridTriangulationTable.max_correction_error_px`: the projector-distortion
+  correction (fit + interpolation) in projector px against exact forward projections
+  along the rays. Default rig (k1 = 0.02): 5.6e-5 px at 1920x1200 (1.6e-4 at 1280x1024);
+  k1 = 0.1, k2 = 0.05, p1 = -p2 = 1e-3: 2.6e-3 px (mostly the degree-5 fit). Both far below
+  :data:`GRID_CORRECTION_TOLERANCE_PX` (0.01 px), itself ~10x below the phase noise of a
+  3-step decode (~0.1 px at a 32 px pitch). Multiply by the depth sensitivity (~0.2-1 mm
+  per projector px) for mm.
+
+Measured against :func:`~lightscan.geometry.triangulate` (``projector_distortion="exact"``)
+on the benchmark's view (default rig at 1920x1200, 600 mm): points within 7e-4 mm
+(``s = 16``) and 1.8e-4 mm (``s = 8``), vs a 3-step phase noise of ~0.04 mm.
+
+:meth:`GridTriangulationTable.points` triangulates a projector-coordinate map
+(float32 or float64 points); :func:`lightscan.decode.kernels.phase_to_points` runs the
+same arithmetic fused with the phase decoding (captures straight to points).
+``projector_distortion="exact"`` adds the 2 Newton steps of
+:class:`~lightscan.geometry.fast_triangulate.TriangulationTable` (the exact constraint;
+the remaining error is then the ray interpolation only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from lightscan._core.errors import CalibrationError, InputError, ShapeError
+from lightscan._core.types import ImageSize
+from lightscan._core.validation import check_choice
+from lightscan.geometry.fast_triangulate import CORRECTION_DEGREE, _fit_correction, _newton_depth
+from lightscan.geometry.pointmap import PointMap
+from lightscan.geometry.rig_model import RigModel
+from lightscan.geometry.triangulate import _matrix_to_normalized, _undistort
+
+__all__ = [
+    "GRID_CORRECTION_TOLERANCE_PX",
+    "GRID_RAY_TOLERANCE_PX",
+    "GRID_STEP_PX",
+    "GridTriangulationTable",
+]
+
+#: Default grid step (camera px).
+GRID_STEP_PX = 16
+#: Bound promised (and checked by the tests) for the interpolated projector-distortion correction (projector px).
+GRID_CORRECTION_TOLERANCE_PX = 0.01
+#: Bound promised for the interpolated camera rays (camera px).
+GRID_RAY_TOLERANCE_PX = 0.01
+#: Quantities per grid node: ray x, ray y, then the correction's coefficients (constant term first).
+_NQ = 2 + CORRECTION_DEGREE + 1
+
+
+def _nodes(n: int, step: int) -> np.ndarray:
+    """Grid node positions (px): ``0, step, 2 step, ...`` and always the last pixel ``n - 1`` (at least 2 nodes)."""
+    nodes = np.unique(np.r_[np.arange(0, max(n - 1, 1), step), max(n - 1, 1)])
+    return nodes.astype(np.int64)
+
+
+def _cells(n: int, nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per pixel ``0..n-1``: the cell index ``j`` (nodes ``j``, ``j + 1``) and the fraction in it."""
+    pix = np.arange(n)
+    j = np.clip(np.searchsorted(nodes, pix, side="right") - 1, 0, nodes.size - 2)
+    frac = (pix - nodes[j]) / (nodes[j + 1] - nodes[j])
+    return j.astype(np.int64), frac.astype(np.float64)
+
+
+@njit(cache=True, error_model="numpy")
+def expand_grid_rows(grid, iy, col_cell, col_frac, top, diff):
+    """Interpolate node rows ``iy`` and ``iy + 1`` of ``grid (Q, Gy, Gx)`` along x to every column.
+
+    Writes ``top[q, c]`` (row ``iy``) and ``diff[q, c]`` (row ``iy + 1`` minus row ``iy``), so the
+    value at a row with fraction ``fy`` is ``top + fy * diff``.
+    """
+    nq = top.shape[0]
+    W = col_cell.shape[0]
+    for q in range(nq):
+        g0 = grid[q, iy]
+        g1 = grid[q, iy + 1]
+        for c in range(W):
+            j = col_cell[c]
+            f = col_frac[c]
+            a = g0[j] + f * (g0[j + 1] - g0[j])
+            b = g1[j] + f * (g1[j + 1] - g1[j])
+            top[q, c] = a
+            diff[q, c] = b - a
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def depth_row(ur, fy, top, diff, corrected, consts, corr_c, corr_inv_hw, zr, valid_row):
+    """Depth ``zr[c]`` (camera frame, NaN where invalid) of the projector coordinates ``ur`` of one row.
+
+    ``valid_row[c]``: the point lies in front of the camera and the projector (a NaN
+    coordinate gives a NaN depth: invalid). Branch-free, so the loop vectorizes; it
+    touches few arrays (each extra one costs the vectorizer a runtime alias check).
+    """
+    W = ur.shape[0]
+    tz = consts[7]
+    for c in range(W):
+        u = ur[c]
+        x = top[0, c] + fy * diff[0, c]
+        y = top[1, c] + fy * diff[1, c]
+        az = consts[3] * x + consts[4] * y + consts[5]
+        al = consts[0] * x + consts[1] * y + consts[2]
+        uu = u
+        if corrected:
+            t = (u - corr_c) * corr_inv_hw
+            acc = top[2 + CORRECTION_DEGREE, c] + fy * diff[2 + CORRECTION_DEGREE, c]
+            for p in range(CORRECTION_DEGREE - 1, -1, -1):
+                acc = acc * t + (top[2 + p, c] + fy * diff[2 + p, c])
+            uu = u + acc
+        z = (consts[6] - uu * tz) / (uu * az - al)
+        ok = (z > 0.0) & (z < np.inf) & (z * az + tz > 0.0)
+        zr[c] = z if ok else np.nan
+        valid_row[c] = ok
+
+
+@njit(cache=True, error_model="numpy")
+def newton_row(ur, fy, top, diff, consts, rot, tr, kp, dist, axis, zr, valid_row):
+    """``projector_distortion="exact"``: refine the valid depths of a row by Newton's method (see fast_triangulate)."""
+    tz = consts[7]
+    for c in range(ur.shape[0]):
+        if valid_row[c]:
+            x = top[0, c] + fy * diff[0, c]
+            y = top[1, c] + fy * diff[1, c]
+            az = consts[3] * x + consts[4] * y + consts[5]
+            z = _newton_depth(zr[c], x, y, ur[c], axis, rot, tr, kp, dist)
+            ok = (z > 0.0) & (z < np.inf) & (z * az + tz > 0.0)
+            zr[c] = z if ok else np.nan
+            valid_row[c] = ok
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def write_points_row(points, r, fy, top, diff, zr, rw, tw, xyz):
+    """``points[r, c] = R_w z (x, y, 1) + t_w`` (the interleaved output, unconditional stores).
+
+    Computed into the planar row buffer ``xyz (3, W)`` of the points' dtype (a vectorized loop),
+    then interleaved by three strided copies (the stride-3 stores do not vectorize).
+    """
+    W = zr.shape[0]
+    for c in range(W):
+        z = zr[c]
+        px = z * (top[0, c] + fy * diff[0, c])
+        py = z * (top[1, c] + fy * diff[1, c])
+        xyz[0, c] = rw[0, 0] * px + rw[0, 1] * py + rw[0, 2] * z + tw[0]
+        xyz[1, c] = rw[1, 0] * px + rw[1, 1] * py + rw[1, 2] * z + tw[1]
+        xyz[2, c] = rw[2, 0] * px + rw[2, 1] * py + rw[2, 2] * z + tw[2]
+    for c in range(W):
+        points[r, c, 0] = xyz[0, c]
+        points[r, c, 1] = xyz[1, c]
+        points[r, c, 2] = xyz[2, c]
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _grid_points_kernel(
+    coord, mask, use_mask, grid, col_cell, col_frac, row_cell, row_frac, corrected, consts, corr_c, corr_inv_hw,
+    newton, rot, tr, kp, dist, axis, rw, tw, nblocks, points, valid,
+):  # fmt: skip
+    H = coord.shape[0]
+    W = coord.shape[1]
+    nq = grid.shape[0]
+    for blk in prange(nblocks):
+        top = np.empty((nq, W), np.float64)
+        diff = np.empty((nq, W), np.float64)
+        ur = np.empty(W, np.float64)
+        zr = np.empty(W, np.float64)
+        xyz = np.empty((3, W), points.dtype)
+        cur = -1
+        for r in range(blk * H // nblocks, (blk + 1) * H // nblocks):
+            iy = row_cell[r]
+            if iy != cur:
+                expand_grid_rows(grid, iy, col_cell, col_frac, top, diff)
+                cur = iy
+            fy = row_frac[r]
+            if use_mask:
+                for c in range(W):
+                    ur[c] = np.float64(coord[r, c]) if mask[r, c] else np.nan
+            else:
+                for c in range(W):
+                    ur[c] = np.float64(coord[r, c])
+            vr = valid[r]
+            depth_row(ur, fy, top, diff, corrected, consts, corr_c, corr_inv_hw, zr, vr)
+            if newton:
+                newton_row(ur, fy, top, diff, consts, rot, tr, kp, dist, axis, zr, vr)
+            write_points_row(points, r, fy, top, diff, zr, rw, tw, xyz)
+
+
+def _bilinear(grid_q: np.ndarray, rows: np.ndarray, cols: np.ndarray, row_nodes, col_nodes) -> np.ndarray:
+    """NumPy bilinear interpolation of ``grid_q (Q, Gy, Gx)`` at integer pixels -> (Q, N) (the kernel's formula)."""
+    iy, fy = _cells(int(row_nodes[-1]) + 1, row_nodes)
+    ix, fx = _cells(int(col_nodes[-1]) + 1, col_nodes)
+    iy, fy, ix, fx = iy[rows], fy[rows], ix[cols], fx[cols]
+    g = grid_q
+    top = g[:, iy, ix] + fx * (g[:, iy, ix + 1] - g[:, iy, ix])
+    bot = g[:, iy + 1, ix] + fx * (g[:, iy + 1, ix + 1] - g[:, iy + 1, ix])
+    return top + fy * (bot - top)
+
+
+@dataclass(frozen=True, eq=False)
+class GridTriangulationTable:
+    """Triangulation coefficients of one camera against projector columns or rows, on a coarse pixel grid.
+
+    Build with :meth:`build`; :meth:`points` turns a projector-coordinate map into a
+    :class:`PointMap`; :func:`lightscan.decode.kernels.phase_to_points` goes from the
+    fringe captures straight to points with it. See the module notes for the errors.
+
+    Attributes
+    ----------
+    axis : {"u", "v"}
+    camera_size, projector_size : ImageSize
+    step_px : int
+        Grid step (camera px).
+    node_cols, node_rows : (Gx,), (Gy,) int64
+        Pixel columns and rows of the grid nodes (the last is always ``W - 1`` / ``H - 1``).
+    rays_grid : (Gy, Gx, 2) float64
+        Undistorted normalized ray coordinates ``(x, y)`` at the nodes.
+    correction_grid : (Gy, Gx, 6) float64 or (0, 0, 6)
+        The degree-5 correction ``u - u_d`` in ``s = (u_d - c_u) / (W_p / 2)`` (px) at the
+        nodes; empty without projector distortion.
+    projector_distortion : {"table", "exact"}
+    max_ray_error_px : float
+        Largest ray interpolation error found at the cell centres (camera px).
+    max_correction_error_px : float
+        Largest error of the interpolated correction (fit + interpolation) found at the
+        cell centres (projector px); 0 without projector distortion.
+    """
+
+    axis: str
+    camera_size: ImageSize
+    projector_size: ImageSize
+    step_px: int
+    node_cols: np.ndarray
+    node_rows: np.ndarray
+    rays_grid: np.ndarray
+    correction_grid: np.ndarray
+    projector_distortion: str
+    max_ray_error_px: float
+    max_correction_error_px: float
+    _grid: np.ndarray  # (Q, Gy, Gx) float64, the kernels' layout
+    _col_cell: np.ndarray
+    _col_frac: np.ndarray
+    _row_cell: np.ndarray
+    _row_frac: np.ndarray
+    _corr_c: float
+    _corr_inv_hw: float
+    _consts: np.ndarray
+    _rot: np.ndarray
+    _tr: np.ndarray
+    _kp: np.ndarray
+    _dist: np.ndarray
+    _distorted: bool
+    _rw: np.ndarray
+    _tw: np.ndarray
+
+    @classmethod
+    def build(
+        cls,
+        rig: RigModel,
+        camera_index: int = 0,
+        axis: Literal["u", "v"] = "u",
+        *,
+        step_px: int = GRID_STEP_PX,
+        projector_distortion: Literal["table", "exact"] = "table",
+    ) -> GridTriangulationTable:
+        """Precompute the grid of camera ``camera_index`` of ``rig`` and measure its interpolation errors.
+
+        Parameters
+        ----------
+        rig : RigModel
+        camera_index : int
+        axis : {"u", "v"}
+            Triangulate against projector columns or rows.
+        step_px : int
+            Grid step in camera px (>= 1; 1 is exact per-pixel storage).
+        projector_distortion : {"table", "exact"}
+            ``"table"``: the interpolated correction only; ``"exact"``: plus 2 Newton steps.
+
+        Returns
+        -------
+        GridTriangulationTable
+
+        Raises
+        ------
+        InputError
+            For a bad ``axis``, ``projector_distortion``, ``step_px``, ``camera_index`` or a non-RigModel.
+        """
+        if not isinstance(rig, RigModel):
+            raise InputError(f"rig: expected a RigModel, got {type(rig).__name__}")
+        check_choice(axis, ("u", "v"), "axis")
+        check_choice(projector_distortion, ("table", "exact"), "projector_distortion")
+        if isinstance(step_px, bool) or not isinstance(step_px, (int, np.integer)) or step_px < 1:
+            raise InputError(f"step_px: expected an integer >= 1 (camera px), got {step_px!r}")
+        proj_from_cam = rig.proj_from_cam(camera_index)
+        camera = rig.cameras[camera_index]
+        projector = rig.projector
+        world_from_cam = rig.cams_from_world[camera_index].inverse()
+        h, w = camera.size.shape
+        node_cols, node_rows = _nodes(w, int(step_px)), _nodes(h, int(step_px))
+        rot = np.ascontiguousarray(proj_from_cam.rotation, dtype=np.float64)
+        tr = np.ascontiguousarray(proj_from_cam.translation_mm, dtype=np.float64)
+        kp = np.ascontiguousarray(projector.matrix, dtype=np.float64)
+        iaxis = 0 if axis == "u" else 1
+        row = kp[iaxis]
+        alpha = row @ rot
+        consts = np.array([alpha[0], alpha[1], alpha[2], rot[2, 0], rot[2, 1], rot[2, 2], row @ tr, tr[2]])
+        extent = projector.size.width if axis == "u" else projector.size.height
+        corr_c = (extent - 1) / 2.0
+        half = extent / 2.0
+
+        def rays(cols, rows):
+            uv = np.stack([cols.astype(np.float64), rows.astype(np.float64)], axis=-1)
+            x, y = _matrix_to_normalized(camera, uv)
+            return _undistort(camera, x, y) if camera.has_distortion else (x, y)
+
+        gc, gr = np.meshgrid(node_cols, node_rows)
+        x, y = rays(gc.ravel(), gr.ravel())
+        gy, gx = node_rows.size, node_cols.size
+        nq = _NQ if projector.has_distortion else 2
+        grid = np.empty((nq, gy, gx))
+        grid[0] = x.reshape(gy, gx)
+        grid[1] = y.reshape(gy, gx)
+        # check points: the centre of every cell, where bilinear interpolation is worst
+        ci = (node_cols[:-1] + node_cols[1:]) // 2
+        ri = (node_rows[:-1] + node_rows[1:]) // 2
+        cc, rr = (a.ravel() for a in np.meshgrid(ci, ri))
+        xc, yc = rays(cc, rr)
+        interp = _bilinear(grid[:2], rr, cc, node_rows, node_cols)
+        with np.errstate(invalid="ignore"):
+            ray_err = np.hypot((interp[0] - xc) * camera.matrix[0, 0], (interp[1] - yc) * camera.matrix[1, 1])
+        max_ray_err = float(np.nanmax(ray_err)) if np.isfinite(ray_err).any() else 0.0
+        max_corr_err = 0.0
+        if projector.has_distortion:
+            _, _, _, _, coef = _fit_correction(x, y, consts, rot, tr, projector, iaxis, corr_c, half, checks=True)
+            grid[2:] = coef.T.reshape(CORRECTION_DEGREE + 1, gy, gx)
+            _, _, s_chk, d_chk, _ = _fit_correction(
+                xc, yc, consts, rot, tr, projector, iaxis, corr_c, half, checks=True
+            )
+            ci_coef = _bilinear(grid[2:], rr, cc, node_rows, node_cols)  # (deg + 1, N)
+            fit = ci_coef[CORRECTION_DEGREE][:, None]
+            for p in range(CORRECTION_DEGREE - 1, -1, -1):
+                fit = fit * s_chk + ci_coef[p][:, None]
+            with np.errstate(invalid="ignore"):
+                err = np.abs(fit - d_chk)
+            max_corr_err = float(np.nanmax(err)) if np.isfinite(err).any() else 0.0
+        grid = np.ascontiguousarray(grid)
+        col_cell, col_frac = _cells(w, node_cols)
+        row_cell, row_frac = _cells(h, node_rows)
+        rays_grid = np.ascontiguousarray(np.moveaxis(grid[:2], 0, -1))
+        correction_grid = (
+            np.ascontiguousarray(np.moveaxis(grid[2:], 0, -1))
+            if projector.has_distortion
+            else np.zeros((0, 0, CORRECTION_DEGREE + 1))
+        )
+        for a in (grid, rays_grid, correction_grid, node_cols, node_rows):
+            a.setflags(write=False)
+        return cls(
+            axis=axis,
+            camera_size=camera.size,
+            projector_size=projector.size,
+            step_px=int(step_px),
+            node_cols=node_cols,
+            node_rows=node_rows,
+            rays_grid=rays_grid,
+            correction_grid=correction_grid,
+            projector_distortion=projector_distortion,
+            max_ray_error_px=max_ray_err,
+            max_correction_error_px=max_corr_err,
+            _grid=grid,
+            _col_cell=col_cell,
+            _col_frac=col_frac,
+            _row_cell=row_cell,
+            _row_frac=row_frac,
+            _corr_c=float(corr_c),
+            _corr_inv_hw=float(1.0 / half),
+            _consts=consts,
+            _rot=rot,
+            _tr=tr,
+            _kp=kp,
+            _dist=np.ascontiguousarray(projector.distortion, dtype=np.float64),
+            _distorted=projector.has_distortion,
+            _rw=np.ascontiguousarray(world_from_cam.rotation, dtype=np.float64),
+            _tw=np.ascontiguousarray(world_from_cam.translation_mm, dtype=np.float64),
+        )
+
+    @property
+    def nbytes(self) -> int:
+        """Memory held by the table (bytes): the grid and the per-column / per-row cell indices."""
+        return int(
+            self._grid.nbytes
+            + self._col_cell.nbytes
+            + self._col_frac.nbytes
+            + self._row_cell.nbytes
+            + self._row_frac.nbytes
+        )
+
+    @property
+    def extent_px(self) -> int:
+        """Projector width (``axis="u"``) or height (``"v"``) in px."""
+        return self.projector_size.width if self.axis == "u" else self.projector_size.height
+
+    def kernel_args(self) -> tuple:
+        """The table's arrays and constants in the order the compiled kernels take them (internal)."""
+        return (
+            self._grid, self._col_cell, self._col_frac, self._row_cell, self._row_frac, self._distorted,
+            self._consts, self._corr_c, self._corr_inv_hw, self._distorted and self.projector_distortion == "exact",
+            self._rot, self._tr, self._kp, self._dist, 0 if self.axis == "u" else 1, self._rw, self._tw,
+        )  # fmt: skip
+
+    def check_out(self, out: PointMap | None, dtype) -> tuple[np.ndarray, np.ndarray]:
+        """Points and valid arrays to write: ``out``'s (checked) or new ones of ``dtype`` (internal)."""
+        h, w = self.camera_size.shape
+        if out is None:
+            dt = np.dtype(dtype)
+            if dt not in (np.float32, np.float64):
+                raise InputError(f"dtype: expected float32 or float64, got {dt}")
+            return np.empty((h, w, 3), dt), np.empty((h, w), bool)
+        if not isinstance(out, PointMap):
+            raise InputError(f"out: expected a PointMap or None, got {type(out).__name__}")
+        points, valid = out.points_mm, out.valid
+        if (
+            points.shape != (h, w, 3)
+            or points.dtype not in (np.float32, np.float64)
+            or not points.flags.c_contiguous
+            or not points.flags.writeable
+            or valid.shape != (h, w)
+        ):
+            raise ShapeError(f"out: expected a PointMap of {w}x{h} with writeable C-contiguous float32/float64 points")
+        return points, valid
+
+    def points(
+        self,
+        coord_proj: np.ndarray,
+        valid: np.ndarray | None = None,
+        *,
+        dtype: type = np.float32,
+        out: PointMap | None = None,
+    ) -> PointMap:
+        """Triangulate a projector-coordinate map (like :meth:`TriangulationTable.points`).
+
+        Parameters
+        ----------
+        coord_proj : (H, W) float32 or float64
+            ``u_proj`` (``axis="u"``) or ``v_proj`` (projector px); NaN where unknown.
+        valid : (H, W) bool or None
+            Pixels to triangulate (besides a finite coordinate).
+        dtype : float32 or float64
+            Dtype of the new point map when ``out`` is None. float32 (the default, 27.6 MB at
+            1920x1200 instead of 55 MB) rounds coordinates to ~6e-8 relative: 3e-5 mm at 500 mm.
+        out : PointMap or None
+            Point map of this camera's size (C-contiguous float32 or float64 points) to overwrite.
+
+        Returns
+        -------
+        PointMap
+            ``points_mm (H, W, 3)`` in the world frame, NaN where invalid (``valid`` False,
+            coordinate not finite, point behind the camera or the projector, or Newton not converged).
+
+        Raises
+        ------
+        CalibrationError
+            When the map is not the size of the camera.
+        ShapeError, InputError
+            For a bad ``valid``, ``out``, ``dtype`` or coordinate dtype.
+        """
+        coord = np.asarray(coord_proj)
+        h, w = self.camera_size.shape
+        if coord.ndim != 2:
+            raise ShapeError(f"coord_proj: expected an (H, W) map, got shape {coord.shape}")
+        if coord.shape != (h, w):
+            raise CalibrationError(
+                f"coord_proj: the table is for {w}x{h} images, the map is {coord.shape[1]}x{coord.shape[0]}"
+            )
+        if coord.dtype not in (np.float32, np.float64):
+            raise InputError(f"coord_proj: expected float32 or float64, got {coord.dtype}")
+        coord = np.ascontiguousarray(coord)
+        use_mask = valid is not None
+        if use_mask:
+            mask = np.asarray(valid)
+            if mask.shape != (h, w) or mask.dtype != np.bool_:
+                raise ShapeError(f"valid: expected a bool array of shape {(h, w)}, got {mask.shape} {mask.dtype}")
+            mask = np.ascontiguousarray(mask)
+        else:
+            mask = np.zeros((1, 1), bool)
+        points, valid_out = self.check_out(out, dtype)
+        _grid_points_kernel(coord, mask, use_mask, *self.kernel_args(), n_blocks(h), points, valid_out)
+        return out if out is not None else PointMap(points, valid_out, "world", None)
+
+
+def n_blocks(height: int) -> int:
+    """Row blocks for the ``prange`` loops: 4 per thread, at least 16 rows each."""
+    return max(1, min(4 * numba.get_num_threads(), height // 16))
+
+
+def _warm_up() -> None:
+    """Compile the grid kernel for float32/float64 maps and points, with and without distortion."""
+    from lightscan.geometry.camera import CameraModel
+    from lightscan.geometry.pose import Pose
+
+    cam = CameraModel.from_fov(ImageSize(8, 4), 0.8, distortion=[-0.05, 0, 0, 0, 0])
+    for pd in ([0.02, 0, 0, 0, 0], [0, 0, 0, 0, 0]):
+        proj = CameraModel.from_fov(ImageSize(8, 4), 0.7, distortion=pd)
+        rig = RigModel.single(cam, proj, Pose.from_rvec_tvec([0, -0.2, 0], [-100, 0, 0]))
+        table = GridTriangulationTable.build(rig, step_px=2)
+        for dt in (np.float32, np.float64):
+            coord = np.full((4, 8), 3.0, dt)
+            table.points(coord, dtype=dt)
+            table.points(coord, np.ones((4, 8), bool), dtype=dt)
