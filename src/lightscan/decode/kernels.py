@@ -909,7 +909,7 @@ def phase_to_points(
     coef1, coef2 = _shift_coefficients(int(n_steps), None)
     points, valid = table.check_out(out, dtype)
     kernel = _fk.phase_points_kernel32 if cdt == np.float32 else _fk.phase_points_kernel
-    kernel(
+    kernel(  # type: ignore[call-arg]
         stack, coef1, coef2, coef1, coef2, pf, pc, method == "heterodyne", mm * mm if mm > 0 else -1.0, me, extent,
         *table.kernel_args(), n_blocks(h), points, valid,
     )  # fmt: skip

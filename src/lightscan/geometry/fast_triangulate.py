@@ -264,7 +264,7 @@ def _fit_correction(x, y, consts, rot, tr, projector, iaxis, centre, half, rows_
         coef[~solvable] = np.nan
         out[sl] = coef
         sc = (ud_c - centre) / half
-        if checks:
+        if chk_s is not None and chk_d is not None and out64 is not None:
             chk_s[sl] = sc
             chk_d[sl] = delta_c
             out64[sl] = coef

@@ -503,7 +503,7 @@ class GridTriangulationTable:
         else:
             mask = np.zeros((1, 1), bool)
         points, valid_out = self.check_out(out, dtype)
-        _grid_points_kernel(coord, mask, use_mask, *self.kernel_args(), n_blocks(h), points, valid_out)
+        _grid_points_kernel(coord, mask, use_mask, *self.kernel_args(), n_blocks(h), points, valid_out)  # type: ignore[call-arg]
         return out if out is not None else PointMap(points, valid_out, "world", None)
 
 
