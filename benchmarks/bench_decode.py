@@ -225,7 +225,7 @@ def _gray(res: BenchResult, view, rng, repeat: int, peers: bool) -> None:
     stream_last()
     t_last = min(stream_last() for _ in range(repeat))
     res.rows.append(Row(g, "lightscan streaming: last push -> result", t_last, None, None, "frames folded on arrival"))
-    t = best_of(lambda: codec.decode(caps), max(1, min(repeat, 3)), warm=False)
+    t = best_of(lambda: codec.decode(caps, backend="numpy"), max(1, min(repeat, 3)), warm=False)
     res.rows.append(
         Row(g, "lightscan NumPy reference (GrayCodeCodec.decode)", t, floor_full, "OpenCV GrayCodePattern.decode")
     )
@@ -518,7 +518,7 @@ def _memory(res: BenchResult, view, rng) -> None:
         return corr, table.points(corr.u_proj, corr.valid)
 
     def pipeline_numpy():
-        corr = codec.decode(caps)
+        corr = codec.decode(caps, backend="numpy")
         return corr, triangulate(corr, view.rig, 0, method="u")
 
     for label, fn in (("kernels", pipeline_fast), ("NumPy", pipeline_numpy)):
