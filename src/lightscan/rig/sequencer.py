@@ -162,6 +162,7 @@ class Sequencer:
         *,
         labels: Sequence[str] | None = None,
         progress: Callable[[int, int], None] | None = None,
+        on_frame: Callable[[int, int, np.ndarray], None] | None = None,
     ) -> CaptureSet:
         """Show every frame and grab every camera after each (as the sync strategy says).
 
@@ -173,6 +174,12 @@ class Sequencer:
             One name per frame, kept in the result.
         progress : callable, optional
             Called as ``progress(done, total)`` as frames are captured.
+        on_frame : callable, optional
+            Called as ``on_frame(t, camera_index, image)`` as soon as frame ``t`` of a
+            camera is stored in its final place (software and hardware sync: right
+            after its grab; free-running: after the stream is re-ordered). A retry
+            starts again at ``t = 0``. Feeds streaming decoders such as
+            :class:`lightscan.decode.kernels.StreamingGrayDecoder`.
 
         Returns
         -------
@@ -225,6 +232,7 @@ class Sequencer:
                 clock=self._clock,
                 sleep=self._sleep,
                 progress=progress,
+                on_frame=on_frame,
             )
             try:
                 self.sync.capture(ctx)

@@ -175,6 +175,9 @@ class CaptureContext:
         ``clock()`` in seconds (monotonic) and ``sleep(seconds)``; injectable for tests.
     progress : callable or None
         ``progress(done, total)``.
+    on_frame : callable or None
+        ``on_frame(t, camera_index, image)``, called once a frame is stored in its
+        final place (so a streaming decoder can start before the sequence ends).
     """
 
     def __init__(
@@ -188,6 +191,7 @@ class CaptureContext:
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
         progress: Callable[[int, int], None] | None = None,
+        on_frame: Callable[[int, int, np.ndarray], None] | None = None,
     ) -> None:
         self.projector = projector
         self.cameras = tuple(cameras)
@@ -197,6 +201,7 @@ class CaptureContext:
         self.clock = clock
         self.sleep = sleep
         self._progress = progress
+        self._on_frame = on_frame
         n = int(frames.shape[0])
         self.stacks: list[np.ndarray | None] = [None] * len(self.cameras)
         self.counts = [0] * len(self.cameras)
@@ -298,6 +303,8 @@ class CaptureContext:
         stack[t] = image
         self.counts[c] = max(self.counts[c], t + 1)
         self.grab_timestamps_s[t][c] = time.time()
+        if self._on_frame is not None:
+            self._on_frame(t, c, stack[t])
 
     def partial_stacks(self) -> list[np.ndarray | None]:
         """Frames stored so far per camera (``None`` for a camera without any)."""
