@@ -69,7 +69,7 @@ def ensure_venv() -> None:
         [
             str(PY),
             "-c",
-            "from lightscan.decode.kernels import warm_up; t = warm_up(); print(f'kernels compiled in {sum(t.values()):.1f} s')",
+            "from lightscan.decode.kernels import warm_up; print('kernels compiled in %.1f s' % warm_up()['total'])",
         ]
     )
     STAMP.write_text(digest)
