@@ -53,7 +53,7 @@ triangulation and ``projector_distortion="ignore"``; use :func:`triangulate` for
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numba
 import numpy as np
@@ -66,7 +66,7 @@ from lightscan.geometry.pointmap import PointMap
 from lightscan.geometry.rig_model import RigModel
 from lightscan.geometry.triangulate import _matrix_to_normalized, _undistort
 
-__all__ = ["CORRECTION_DEGREE", "TABLE_TOLERANCE_MM", "TriangulationTable"]
+__all__ = ["CORRECTION_DEGREE", "TABLE_TOLERANCE_MM", "TriangulationTable", "check_coord_map"]
 
 #: Largest difference to :func:`triangulate` expected at working distances below 10 m (mm).
 TABLE_TOLERANCE_MM = 1e-6
@@ -444,25 +444,8 @@ class TriangulationTable:
         ShapeError, InputError
             For a bad ``valid``, ``out`` or dtype.
         """
-        coord = np.asarray(coord_proj)
+        coord, mask, use_mask = check_coord_map(coord_proj, valid, self.camera_size)
         h, w = self.camera_size.shape
-        if coord.ndim != 2:
-            raise ShapeError(f"coord_proj: expected an (H, W) map, got shape {coord.shape}")
-        if coord.shape != (h, w):
-            raise CalibrationError(
-                f"coord_proj: the table is for {w}x{h} images, the map is {coord.shape[1]}x{coord.shape[0]}"
-            )
-        if coord.dtype not in (np.float32, np.float64):
-            raise InputError(f"coord_proj: expected float32 or float64, got {coord.dtype}")
-        coord = np.ascontiguousarray(coord)
-        use_mask = valid is not None
-        if use_mask:
-            mask = np.asarray(valid)
-            if mask.shape != (h, w) or mask.dtype != np.bool_:
-                raise ShapeError(f"valid: expected a bool array of shape {(h, w)}, got {mask.shape} {mask.dtype}")
-            mask = np.ascontiguousarray(mask)
-        else:
-            mask = np.zeros((1, 1), bool)
         if out is None:
             points = np.empty((h, w, 3), np.float64)
             valid_out = np.empty((h, w), bool)
@@ -502,3 +485,36 @@ def _warm_up() -> None:
             coord = np.full((4, 8), 3.0, dt)
             table.points(coord)
             table.points(coord, np.ones((4, 8), bool))
+
+
+def check_coord_map(
+    coord_proj: np.ndarray, valid: np.ndarray | None, camera_size: Any
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Validate a decoded coordinate map (and optional mask) for a table of ``camera_size``.
+
+    Returns the contiguous map, the contiguous mask (a 1x1 placeholder when ``valid`` is
+    None) and whether the mask is used.
+
+    Raises
+    ------
+    CalibrationError
+        When the map is not the size of the camera.
+    ShapeError, InputError
+        For a map that is not 2-D float32/float64, or a bad ``valid``.
+    """
+    coord = np.asarray(coord_proj)
+    h, w = camera_size.shape
+    if coord.ndim != 2:
+        raise ShapeError(f"coord_proj: expected an (H, W) map, got shape {coord.shape}")
+    if coord.shape != (h, w):
+        raise CalibrationError(
+            f"coord_proj: the table is for {w}x{h} images, the map is {coord.shape[1]}x{coord.shape[0]}"
+        )
+    if coord.dtype not in (np.float32, np.float64):
+        raise InputError(f"coord_proj: expected float32 or float64, got {coord.dtype}")
+    if valid is None:
+        return np.ascontiguousarray(coord), np.zeros((1, 1), bool), False
+    mask = np.asarray(valid)
+    if mask.shape != (h, w) or mask.dtype != np.bool_:
+        raise ShapeError(f"valid: expected a bool array of shape {(h, w)}, got {mask.shape} {mask.dtype}")
+    return np.ascontiguousarray(coord), np.ascontiguousarray(mask), True

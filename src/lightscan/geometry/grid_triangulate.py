@@ -47,10 +47,10 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from lightscan._core.errors import CalibrationError, InputError, ShapeError
+from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
-from lightscan.geometry.fast_triangulate import CORRECTION_DEGREE, _fit_correction, _newton_depth
+from lightscan.geometry.fast_triangulate import CORRECTION_DEGREE, _fit_correction, _newton_depth, check_coord_map
 from lightscan.geometry.pointmap import PointMap
 from lightscan.geometry.rig_model import RigModel
 from lightscan.geometry.triangulate import _matrix_to_normalized, _undistort
@@ -483,25 +483,8 @@ class GridTriangulationTable:
         ShapeError, InputError
             For a bad ``valid``, ``out``, ``dtype`` or coordinate dtype.
         """
-        coord = np.asarray(coord_proj)
-        h, w = self.camera_size.shape
-        if coord.ndim != 2:
-            raise ShapeError(f"coord_proj: expected an (H, W) map, got shape {coord.shape}")
-        if coord.shape != (h, w):
-            raise CalibrationError(
-                f"coord_proj: the table is for {w}x{h} images, the map is {coord.shape[1]}x{coord.shape[0]}"
-            )
-        if coord.dtype not in (np.float32, np.float64):
-            raise InputError(f"coord_proj: expected float32 or float64, got {coord.dtype}")
-        coord = np.ascontiguousarray(coord)
-        use_mask = valid is not None
-        if use_mask:
-            mask = np.asarray(valid)
-            if mask.shape != (h, w) or mask.dtype != np.bool_:
-                raise ShapeError(f"valid: expected a bool array of shape {(h, w)}, got {mask.shape} {mask.dtype}")
-            mask = np.ascontiguousarray(mask)
-        else:
-            mask = np.zeros((1, 1), bool)
+        coord, mask, use_mask = check_coord_map(coord_proj, valid, self.camera_size)
+        h = self.camera_size.height
         points, valid_out = self.check_out(out, dtype)
         _grid_points_kernel(coord, mask, use_mask, *self.kernel_args(), n_blocks(h), points, valid_out)  # type: ignore[call-arg]
         return out if out is not None else PointMap(points, valid_out, "world", None)
