@@ -66,7 +66,14 @@ from lightscan.geometry.pointmap import PointMap
 from lightscan.geometry.rig_model import RigModel
 from lightscan.geometry.triangulate import _matrix_to_normalized, _undistort
 
-__all__ = ["CORRECTION_DEGREE", "TABLE_TOLERANCE_MM", "TriangulationTable", "check_coord_map"]
+__all__ = [
+    "CORRECTION_DEGREE",
+    "TABLE_TOLERANCE_MM",
+    "RigGeometry",
+    "TriangulationTable",
+    "check_coord_map",
+    "rig_geometry",
+]
 
 #: Largest difference to :func:`triangulate` expected at working distances below 10 m (mm).
 TABLE_TOLERANCE_MM = 1e-6
@@ -357,10 +364,9 @@ class TriangulationTable:
             raise InputError(f"rig: expected a RigModel, got {type(rig).__name__}")
         check_choice(axis, ("u", "v"), "axis")
         check_choice(projector_distortion, ("table", "exact"), "projector_distortion")
-        proj_from_cam = rig.proj_from_cam(camera_index)
+        g = rig_geometry(rig, camera_index, axis)
         camera = rig.cameras[camera_index]
         projector = rig.projector
-        world_from_cam = rig.cams_from_world[camera_index].inverse()
         k = camera.matrix
         h, w = camera.size.shape
         grid = camera.pixel_grid().reshape(-1, 2)
@@ -370,19 +376,9 @@ class TriangulationTable:
             rays_xy = np.ascontiguousarray(np.stack([x, y], axis=-1).reshape(h, w, 2))
         else:
             rays_xy = np.zeros((0, 0, 2))
-        rot = np.ascontiguousarray(proj_from_cam.rotation, dtype=np.float64)
-        tr = np.ascontiguousarray(proj_from_cam.translation_mm, dtype=np.float64)
-        kp = np.ascontiguousarray(projector.matrix, dtype=np.float64)
-        iaxis = 0 if axis == "u" else 1
-        row = kp[iaxis]
-        alpha = row @ rot  # alpha = row . (R (x, y, 1)) = alpha[0] x + alpha[1] y + alpha[2]
-        consts = np.array([alpha[0], alpha[1], alpha[2], rot[2, 0], rot[2, 1], rot[2, 2], row @ tr, tr[2]])
         affine = np.array([k[0, 0], k[0, 1], k[0, 2], k[1, 1], k[1, 2]])
-        extent = projector.size.width if axis == "u" else projector.size.height
-        corr_c = (extent - 1) / 2.0
-        half = extent / 2.0
         if projector.has_distortion:
-            correction, max_err = _fit_correction(x, y, consts, rot, tr, projector, iaxis, corr_c, half)
+            correction, max_err = _fit_correction(x, y, g.consts, g.rot, g.tr, projector, g.iaxis, g.corr_c, g.half)
             correction = correction.reshape(h, w, CORRECTION_DEGREE + 1)
         else:
             correction, max_err = np.zeros((0, 0, CORRECTION_DEGREE + 1), np.float32), 0.0
@@ -396,17 +392,8 @@ class TriangulationTable:
             correction=correction,
             projector_distortion=projector_distortion,
             max_fit_error_px=float(max_err),
-            _corr_c=float(corr_c),
-            _corr_inv_hw=float(1.0 / half),
             _affine=affine,
-            _consts=consts,
-            _rot=rot,
-            _tr=tr,
-            _kp=kp,
-            _dist=np.ascontiguousarray(projector.distortion, dtype=np.float64),
-            _distorted=projector.has_distortion,
-            _rw=np.ascontiguousarray(world_from_cam.rotation, dtype=np.float64),
-            _tw=np.ascontiguousarray(world_from_cam.translation_mm, dtype=np.float64),
+            **g.fields(),
         )
 
     @property
@@ -518,3 +505,68 @@ def check_coord_map(
     if mask.shape != (h, w) or mask.dtype != np.bool_:
         raise ShapeError(f"valid: expected a bool array of shape {(h, w)}, got {mask.shape} {mask.dtype}")
     return np.ascontiguousarray(coord), np.ascontiguousarray(mask), True
+
+
+@dataclass(frozen=True)
+class RigGeometry:
+    """The projector-side constants every triangulation table precomputes for one camera.
+
+    ``consts`` holds, for the projector coordinate ``c`` of ``axis`` and a camera ray
+    ``(x, y, 1)``: ``alpha = K_p[axis] · R`` (3 values), the third row of ``R`` (3
+    values), ``K_p[axis] · t`` and ``t_z``, with ``R, t`` = ``proj_from_cam``.
+    """
+
+    iaxis: int
+    rot: np.ndarray
+    tr: np.ndarray
+    kp: np.ndarray
+    consts: np.ndarray
+    corr_c: float
+    half: float
+    dist: np.ndarray
+    distorted: bool
+    rw: np.ndarray
+    tw: np.ndarray
+
+    def fields(self) -> dict[str, Any]:
+        """The private dataclass fields of the tables (``_rot``, ``_consts``, ...)."""
+        return {
+            "_corr_c": float(self.corr_c),
+            "_corr_inv_hw": float(1.0 / self.half),
+            "_consts": self.consts,
+            "_rot": self.rot,
+            "_tr": self.tr,
+            "_kp": self.kp,
+            "_dist": self.dist,
+            "_distorted": self.distorted,
+            "_rw": self.rw,
+            "_tw": self.tw,
+        }
+
+
+def rig_geometry(rig: RigModel, camera_index: int, axis: str) -> RigGeometry:
+    """Precompute :class:`RigGeometry` for camera ``camera_index`` against projector ``axis``."""
+    proj_from_cam = rig.proj_from_cam(camera_index)
+    world_from_cam = rig.cams_from_world[camera_index].inverse()
+    projector = rig.projector
+    rot = np.ascontiguousarray(proj_from_cam.rotation, dtype=np.float64)
+    tr = np.ascontiguousarray(proj_from_cam.translation_mm, dtype=np.float64)
+    kp = np.ascontiguousarray(projector.matrix, dtype=np.float64)
+    iaxis = 0 if axis == "u" else 1
+    row = kp[iaxis]
+    alpha = row @ rot  # alpha = row . (R (x, y, 1)) = alpha[0] x + alpha[1] y + alpha[2]
+    consts = np.array([alpha[0], alpha[1], alpha[2], rot[2, 0], rot[2, 1], rot[2, 2], row @ tr, tr[2]])
+    extent = projector.size.width if axis == "u" else projector.size.height
+    return RigGeometry(
+        iaxis=iaxis,
+        rot=rot,
+        tr=tr,
+        kp=kp,
+        consts=consts,
+        corr_c=(extent - 1) / 2.0,
+        half=extent / 2.0,
+        dist=np.ascontiguousarray(projector.distortion, dtype=np.float64),
+        distorted=projector.has_distortion,
+        rw=np.ascontiguousarray(world_from_cam.rotation, dtype=np.float64),
+        tw=np.ascontiguousarray(world_from_cam.translation_mm, dtype=np.float64),
+    )

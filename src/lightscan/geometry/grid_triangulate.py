@@ -50,7 +50,13 @@ from numba import njit, prange
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
-from lightscan.geometry.fast_triangulate import CORRECTION_DEGREE, _fit_correction, _newton_depth, check_coord_map
+from lightscan.geometry.fast_triangulate import (
+    CORRECTION_DEGREE,
+    _fit_correction,
+    _newton_depth,
+    check_coord_map,
+    rig_geometry,
+)
 from lightscan.geometry.pointmap import PointMap
 from lightscan.geometry.rig_model import RigModel
 from lightscan.geometry.triangulate import _matrix_to_normalized, _undistort
@@ -311,22 +317,12 @@ class GridTriangulationTable:
         check_choice(projector_distortion, ("table", "exact"), "projector_distortion")
         if isinstance(step_px, bool) or not isinstance(step_px, (int, np.integer)) or step_px < 1:
             raise InputError(f"step_px: expected an integer >= 1 (camera px), got {step_px!r}")
-        proj_from_cam = rig.proj_from_cam(camera_index)
+        g = rig_geometry(rig, camera_index, axis)
+        consts, rot, tr, iaxis, corr_c, half = g.consts, g.rot, g.tr, g.iaxis, g.corr_c, g.half
         camera = rig.cameras[camera_index]
         projector = rig.projector
-        world_from_cam = rig.cams_from_world[camera_index].inverse()
         h, w = camera.size.shape
         node_cols, node_rows = _nodes(w, int(step_px)), _nodes(h, int(step_px))
-        rot = np.ascontiguousarray(proj_from_cam.rotation, dtype=np.float64)
-        tr = np.ascontiguousarray(proj_from_cam.translation_mm, dtype=np.float64)
-        kp = np.ascontiguousarray(projector.matrix, dtype=np.float64)
-        iaxis = 0 if axis == "u" else 1
-        row = kp[iaxis]
-        alpha = row @ rot
-        consts = np.array([alpha[0], alpha[1], alpha[2], rot[2, 0], rot[2, 1], rot[2, 2], row @ tr, tr[2]])
-        extent = projector.size.width if axis == "u" else projector.size.height
-        corr_c = (extent - 1) / 2.0
-        half = extent / 2.0
 
         def rays(cols, rows):
             uv = np.stack([cols.astype(np.float64), rows.astype(np.float64)], axis=-1)
@@ -391,16 +387,7 @@ class GridTriangulationTable:
             _col_frac=col_frac,
             _row_cell=row_cell,
             _row_frac=row_frac,
-            _corr_c=float(corr_c),
-            _corr_inv_hw=float(1.0 / half),
-            _consts=consts,
-            _rot=rot,
-            _tr=tr,
-            _kp=kp,
-            _dist=np.ascontiguousarray(projector.distortion, dtype=np.float64),
-            _distorted=projector.has_distortion,
-            _rw=np.ascontiguousarray(world_from_cam.rotation, dtype=np.float64),
-            _tw=np.ascontiguousarray(world_from_cam.translation_mm, dtype=np.float64),
+            **g.fields(),
         )
 
     @property
