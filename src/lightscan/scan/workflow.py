@@ -276,6 +276,13 @@ def scan_virtual(
     )
 
 
+def _check_codec_fits(codec: Codec, model: RigModel) -> None:
+    if codec.projector_size != model.projector.size:
+        raise InputError(
+            f"codec: made for a {codec.projector_size} projector, the calibration's projector is {model.projector.size}"
+        )
+
+
 def reconstruct_captures(
     captures_dir: str | Path,
     calibration: str | Path | RigCalibration,
@@ -299,11 +306,7 @@ def reconstruct_captures(
         When ``out`` is a non-empty folder and ``overwrite`` is False.
     """
     calib = calibration if isinstance(calibration, RigCalibration) else load_rig_calibration(calibration)
-    if codec.projector_size != calib.model.projector.size:
-        raise InputError(
-            f"codec: made for a {codec.projector_size} projector, "
-            f"the calibration's projector is {calib.model.projector.size}"
-        )
+    _check_codec_fits(codec, calib.model)
     stack, _files = read_image_stack(
         captures_dir, pattern=pattern, expected_count=codec.n_frames, codec_name=codec.name
     )
@@ -340,11 +343,7 @@ def reconstruct_stack(
     paths) so that the manifest lists them.
     """
     report = progress or _no_progress
-    if codec.projector_size != calib.model.projector.size:
-        raise InputError(
-            f"codec: made for a {codec.projector_size} projector, "
-            f"the calibration's projector is {calib.model.projector.size}"
-        )
+    _check_codec_fits(codec, calib.model)
     calib.model.check_capture_size(0, stack.shape[1], stack.shape[2])
     folder.write_captures(0, stack)
     save_rig_calibration(folder.path_of("rig.json"), calib, overwrite=True)
