@@ -31,9 +31,11 @@ the codecs' own frames through a simple camera model of the default rig, uint8):
   the old unfused path (``unwrap_two_level`` -> u map -> per-pixel ``TriangulationTable``,
   float64 points) and the NumPy path (``unwrap_two_level_numpy`` + ``triangulate``) are kept
   as comparisons, and the fused points are checked against ``triangulate`` (exact) in mm.
-- **floor**: for each task, the time to read its inputs (best of a parallel numba byte
-  max and ``np.max``) plus to write its outputs (parallel fill of preallocated arrays of
-  the output sizes), best of N. ``x floor`` is time / floor.
+- **floor** (``benchmarks/floor.py``): for each task, the time to read its inputs plus the
+  time to write its outputs into preallocated arrays, each the fastest of a parallel
+  64-bit-word loop and NumPy's own (``max`` / ``fill``), best of N. ``x floor`` is time /
+  floor. Non-temporal stores, which no kernel uses, write faster still: the suite notes
+  that stricter floor for the phase task.
 - **memory**: tracemalloc peak of a full Gray scan (captures -> Correspondence ->
   PointMap) against the size of its inputs + outputs.
 
@@ -58,11 +60,11 @@ from pathlib import Path
 
 import numba
 import numpy as np
-from numba import njit, prange
 
 if __package__ in (None, ""):  # run as a script: make ``benchmarks`` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from benchmarks import floor as _floor
 from benchmarks.synthetic import capture_binary, capture_fringes, make_view
 from lightscan._core.types import ImageSize
 from lightscan.decode import kernels as K
@@ -117,56 +119,9 @@ class BenchResult:
         return None
 
 
-# --- the memory floor -------------------------------------------------------------------------------------------
-
-
-@njit(parallel=True, cache=True)
-def _read_bytes(flat):
-    n = flat.size
-    nb = 64
-    acc = np.zeros(nb, np.uint8)
-    for b in prange(nb):
-        m = np.uint8(0)
-        for i in range(b * n // nb, (b + 1) * n // nb):
-            m = max(m, flat[i])
-        acc[b] = m
-    return acc.max()
-
-
-@njit(parallel=True, cache=True)
-def _write_bytes(flat, value):
-    n = flat.size
-    nb = 64
-    for b in prange(nb):
-        for i in range(b * n // nb, (b + 1) * n // nb):
-            flat[i] = value
-
-
-def _bytes(a: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(a).reshape(-1).view(np.uint8)
-
-
 def memory_floor(inputs: list[np.ndarray], outputs: list[np.ndarray], repeat: int) -> float:
-    """Best-of-N time to read every input byte and write every output byte (preallocated outputs)."""
-    ins = [_bytes(a) for a in inputs]
-    outs = [_bytes(a) for a in outputs]
-    for a in ins:
-        _read_bytes(a[:64])
-    _write_bytes(outs[0][:64], np.uint8(0))
-    best = math.inf
-    for _ in range(max(3 * repeat, 10)):
-        t0 = time.perf_counter()
-        for a in ins:
-            _read_bytes(a)
-        t1 = time.perf_counter()
-        for a in ins:
-            np.max(a)
-        t2 = time.perf_counter()
-        for a in outs:
-            _write_bytes(a, np.uint8(1))
-        t3 = time.perf_counter()
-        best = min(best, min(t1 - t0, t2 - t1) + (t3 - t2))
-    return best
+    """:func:`benchmarks.floor.memory_floor`, best of ``max(3 repeat, 10)`` (floors are short)."""
+    return _floor.memory_floor(inputs, outputs, max(3 * repeat, 10))
 
 
 def best_of(fn: Callable[[], object], repeat: int, warm: bool = True) -> float:
@@ -270,6 +225,13 @@ def _phase(res: BenchResult, view, rng, repeat: int, peers: bool, skip_slow: boo
         floor = memory_floor([caps], [phase, mod], repeat)
         res.rows.append(Row(g, f"memory floor {n}-step (read {n}, write phase + B f32)", floor, floor))
         t = best_of(lambda caps=caps: K.nstep_phase(caps, phase_out=phase, modulation_out=mod), repeat)
+        if n == 4:
+            reps = max(3 * repeat, 10)
+            strict = _floor.read_time([caps], reps) + _floor.write_time_streaming([phase, mod], reps)
+            res.notes.append(
+                f"4-step phase: with non-temporal stores (no kernel here uses them) the floor would be "
+                f"{strict * 1e3:.2f} ms instead of {floor * 1e3:.2f} ms; the kernel is {t / strict:.2f}x that"
+            )
         res.rows.append(
             Row(g, f"lightscan kernel {n}-step", t, floor, "OpenCV SinusoidalPattern.computePhaseMap (PSP 3-step)")
         )

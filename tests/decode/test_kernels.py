@@ -17,6 +17,7 @@ from lightscan.decode.kernels import (
     decode_gray_fast,
     decode_gray_into,
     fast_atan2,
+    float32_phase_error_bound,
     nstep_phase,
     nstep_phase_numpy,
     phase_to_points,
@@ -32,6 +33,10 @@ CAM_H, CAM_W = 60, 88
 F32_PHASE_ROUNDING_RAD = float(np.spacing(np.float32(2 * np.pi))) / 2
 #: float64 rounding of the phase sums and of the wrap (rad), far below the atan2 error.
 F64_ROUNDING_RAD = 1e-12
+#: float32 arithmetic on fringes (|I_k - I_0| <= 2 B): the polynomial + ~1 ulp of 2 pi + (N + 1) eps32 x 2 sum|c_k|.
+F32_FRINGE_PHASE_RAD = 2.5e-6
+#: float32 modulation: the rounded sums, (N + 1) eps32 x 2 sum|c_k| relative, N <= 6.
+F32_MODULATION_RTOL = 2e-6
 
 
 def _projector_maps(proj: ImageSize, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -249,13 +254,28 @@ def test_nstep_phase_matches_reference(n, dtype, shifts):
     assert ((fast64.phase >= 0) & (fast64.phase < 2 * np.pi)).all()
     fast32 = nstep_phase(frames, d)
     assert fast32.phase.dtype == np.float32
-    bound32 = FAST_ATAN2_MAX_ERROR_RAD + F32_PHASE_ROUNDING_RAD + F64_ROUNDING_RAD
-    assert _phase_error(fast32.phase, ref.phase).max() <= bound32
+    err32 = _phase_error(fast32.phase, ref.phase)
+    assert (err32 <= float32_phase_error_bound(frames, d)).all()
+    assert err32.max() <= F32_FRINGE_PHASE_RAD  # fringes: the bound is ~1e-6 rad whatever the background
+    np.testing.assert_allclose(fast32.modulation, ref.modulation, rtol=F32_MODULATION_RTOL, atol=1e-3)
     # and the decode is right: the noise-free phase within a few noise sigmas (sigma = sqrt(2/N) sigma_I / B)
     sigma = math.sqrt(2 / n) * 1.0 / 80.0
     if shifts is None:
         truth = np.mod(2 * np.pi * u / 23.0, 2 * np.pi)
         assert np.sqrt(np.mean(_phase_error(ref.phase, truth) ** 2)) < 1.3 * sigma + 0.003
+
+
+@pytest.mark.parametrize(("n", "dtype"), [(3, np.uint8), (5, np.float32), (8, np.uint16), (6, np.float64)])
+def test_float32_phase_error_bound_holds_off_fringes(n, dtype):
+    """On random frames (modulation down in the noise) the float32 error grows, but stays inside the bound."""
+    rng = np.random.default_rng(SEED + 17 * n)
+    hi = 65535 if dtype == np.uint16 else 255
+    frames = rng.uniform(0, hi, (n, 80, 120)).astype(dtype)
+    d = np.sort(rng.uniform(0, 2 * np.pi, n)) if n == 6 else None
+    err = _phase_error(nstep_phase(frames, d).phase, nstep_phase_numpy(frames, d).phase)
+    bound = float32_phase_error_bound(frames, d)
+    assert (err <= bound).all()
+    assert np.median(err / bound) < 0.5  # and the bound is not vacuous
 
 
 def test_nstep_phase_nan_and_outputs():

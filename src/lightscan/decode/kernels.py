@@ -38,6 +38,7 @@ projector column (or row) ``u`` (pixel-centre convention, phase 0 at ``u = 0``).
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass
@@ -55,7 +56,9 @@ from lightscan.decode.correspondence import Correspondence
 from lightscan.decode.filters import spill_mask
 
 __all__ = [
+    "F32_WRAP_ROUNDING_RAD",
     "FAST_ATAN2_MAX_ERROR_RAD",
+    "float32_phase_error_bound",
     "SUPPORTED_DTYPES",
     "PhaseMaps",
     "StreamingGrayDecoder",
@@ -74,6 +77,8 @@ __all__ = [
 #: Largest error of the polynomial atan2 (rad): 3.75e-8 measured on 2e6 points of [0, 1], rounded up.
 #: The phase noise of a good fringe decode is ~1e-3 rad, so this is >= 10^4 times below it.
 FAST_ATAN2_MAX_ERROR_RAD = 5e-8
+#: float32 rounding in the atan2 of the real-time (float32) path: ratio, polynomial, wrap (~1 ulp of 2 pi), rad.
+F32_WRAP_ROUNDING_RAD = 4.8e-7
 #: Capture dtypes the kernels are compiled for.
 SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32), np.dtype(np.float64))
 
@@ -576,10 +581,21 @@ class UnwrappedMaps:
 
 
 def _shift_coefficients(n_steps: int, shifts) -> tuple[np.ndarray, np.ndarray]:
-    """Rows ``a1`` (B cos phi) and ``a2`` (B sin phi) of the least-squares operator of the shift set."""
+    """Rows ``a1`` (B cos phi) and ``a2`` (B sin phi) of the least-squares operator of the shift set.
+
+    The operator is cached per shift set (copies are returned): a real-time loop decodes the
+    same set every frame, and the pseudo-inverse costs more than a small frame's decode.
+    """
     d = np.asarray(2.0 * np.pi * np.arange(n_steps) / n_steps if shifts is None else shifts, dtype=np.float64).reshape(
         -1
     )
+    c1, c2 = _shift_operator(n_steps, tuple(d.tolist()))
+    return c1.copy(), c2.copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _shift_operator(n_steps: int, shifts: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    d = np.asarray(shifts, dtype=np.float64)
     if d.size != n_steps or d.size < 3 or not np.all(np.isfinite(d)):
         raise InputError(f"shifts: expected {n_steps} finite phase shifts (rad), got {np.round(d, 6).tolist()}")
     x = np.stack([np.ones_like(d), np.cos(d), np.sin(d)], axis=1)
@@ -635,8 +651,10 @@ def nstep_phase(
     Returns
     -------
     PhaseMaps
-        Phase in [0, 2 pi) within :data:`FAST_ATAN2_MAX_ERROR_RAD` of
-        :func:`nstep_phase_numpy` (plus the float32 rounding, <= 2.4e-7 rad, for float32 outputs).
+        Phase in [0, 2 pi). With float64 outputs the arithmetic is float64 and the phase is
+        within :data:`FAST_ATAN2_MAX_ERROR_RAD` of :func:`nstep_phase_numpy`; with float32
+        outputs (the real-time form: twice the SIMD lanes) the arithmetic is float32 and the
+        phase is within :func:`float32_phase_error_bound` (~1e-6 rad for fringes).
 
     Raises
     ------
@@ -648,8 +666,47 @@ def nstep_phase(
     shape = stack.shape[1:]
     phase = _out_array(phase_out, shape, dtype, "phase_out")
     modulation = _out_array(modulation_out, shape, dtype, "modulation_out")
-    _pk.nstep_kernel(stack, coef1, coef2, _n_blocks(shape[0]), phase, modulation)
+    if phase.dtype == np.float32 and modulation.dtype == np.float32:
+        c1, c2 = coef1.astype(np.float32), coef2.astype(np.float32)
+        _pk.nstep_kernel32(stack, c1, c2, _n_blocks(shape[0]), phase, modulation)
+    else:
+        _pk.nstep_kernel(stack, coef1, coef2, _n_blocks(shape[0]), phase, modulation)
     return PhaseMaps(phase, modulation)
+
+
+def float32_phase_error_bound(frames: np.ndarray, shifts: np.ndarray | None = None) -> np.ndarray:
+    """Per-pixel bound (rad) on how far :func:`nstep_phase`'s float32 phase is from :func:`nstep_phase_numpy`.
+
+    ``5e-8`` (the polynomial) ``+ 4.8e-7`` (float32 rounding of the ratio, the polynomial and
+    the wrap, about one ulp of 2 pi) ``+ (N + 1) eps32 sum_k max(|c1_k|, |c2_k|) |I_k - I_0| / B``
+    (the rounded sums, whose error moves the point ``(B cos, B sin)`` by at most that much).
+    For fringes ``|I_k - I_0| <= 2 B``, so the bound is ~1e-6 rad whatever the background;
+    only where the modulation is lost in the noise does it grow (and there the phase is
+    masked anyway). Compare with the phase noise from quantization alone,
+    ``sqrt(2 / N) 0.29 / B`` rad: at least 1.6e-3 rad for 8-bit captures (B <= 128 DN),
+    1600 times the bound, and still 100 times it for 16-bit ones up to B = 2000 DN.
+
+    Parameters
+    ----------
+    frames : (N, H, W) array
+        The stack given to :func:`nstep_phase`.
+    shifts : (N,) float or None
+        As for :func:`nstep_phase`.
+
+    Returns
+    -------
+    (H, W) float64
+        The bound (rad); ``inf`` where the modulation is 0.
+    """
+    stack = _check_frames(frames, None)
+    coef1, coef2 = _shift_coefficients(stack.shape[0], shifts)
+    f = stack.astype(np.float64)
+    spread = np.tensordot(np.maximum(np.abs(coef1), np.abs(coef2)), np.abs(f - f[:1]), axes=1)
+    modulation = np.hypot(np.tensordot(coef1, f, axes=1), np.tensordot(coef2, f, axes=1))
+    eps = float(np.finfo(np.float32).eps)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.where(modulation > 0, spread / modulation, np.inf)
+    return FAST_ATAN2_MAX_ERROR_RAD + F32_WRAP_ROUNDING_RAD + (stack.shape[0] + 1) * eps * rel
 
 
 def nstep_phase_numpy(frames: np.ndarray, shifts: np.ndarray | None = None) -> PhaseMaps:

@@ -16,37 +16,27 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from lightscan.decode._kernels.phase import ATAN_COEFFS, HALF_PI, PI, TWO_PI, _accumulate
+from lightscan.decode._kernels.phase import (
+    _F,
+    _HALF,
+    _NAN32,
+    _ONE,
+    _TWO_PI32,
+    _ZERO,
+    TWO_PI,
+    _accumulate,
+    _accumulate32,
+    _octant_poly,
+    _octant_poly32,
+    _wrap_2pi,
+    _wrap_2pi32,
+)
 from lightscan.geometry.fast_triangulate import _newton_depth
 from lightscan.geometry.grid_triangulate import depth_row, expand_grid_rows, newton_row, write_points_row
 
 __all__ = ["atan2_2pi_pair", "atan2_2pi_pair32", "phase_points_kernel", "phase_points_kernel32"]
 
 _FASTMATH = {"contract"}
-_C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7 = ATAN_COEFFS
-
-
-@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
-def _octant_poly(t, swap):
-    s = t * t
-    p = _C7
-    p = p * s + _C6
-    p = p * s + _C5
-    p = p * s + _C4
-    p = p * s + _C3
-    p = p * s + _C2
-    p = p * s + _C1
-    p = p * s + _C0
-    r = p * t
-    return HALF_PI - r if swap else r
-
-
-@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
-def _wrap_2pi(r, y, x):
-    r = PI - r if x < 0.0 else r
-    r = TWO_PI - r if y < 0.0 else r
-    r = r - TWO_PI if r >= TWO_PI else r
-    return r + ((x - x) + (y - y))
 
 
 @njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
@@ -170,39 +160,6 @@ def phase_points_kernel(
 # ---------------------------------------------------------------------------------------------------------------
 # float32 arithmetic (8 lanes per AVX2 vector instead of 4): the real-time path
 # ---------------------------------------------------------------------------------------------------------------
-
-_F = np.float32
-_D0, _D1, _D2, _D3, _D4, _D5, _D6, _D7 = (_F(c) for c in ATAN_COEFFS)
-_ZERO = _F(0.0)
-_ONE = _F(1.0)
-_HALF = _F(0.5)
-_PI32 = _F(PI)
-_HALF_PI32 = _F(HALF_PI)
-_TWO_PI32 = _F(TWO_PI)
-_NAN32 = _F(np.nan)
-
-
-@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
-def _octant_poly32(t, swap):
-    s = t * t
-    p = _D7
-    p = p * s + _D6
-    p = p * s + _D5
-    p = p * s + _D4
-    p = p * s + _D3
-    p = p * s + _D2
-    p = p * s + _D1
-    p = p * s + _D0
-    r = p * t
-    return _HALF_PI32 - r if swap else r
-
-
-@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
-def _wrap_2pi32(r, y, x):
-    r = _PI32 - r if x < _ZERO else r
-    r = _TWO_PI32 - r if y < _ZERO else r
-    r = r - _TWO_PI32 if r >= _TWO_PI32 else r
-    return r + ((x - x) + (y - y))
 
 
 @njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
@@ -331,21 +288,6 @@ def phase_points_kernel32(
                     ur, r, row_frac, top, diff, col_cell, col_frac, grid, consts, rot, tr, kp, dist, axis, zr, vr
                 )
             write_points_row(points, r, fy, top, diff, zr, rw32, tw32, xyz)
-
-
-@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
-def _accumulate32(frames, r, first, coef1, coef2, acc1, acc2, W):
-    """float32 ``_accumulate``."""
-    for c in range(W):
-        acc1[c] = _ZERO
-        acc2[c] = _ZERO
-    for k in range(coef1.shape[0]):
-        k1 = coef1[k]
-        k2 = coef2[k]
-        for c in range(W):
-            v = _F(frames[first + k, r, c])
-            acc1[c] += k1 * v
-            acc2[c] += k2 * v
 
 
 @njit(cache=True, error_model="numpy")

@@ -12,14 +12,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import overload
 
 __all__ = [
     "ATAN_COEFFS",
     "atan2_2pi",
+    "atan2_2pi32",
     "atan2_pi",
     "fast_atan2_kernel",
     "nstep_kernel",
+    "nstep_kernel32",
     "two_level_kernel",
 ]
 
@@ -44,14 +47,8 @@ _C0, _C1, _C2, _C3, _C4, _C5, _C6, _C7 = ATAN_COEFFS
 
 
 @njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
-def _atan_first_octant(y, x):
-    """``(atan2(|y|, |x|) folded, flags)``: angle in [0, pi/2] before the quadrant signs."""
-    ax = abs(x)
-    ay = abs(y)
-    swap = ay > ax
-    mx = ay if swap else ax
-    mn = ax if swap else ay
-    t = mn / (mx if mx > 0.0 else 1.0)
+def _octant_poly(t, swap):
+    """``atan(t)`` for ``t`` in [0, 1], reflected to ``pi/2 - atan(t)`` when ``swap`` (float64)."""
     s = t * t
     p = _C7
     p = p * s + _C6
@@ -63,6 +60,26 @@ def _atan_first_octant(y, x):
     p = p * s + _C0
     r = p * t
     return HALF_PI - r if swap else r
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _wrap_2pi(r, y, x):
+    """First-octant angle ``r`` of ``(x, y)`` to [0, 2 pi) by the signs; NaN unless both are finite."""
+    r = PI - r if x < 0.0 else r
+    r = TWO_PI - r if y < 0.0 else r
+    r = r - TWO_PI if r >= TWO_PI else r
+    return r + ((x - x) + (y - y))  # branch-free NaN propagation keeps the loops vectorized
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _atan_first_octant(y, x):
+    """``(atan2(|y|, |x|) folded, flags)``: angle in [0, pi/2] before the quadrant signs."""
+    ax = abs(x)
+    ay = abs(y)
+    swap = ay > ax
+    mx = ay if swap else ax
+    mn = ax if swap else ay
+    return _octant_poly(mn / (mx if mx > 0.0 else 1.0), swap)
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
@@ -77,11 +94,7 @@ def atan2_pi(y, x):
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
 def atan2_2pi(y, x):
     """Polynomial ``atan2(y, x)`` wrapped into [0, 2 pi) (rad); NaN if either is not finite."""
-    r = _atan_first_octant(y, x)
-    r = PI - r if x < 0.0 else r
-    r = TWO_PI - r if y < 0.0 else r
-    r = r - TWO_PI if r >= TWO_PI else r
-    return r + ((x - x) + (y - y))  # NaN unless both are finite (branch-free, keeps the loop vectorized)
+    return _wrap_2pi(_atan_first_octant(y, x), y, x)
 
 
 @njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")
@@ -171,3 +184,109 @@ def two_level_kernel(
                 coord_out[r, c] = u if ok else np.nan
                 mod_out[r, c] = mf
                 valid_out[r, c] = ok
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# float32 arithmetic (8 lanes per AVX2 vector instead of 4): the real-time path
+# ---------------------------------------------------------------------------------------------------------------
+
+_F = np.float32
+_D0, _D1, _D2, _D3, _D4, _D5, _D6, _D7 = (_F(c) for c in ATAN_COEFFS)
+_ZERO = _F(0.0)
+_ONE = _F(1.0)
+_HALF = _F(0.5)
+_PI32 = _F(PI)
+_HALF_PI32 = _F(HALF_PI)
+_TWO_PI32 = _F(TWO_PI)
+_NAN32 = _F(np.nan)
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _octant_poly32(t, swap):
+    """float32 :func:`_octant_poly` (every operand float32)."""
+    s = t * t
+    p = _D7
+    p = p * s + _D6
+    p = p * s + _D5
+    p = p * s + _D4
+    p = p * s + _D3
+    p = p * s + _D2
+    p = p * s + _D1
+    p = p * s + _D0
+    r = p * t
+    return _HALF_PI32 - r if swap else r
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _wrap_2pi32(r, y, x):
+    """float32 :func:`_wrap_2pi`."""
+    r = _PI32 - r if x < _ZERO else r
+    r = _TWO_PI32 - r if y < _ZERO else r
+    r = r - _TWO_PI32 if r >= _TWO_PI32 else r
+    return r + ((x - x) + (y - y))
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def atan2_2pi32(y, x):
+    """float32 :func:`atan2_2pi`: the polynomial's 4e-8 rad plus float32 rounding (a few ulp of 2 pi, 4.8e-7 rad)."""
+    ax = abs(x)
+    ay = abs(y)
+    swap = ay > ax
+    mx = ay if swap else ax
+    mn = ax if swap else ay
+    return _wrap_2pi32(_octant_poly32(mn / (mx if mx > _ZERO else _ONE), swap), y, x)
+
+
+def _diff32(a, b):
+    """``float32(a - b)`` with the difference taken exactly (integers) or in float64 (floats)."""
+    return np.float32(np.float64(a) - np.float64(b))
+
+
+@overload(_diff32, inline="always")
+def _diff32_impl(a, b):
+    small = [isinstance(t, types.Integer) and getattr(t, "bitwidth", 64) <= 16 for t in (a, b)]
+    if all(small):
+        return lambda a, b: np.float32(a) - np.float32(b)  # exact: both and their difference are < 2**24
+    return lambda a, b: np.float32(np.float64(a) - np.float64(b))
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _accumulate32(frames, r, first, coef1, coef2, acc1, acc2, W):
+    """float32 ``acc1 = sum_k coef1[k] (I_k - I_0)`` (and acc2) over frames ``first + k``.
+
+    The least-squares rows for ``B cos`` and ``B sin`` sum to zero, so subtracting the
+    first frame leaves the sums unchanged in exact arithmetic; in float32 it takes the
+    background ``A`` out of the rounding: the error is ~eps32 times ``|I_k - I_0| <= 2 B``,
+    not times ``A + B``.
+    """
+    for c in range(W):
+        acc1[c] = _ZERO
+        acc2[c] = _ZERO
+    for k in range(1, coef1.shape[0]):
+        k1 = coef1[k]
+        k2 = coef2[k]
+        for c in range(W):
+            v = _diff32(frames[first + k, r, c], frames[first, r, c])
+            acc1[c] += k1 * v
+            acc2[c] += k2 * v
+
+
+@njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")
+def nstep_kernel32(frames, coef1, coef2, nblocks, phase_out, mod_out):
+    """:func:`nstep_kernel` in float32 arithmetic (``coef1``, ``coef2`` float32; outputs float32).
+
+    Integer DN are exact in float32 (< 2**24); the sums round to ~6e-8 relative, which moves
+    the phase by ~6e-8 rad, far below any capture's phase noise (~1e-2 rad).
+    """
+    H = frames.shape[1]
+    W = frames.shape[2]
+    for blk in prange(nblocks):
+        acc1 = np.empty(W, np.float32)
+        acc2 = np.empty(W, np.float32)
+        for r in range(blk * H // nblocks, (blk + 1) * H // nblocks):
+            _accumulate32(frames, r, 0, coef1, coef2, acc1, acc2, W)
+            for c in range(W):
+                a1 = acc1[c]
+                a2 = acc2[c]
+                phase_out[r, c] = atan2_2pi32(a2, a1)
+                mod_out[r, c] = math.sqrt(a1 * a1 + a2 * a2)

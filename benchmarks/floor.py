@@ -1,0 +1,152 @@
+"""The memory floor: the least time a task can take just to read its inputs and write its outputs.
+
+A kernel that only moves its bytes once is bounded below by this time, whatever it
+computes. Both halves are measured with the fastest of several ways, so the floor is
+not flattered by a slow copy loop:
+
+- read: a parallel OR-reduction over the bytes viewed as 64-bit words (both cores) and
+  ``np.max`` over the same words; the faster of the two.
+- write: a parallel fill of preallocated arrays of the outputs' sizes through 64-bit
+  words (ordinary, cache-allocating stores, as every kernel here writes) and
+  ``ndarray.fill``; the faster of the two.
+
+Non-temporal (streaming) stores can write faster still, since they skip reading the
+destination's cache lines first; no kernel here uses them (numba cannot vectorize them),
+so they are reported separately by :func:`write_time_streaming` rather than folded in.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from numba import njit, prange, types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+__all__ = ["memory_floor", "read_time", "write_time", "write_time_streaming"]
+
+_BLOCKS = 64
+
+
+@njit(parallel=True, cache=True)
+def _or_words(words):
+    n = words.size
+    acc = np.zeros(_BLOCKS, np.uint64)
+    for b in prange(_BLOCKS):
+        m = np.uint64(0)
+        for i in range(b * n // _BLOCKS, (b + 1) * n // _BLOCKS):
+            m |= words[i]
+        acc[b] = m
+    r = np.uint64(0)
+    for b in range(_BLOCKS):
+        r |= acc[b]
+    return r
+
+
+@njit(parallel=True, cache=True)
+def _fill_words(words, value):
+    n = words.size
+    for b in prange(_BLOCKS):
+        for i in range(b * n // _BLOCKS, (b + 1) * n // _BLOCKS):
+            words[i] = value
+
+
+@intrinsic
+def _store_streaming(typingctx, arr, idx, val):
+    """``arr[idx] = val`` as a non-temporal store (LLVM ``!nontemporal``)."""
+    sig = types.void(arr, idx, val)
+
+    def codegen(context, builder, signature, args):
+        from llvmlite import ir
+
+        a, i, v = args
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, a)
+        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [i])
+        v = context.cast(builder, v, signature.args[2], aryty.dtype)
+        store = builder.store(v, ptr)
+        store.set_metadata("nontemporal", builder.module.add_metadata([ir.Constant(ir.IntType(32), 1)]))
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@njit(parallel=True, cache=True)
+def _fill_words_streaming(words, value):
+    n = words.size
+    for b in prange(_BLOCKS):
+        for i in range(b * n // _BLOCKS, (b + 1) * n // _BLOCKS):
+            _store_streaming(words, i, value)
+
+
+def _words(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(64-bit words, tail bytes)`` of a contiguous array's memory."""
+    flat = np.ascontiguousarray(a).reshape(-1).view(np.uint8)
+    n = flat.size // 8 * 8
+    return flat[:n].view(np.uint64), flat[n:]
+
+
+def _best(fn, repeat: int) -> float:
+    fn()
+    best = math.inf
+    for _ in range(max(repeat, 1)):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def read_time(inputs: list[np.ndarray], repeat: int = 20) -> float:
+    """Best time (s) to read every byte of ``inputs`` (the faster of a parallel OR and ``np.max``)."""
+    parts = [_words(a) for a in inputs]
+
+    def by_numba() -> None:
+        for w, tail in parts:
+            _or_words(w)
+            if tail.size:
+                tail.max()
+
+    def by_numpy() -> None:
+        for w, tail in parts:
+            if w.size:
+                w.max()
+            if tail.size:
+                tail.max()
+
+    return min(_best(by_numba, repeat), _best(by_numpy, repeat))
+
+
+def write_time(outputs: list[np.ndarray], repeat: int = 20) -> float:
+    """Best time (s) to write every byte of ``outputs`` with ordinary stores (parallel fill or ``ndarray.fill``)."""
+    parts = [_words(a) for a in outputs]
+    flats = [np.ascontiguousarray(a).reshape(-1).view(np.uint8) for a in outputs]
+
+    def by_numba() -> None:
+        for w, tail in parts:
+            _fill_words(w, np.uint64(0x0101010101010101))
+            tail[:] = 1
+
+    def by_numpy() -> None:
+        for f in flats:
+            f.fill(1)
+
+    return min(_best(by_numba, repeat), _best(by_numpy, repeat))
+
+
+def write_time_streaming(outputs: list[np.ndarray], repeat: int = 20) -> float:
+    """Best time (s) to write ``outputs`` with non-temporal stores (for reference; no kernel uses them)."""
+    parts = [_words(a) for a in outputs]
+
+    def run() -> None:
+        for w, tail in parts:
+            _fill_words_streaming(w, np.uint64(0x0101010101010101))
+            tail[:] = 1
+
+    return _best(run, repeat)
+
+
+def memory_floor(inputs: list[np.ndarray], outputs: list[np.ndarray], repeat: int = 20) -> float:
+    """Best read time of ``inputs`` plus best write time of ``outputs`` (s); outputs are overwritten."""
+    return read_time(inputs, repeat) + write_time(outputs, repeat)
