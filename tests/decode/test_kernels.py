@@ -29,8 +29,6 @@ from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
 
 SEED = 20240601
 CAM_H, CAM_W = 60, 88
-#: float32 rounding of a phase in [0, 2 pi): half an ulp at 2 pi (rad).
-F32_PHASE_ROUNDING_RAD = float(np.spacing(np.float32(2 * np.pi))) / 2
 #: float64 rounding of the phase sums and of the wrap (rad), far below the atan2 error.
 F64_ROUNDING_RAD = 1e-12
 #: float32 arithmetic on fringes (|I_k - I_0| <= 2 B): the polynomial + ~1 ulp of 2 pi + (N + 1) eps32 x 2 sum|c_k|.
