@@ -34,7 +34,8 @@ the codecs' own frames through a simple camera model of the default rig, uint8):
 - **floor** (``benchmarks/floor.py``): for each task, the time to read its inputs plus the
   time to write its outputs into preallocated arrays, each the fastest of a parallel
   64-bit-word loop and NumPy's own (``max`` / ``fill``), best of N. ``x floor`` is time /
-  floor. Non-temporal stores, which no kernel uses, write faster still: the suite notes
+  floor. For the Gray and phase kernels the kernel and its floor are timed in
+  alternation, round by round, so a slow spell of the machine slows both alike. Non-temporal stores, which no kernel uses, write faster still: the suite notes
   that stricter floor for the phase task.
 - **memory**: tracemalloc peak of a full Gray scan (captures -> Correspondence ->
   PointMap) against the size of its inputs + outputs.
@@ -156,9 +157,10 @@ def _gray(res: BenchResult, view, rng, repeat: int, peers: bool) -> None:
     h, w = view.shape
     coords = np.empty((1, h, w), np.float32)
     valid = np.empty((h, w), bool)
-    floor = memory_floor([caps], [coords, valid], repeat)
+    t, floor = _floor.timed_with_floor(
+        lambda: K.decode_gray_into(codec, caps, coords, valid), [caps], [coords, valid], max(6 * repeat, 20)
+    )
     res.rows.append(Row(g, "memory floor (read 22 frames, write u f32 + mask)", floor, floor))
-    t = best_of(lambda: K.decode_gray_into(codec, caps, coords, valid), repeat)
     res.rows.append(Row(g, "lightscan kernel (u f32 + mask, preallocated)", t, floor, "OpenCV GrayCodePattern.decode"))
     full_out = [np.empty((h, w)), np.empty((h, w), bool), np.empty((h, w), np.float32), np.empty((h, w), np.float32)]
     floor_full = memory_floor([caps], full_out, repeat)
@@ -222,9 +224,13 @@ def _phase(res: BenchResult, view, rng, repeat: int, peers: bool, skip_slow: boo
     mod = np.empty((h, w), np.float32)
     for n in (4, 3):
         caps = capture_fringes(view, PITCH_PX, n, rng)
-        floor = memory_floor([caps], [phase, mod], repeat)
+        t, floor = _floor.timed_with_floor(
+            lambda caps=caps: K.nstep_phase(caps, phase_out=phase, modulation_out=mod),
+            [caps],
+            [phase, mod],
+            max(6 * repeat, 20),
+        )
         res.rows.append(Row(g, f"memory floor {n}-step (read {n}, write phase + B f32)", floor, floor))
-        t = best_of(lambda caps=caps: K.nstep_phase(caps, phase_out=phase, modulation_out=mod), repeat)
         if n == 4:
             reps = max(3 * repeat, 10)
             strict = _floor.read_time([caps], reps) + _floor.write_time_streaming([phase, mod], reps)

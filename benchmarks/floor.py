@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 
 import numpy as np
 from numba import njit, prange, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-__all__ = ["memory_floor", "read_time", "write_time", "write_time_streaming"]
+__all__ = ["floor_steps", "memory_floor", "read_time", "timed_with_floor", "write_time", "write_time_streaming"]
 
 _BLOCKS = 64
 
@@ -150,3 +151,60 @@ def write_time_streaming(outputs: list[np.ndarray], repeat: int = 20) -> float:
 def memory_floor(inputs: list[np.ndarray], outputs: list[np.ndarray], repeat: int = 20) -> float:
     """Best read time of ``inputs`` plus best write time of ``outputs`` (s); outputs are overwritten."""
     return read_time(inputs, repeat) + write_time(outputs, repeat)
+
+
+def floor_steps(inputs: list[np.ndarray], outputs: list[np.ndarray]) -> tuple[Callable[[], None], Callable[[], None]]:
+    """``(read, write)``: the faster way of each (by a quick trial) as a callable, for interleaved timing."""
+    rparts = [_words(a) for a in inputs]
+    wparts = [_words(a) for a in outputs]
+    flats = [np.ascontiguousarray(a).reshape(-1).view(np.uint8) for a in outputs]
+
+    def read_numba() -> None:
+        for w, tail in rparts:
+            _or_words(w)
+            if tail.size:
+                tail.max()
+
+    def read_numpy() -> None:
+        for w, tail in rparts:
+            if w.size:
+                w.max()
+            if tail.size:
+                tail.max()
+
+    def write_numba() -> None:
+        for w, tail in wparts:
+            _fill_words(w, np.uint64(0x0101010101010101))
+            tail[:] = 1
+
+    def write_numpy() -> None:
+        for a in flats:
+            a.fill(1)
+
+    read = min((read_numba, read_numpy), key=lambda fn: _best(fn, 5))
+    write = min((write_numba, write_numpy), key=lambda fn: _best(fn, 5))
+    return read, write
+
+
+def timed_with_floor(
+    fn: Callable[[], object], inputs: list[np.ndarray], outputs: list[np.ndarray], rounds: int = 30
+) -> tuple[float, float]:
+    """``(best time of fn, floor)`` (s), measured in alternation round by round.
+
+    A shared or throttled machine runs slower for seconds at a time; alternating the
+    task with the two halves of its floor lets such spells slow both alike. The floor
+    is also measured on its own (each half alone, as :func:`memory_floor`) and the lower
+    of the two is returned: reading right after the task can be slower than reading
+    alone, and the floor must not be flattered. ``fn`` must write the same ``outputs``
+    (they are overwritten by the floor's write).
+    """
+    read, write = floor_steps(inputs, outputs)
+    fn()
+    best = [math.inf, math.inf, math.inf]
+    for _ in range(max(rounds, 1)):
+        for i, step in enumerate((fn, read, write)):
+            t = time.perf_counter()
+            step()
+            best[i] = min(best[i], time.perf_counter() - t)
+    alone = _best(read, rounds) + _best(write, rounds)
+    return best[0], min(best[1] + best[2], alone)
