@@ -99,8 +99,8 @@ def _best(fn, repeat: int) -> float:
     return best
 
 
-def read_time(inputs: list[np.ndarray], repeat: int = 20) -> float:
-    """Best time (s) to read every byte of ``inputs`` (the faster of a parallel OR and ``np.max``)."""
+def _read_ways(inputs: list[np.ndarray]) -> tuple[Callable[[], None], Callable[[], None]]:
+    """Two ways to read every byte of ``inputs``: a parallel OR over 64-bit words, and ``np.max``."""
     parts = [_words(a) for a in inputs]
 
     def by_numba() -> None:
@@ -116,11 +116,11 @@ def read_time(inputs: list[np.ndarray], repeat: int = 20) -> float:
             if tail.size:
                 tail.max()
 
-    return min(_best(by_numba, repeat), _best(by_numpy, repeat))
+    return by_numba, by_numpy
 
 
-def write_time(outputs: list[np.ndarray], repeat: int = 20) -> float:
-    """Best time (s) to write every byte of ``outputs`` with ordinary stores (parallel fill or ``ndarray.fill``)."""
+def _write_ways(outputs: list[np.ndarray]) -> tuple[Callable[[], None], Callable[[], None]]:
+    """Two ways to write every byte of ``outputs``: a parallel fill of 64-bit words, and ``ndarray.fill``."""
     parts = [_words(a) for a in outputs]
     flats = [np.ascontiguousarray(a).reshape(-1).view(np.uint8) for a in outputs]
 
@@ -130,10 +130,20 @@ def write_time(outputs: list[np.ndarray], repeat: int = 20) -> float:
             tail[:] = 1
 
     def by_numpy() -> None:
-        for f in flats:
-            f.fill(1)
+        for a in flats:
+            a.fill(1)
 
-    return min(_best(by_numba, repeat), _best(by_numpy, repeat))
+    return by_numba, by_numpy
+
+
+def read_time(inputs: list[np.ndarray], repeat: int = 20) -> float:
+    """Best time (s) to read every byte of ``inputs`` (the faster of a parallel OR and ``np.max``)."""
+    return min(_best(fn, repeat) for fn in _read_ways(inputs))
+
+
+def write_time(outputs: list[np.ndarray], repeat: int = 20) -> float:
+    """Best time (s) to write every byte of ``outputs`` with ordinary stores (parallel fill or ``ndarray.fill``)."""
+    return min(_best(fn, repeat) for fn in _write_ways(outputs))
 
 
 def write_time_streaming(outputs: list[np.ndarray], repeat: int = 20) -> float:
@@ -155,34 +165,8 @@ def memory_floor(inputs: list[np.ndarray], outputs: list[np.ndarray], repeat: in
 
 def floor_steps(inputs: list[np.ndarray], outputs: list[np.ndarray]) -> tuple[Callable[[], None], Callable[[], None]]:
     """``(read, write)``: the faster way of each (by a quick trial) as a callable, for interleaved timing."""
-    rparts = [_words(a) for a in inputs]
-    wparts = [_words(a) for a in outputs]
-    flats = [np.ascontiguousarray(a).reshape(-1).view(np.uint8) for a in outputs]
-
-    def read_numba() -> None:
-        for w, tail in rparts:
-            _or_words(w)
-            if tail.size:
-                tail.max()
-
-    def read_numpy() -> None:
-        for w, tail in rparts:
-            if w.size:
-                w.max()
-            if tail.size:
-                tail.max()
-
-    def write_numba() -> None:
-        for w, tail in wparts:
-            _fill_words(w, np.uint64(0x0101010101010101))
-            tail[:] = 1
-
-    def write_numpy() -> None:
-        for a in flats:
-            a.fill(1)
-
-    read = min((read_numba, read_numpy), key=lambda fn: _best(fn, 5))
-    write = min((write_numba, write_numpy), key=lambda fn: _best(fn, 5))
+    read = min(_read_ways(inputs), key=lambda fn: _best(fn, 5))
+    write = min(_write_ways(outputs), key=lambda fn: _best(fn, 5))
     return read, write
 
 
