@@ -592,6 +592,29 @@ def _block_rows(blk, nblocks, H, A):
     return r0, r1, max(0, r0 - halo), min(H, r1 + halo), max(0, r0 - A), min(H, r1 + A), halo
 
 
+@njit(cache=True, error_model="numpy")
+def _stages_after_a(
+    i, H, W, A, r0, r1, b_lo, b_hi, halo, con, ok, hm, v0, v1, vf, s2, wd, vrow, spill_on, ratio32, jump_on, t2,
+    coord_out, valid_out, contrast_out, unc_out, unc_k32,
+):  # fmt: skip
+    """The pipeline behind stage A once row ``i`` is in: spill (row ``i - 2``), jumps, outputs (row ``i - halo``)."""
+    j = i - 2
+    if b_lo <= j < b_hi:
+        _stage_b(j, H, W, con, ok, hm, v0, spill_on, ratio32, vrow)
+    k = i - 3
+    m = i - halo
+    if A == 1:
+        if r0 <= m < r1:
+            _stage_final(m, H, W, A, v0, s2, jump_on, t2, vf, con, wd, coord_out, valid_out, contrast_out,
+                         unc_out, unc_k32)  # fmt: skip
+    else:
+        if r0 - 1 <= k < r1 + 1 and 0 <= k < H:
+            _stage_jump(k, H, W, v0, v1, s2, 0, jump_on, t2)
+        if r0 <= m < r1:
+            _stage_final(m, H, W, A, v1, s2, jump_on, t2, vf, con, wd, coord_out, valid_out, contrast_out,
+                         unc_out, unc_k32)  # fmt: skip
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def gray_batch_kernel(
     stack, white_i, black_i, bit_idx, inv_idx, nbits, sizes, method, is_gray, drop, thr, m32, hi32, lo32, min_c32,
@@ -630,21 +653,10 @@ def gray_batch_kernel(
                     m32, hi32, lo32, min_c32, check_finite, spill_on, want_wd, i & MASK, con, ok, hm, s2, wd,
                     acc, code, thr_pp, thr_g, mrow,
                 )  # fmt: skip
-            j = i - 2
-            if b_lo <= j < b_hi:
-                _stage_b(j, H, W, con, ok, hm, v0, spill_on, ratio32, vrow)
-            k = i - 3
-            m = i - halo
-            if A == 1:
-                if r0 <= m < r1:
-                    _stage_final(m, H, W, A, v0, s2, jump_on, t2, vf, con, wd, coord_out, valid_out, contrast_out,
-                                 unc_out, unc_k32)  # fmt: skip
-            else:
-                if r0 - 1 <= k < r1 + 1 and 0 <= k < H:
-                    _stage_jump(k, H, W, v0, v1, s2, 0, jump_on, t2)
-                if r0 <= m < r1:
-                    _stage_final(m, H, W, A, v1, s2, jump_on, t2, vf, con, wd, coord_out, valid_out, contrast_out,
-                                 unc_out, unc_k32)  # fmt: skip
+            _stages_after_a(
+                i, H, W, A, r0, r1, b_lo, b_hi, halo, con, ok, hm, v0, v1, vf, s2, wd, vrow, spill_on, ratio32,
+                jump_on, t2, coord_out, valid_out, contrast_out, unc_out, unc_k32,
+            )  # fmt: skip
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
@@ -676,21 +688,10 @@ def gray_stream_finalize_kernel(
             if i < a_hi:
                 _row_from_state(white3, black3, code_acc, ok_acc, i, W, sizes, drop, min_c32, spill_on, want_wd,
                                 i & MASK, con, ok, hm, s2, wd, mrow)  # fmt: skip
-            j = i - 2
-            if b_lo <= j < b_hi:
-                _stage_b(j, H, W, con, ok, hm, v0, spill_on, ratio32, vrow)
-            k = i - 3
-            m = i - halo
-            if A == 1:
-                if r0 <= m < r1:
-                    _stage_final(m, H, W, A, v0, s2, jump_on, t2, vf, con, wd, coord_out, valid_out, contrast_out,
-                                 unc_out, unc_k32)  # fmt: skip
-            else:
-                if r0 - 1 <= k < r1 + 1 and 0 <= k < H:
-                    _stage_jump(k, H, W, v0, v1, s2, 0, jump_on, t2)
-                if r0 <= m < r1:
-                    _stage_final(m, H, W, A, v1, s2, jump_on, t2, vf, con, wd, coord_out, valid_out, contrast_out,
-                                 unc_out, unc_k32)  # fmt: skip
+            _stages_after_a(
+                i, H, W, A, r0, r1, b_lo, b_hi, halo, con, ok, hm, v0, v1, vf, s2, wd, vrow, spill_on, ratio32,
+                jump_on, t2, coord_out, valid_out, contrast_out, unc_out, unc_k32,
+            )  # fmt: skip
 
 
 # --- streaming: one bit frame into (H, W) accumulators ----------------------------------------------------------
