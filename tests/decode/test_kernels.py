@@ -341,9 +341,14 @@ def test_two_level_unwrap(method, n, pitch_f, pitch_2, dtype):
     inside = (u > 2) & (u < extent - 3)
     inside[40:50, 5:15] = False
     assert ref.valid[inside].mean() > 0.99
-    fast32 = unwrap_two_level(frames, **kw)
+    fast32 = unwrap_two_level(frames, **kw)  # float32 arithmetic
     assert fast32.coord_px.dtype == np.float32
-    np.testing.assert_array_equal(fast32.valid, ref.valid)
+    ties = _near_tie(frames, kw, extent)
+    assert ties.mean() < 0.01
+    np.testing.assert_array_equal(fast32.valid[~ties], ref.valid[~ties])
+    both = fast32.valid & ref.valid
+    np.testing.assert_allclose(fast32.coord_px[both], ref.coord_px[both], rtol=0, atol=F32_COORD_PX)
+    assert np.isnan(fast32.coord_px[~fast32.valid]).all()
 
 
 def test_two_level_errors():

@@ -800,7 +800,11 @@ def unwrap_two_level(
         Largest accepted disagreement between the coarse and the unwrapped coordinate,
         in fine periods (the consistency check).
     dtype : float32 or float64
-        Output dtype of the coordinate and the modulation when not given.
+        Output dtype of the coordinate and the modulation when not given. The arithmetic
+        follows: float64 outputs are computed in float64 (the mask equals
+        :func:`unwrap_two_level_numpy`'s, the coordinate within the polynomial atan2's error),
+        float32 outputs in float32 (the real-time form; coordinate within ~1e-4 px, the mask
+        the same but within float32 rounding of a threshold).
     coord_out, modulation_out, valid_out : arrays or None
         Preallocated outputs.
 
@@ -826,10 +830,16 @@ def unwrap_two_level(
         raise ShapeError(f"valid_out: expected a bool array of shape {shape}, got {getattr(valid_out, 'shape', None)}")
     else:
         valid = valid_out
-    _pk.two_level_kernel(
-        stack, coef1, coef2, coef1, coef2, pf, pc, method == "heterodyne", mm, me, extent, _n_blocks(shape[0]),
-        coord, modulation, valid,
-    )  # fmt: skip
+    if coord.dtype == np.float32 and modulation.dtype == np.float32:
+        _pk.two_level_kernel32(
+            stack, coef1, coef2, coef1, coef2, pf, pc, method == "heterodyne", mm * mm if mm > 0 else -1.0, me,
+            extent, _n_blocks(shape[0]), coord, modulation, valid,
+        )  # fmt: skip
+    else:
+        _pk.two_level_kernel(
+            stack, coef1, coef2, coef1, coef2, pf, pc, method == "heterodyne", mm, me, extent, _n_blocks(shape[0]),
+            coord, modulation, valid,
+        )  # fmt: skip
     return UnwrappedMaps(coord, modulation, valid)
 
 
@@ -1041,8 +1051,10 @@ def warm_up(dtypes: tuple = (np.uint8, np.uint16)) -> dict[str, float]:
         nstep_phase(fr[:4], dtype=np.float64)
         times["phase"] += time.perf_counter() - t
         t = time.perf_counter()
-        for n in (3, 4):
-            unwrap_two_level(fr[: 2 * n], n_steps=n, pitch_fine_px=4, pitch_second_px=16, extent_px=16, method="cue")
+        for out_dtype in (np.float32, np.float64):
+            unwrap_two_level(
+                fr, n_steps=4, pitch_fine_px=4, pitch_second_px=16, extent_px=16, method="cue", dtype=out_dtype
+            )
         times["unwrap"] += time.perf_counter() - t
     t = time.perf_counter()
     _warm_tri()

@@ -11,74 +11,23 @@ interleaved ``(x, y, z)``. No full-size intermediate (no coordinate map) is writ
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numba import njit, prange
 
 from lightscan.decode._kernels.phase import (
     _F,
-    _HALF,
-    _NAN32,
-    _ONE,
-    _TWO_PI32,
-    _ZERO,
     TWO_PI,
     _accumulate,
     _accumulate32,
-    _octant_poly,
-    _octant_poly32,
-    _wrap_2pi,
-    _wrap_2pi32,
+    _unwrap_px,
+    _unwrap_px32,
 )
 from lightscan.geometry.fast_triangulate import _newton_depth
 from lightscan.geometry.grid_triangulate import depth_row, expand_grid_rows, newton_row, write_points_row
 
-__all__ = ["atan2_2pi_pair", "atan2_2pi_pair32", "phase_points_kernel", "phase_points_kernel32"]
+__all__ = ["phase_points_kernel", "phase_points_kernel32"]
 
 _FASTMATH = {"contract"}
-
-
-@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
-def atan2_2pi_pair(y1, x1, y2, x2):
-    """``(atan2_2pi(y1, x1), atan2_2pi(y2, x2))`` with one division for both (the phase kernels' polynomial).
-
-    ``t_i = min_i / max_i`` is computed as ``min_1 max_2 / (max_1 max_2)``: 2 more roundings
-    (< 1e-15 rad), one division fewer. Inputs must be far below 1e150 (DN sums are).
-    """
-    ax1 = abs(x1)
-    ay1 = abs(y1)
-    swap1 = ay1 > ax1
-    mx1 = ay1 if swap1 else ax1
-    mn1 = ax1 if swap1 else ay1
-    mx1 = mx1 if mx1 > 0.0 else 1.0
-    ax2 = abs(x2)
-    ay2 = abs(y2)
-    swap2 = ay2 > ax2
-    mx2 = ay2 if swap2 else ax2
-    mn2 = ax2 if swap2 else ay2
-    mx2 = mx2 if mx2 > 0.0 else 1.0
-    inv = 1.0 / (mx1 * mx2)
-    r1 = _octant_poly(mn1 * mx2 * inv, swap1)
-    r2 = _octant_poly(mn2 * mx1 * inv, swap2)
-    return _wrap_2pi(r1, y1, x1), _wrap_2pi(r2, y2, x2)
-
-
-@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
-def _unwrap_px(f1, f2, c1, c2, to_f, to_c, pitch_f, inv_pf, heterodyne, min_mod2, max_err, hi):
-    """Projector coordinate from the phase sums of both sets, NaN where rejected (``two_level_kernel``'s rules)."""
-    phf, phc = atan2_2pi_pair(f2, f1, c2, c1)
-    beat = phf - phc
-    beat = beat + TWO_PI if beat < 0.0 else beat
-    phc = beat if heterodyne else phc  # a select, not a branch: the loop stays vectorized
-    uc = phc * to_c
-    uf = phf * to_f
-    u = uf + math.floor((uc - uf) * inv_pf + 0.5) * pitch_f
-    err = (uc - u) * inv_pf
-    mf = f1 * f1 + f2 * f2
-    mc = c1 * c1 + c2 * c2
-    ok = (mf >= min_mod2) & (mc >= min_mod2) & (abs(err) <= max_err) & (u >= -0.5) & (u <= hi)
-    return u if ok else np.nan
 
 
 @njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")
@@ -160,44 +109,6 @@ def phase_points_kernel(
 # ---------------------------------------------------------------------------------------------------------------
 # float32 arithmetic (8 lanes per AVX2 vector instead of 4): the real-time path
 # ---------------------------------------------------------------------------------------------------------------
-
-
-@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
-def atan2_2pi_pair32(y1, x1, y2, x2):
-    """float32 :func:`atan2_2pi_pair`: error <= ~3e-7 rad (the polynomial's 4e-8 plus float32 rounding)."""
-    ax1 = abs(x1)
-    ay1 = abs(y1)
-    swap1 = ay1 > ax1
-    mx1 = ay1 if swap1 else ax1
-    mn1 = ax1 if swap1 else ay1
-    mx1 = mx1 if mx1 > _ZERO else _ONE
-    ax2 = abs(x2)
-    ay2 = abs(y2)
-    swap2 = ay2 > ax2
-    mx2 = ay2 if swap2 else ax2
-    mn2 = ax2 if swap2 else ay2
-    mx2 = mx2 if mx2 > _ZERO else _ONE
-    inv = _ONE / (mx1 * mx2)
-    r1 = _octant_poly32(mn1 * mx2 * inv, swap1)
-    r2 = _octant_poly32(mn2 * mx1 * inv, swap2)
-    return _wrap_2pi32(r1, y1, x1), _wrap_2pi32(r2, y2, x2)
-
-
-@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
-def _unwrap_px32(f1, f2, c1, c2, to_f, to_c, pitch_f, inv_pf, heterodyne, min_mod2, max_err, lo, hi):
-    """float32 :func:`_unwrap_px` (every operand float32)."""
-    phf, phc = atan2_2pi_pair32(f2, f1, c2, c1)
-    beat = phf - phc
-    beat = beat + _TWO_PI32 if beat < _ZERO else beat
-    phc = beat if heterodyne else phc
-    uc = phc * to_c
-    uf = phf * to_f
-    u = uf + np.floor((uc - uf) * inv_pf + _HALF) * pitch_f
-    err = (uc - u) * inv_pf
-    mf = f1 * f1 + f2 * f2
-    mc = c1 * c1 + c2 * c2
-    ok = (mf >= min_mod2) & (mc >= min_mod2) & (abs(err) <= max_err) & (u >= lo) & (u <= hi)
-    return u if ok else _NAN32
 
 
 @njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")

@@ -19,11 +19,14 @@ __all__ = [
     "ATAN_COEFFS",
     "atan2_2pi",
     "atan2_2pi32",
+    "atan2_2pi_pair",
+    "atan2_2pi_pair32",
     "atan2_pi",
     "fast_atan2_kernel",
     "nstep_kernel",
     "nstep_kernel32",
     "two_level_kernel",
+    "two_level_kernel32",
 ]
 
 _FASTMATH = {"contract"}
@@ -95,6 +98,48 @@ def atan2_pi(y, x):
 def atan2_2pi(y, x):
     """Polynomial ``atan2(y, x)`` wrapped into [0, 2 pi) (rad); NaN if either is not finite."""
     return _wrap_2pi(_atan_first_octant(y, x), y, x)
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def atan2_2pi_pair(y1, x1, y2, x2):
+    """``(atan2_2pi(y1, x1), atan2_2pi(y2, x2))`` with one division for both (the phase kernels' polynomial).
+
+    ``t_i = min_i / max_i`` is computed as ``min_1 max_2 / (max_1 max_2)``: 2 more roundings
+    (< 1e-15 rad), one division fewer. Inputs must be far below 1e150 (DN sums are).
+    """
+    ax1 = abs(x1)
+    ay1 = abs(y1)
+    swap1 = ay1 > ax1
+    mx1 = ay1 if swap1 else ax1
+    mn1 = ax1 if swap1 else ay1
+    mx1 = mx1 if mx1 > 0.0 else 1.0
+    ax2 = abs(x2)
+    ay2 = abs(y2)
+    swap2 = ay2 > ax2
+    mx2 = ay2 if swap2 else ax2
+    mn2 = ax2 if swap2 else ay2
+    mx2 = mx2 if mx2 > 0.0 else 1.0
+    inv = 1.0 / (mx1 * mx2)
+    r1 = _octant_poly(mn1 * mx2 * inv, swap1)
+    r2 = _octant_poly(mn2 * mx1 * inv, swap2)
+    return _wrap_2pi(r1, y1, x1), _wrap_2pi(r2, y2, x2)
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _unwrap_px(f1, f2, c1, c2, to_f, to_c, pitch_f, inv_pf, heterodyne, min_mod2, max_err, hi):
+    """Projector coordinate from the phase sums of both sets, NaN where rejected (``two_level_kernel``'s rules)."""
+    phf, phc = atan2_2pi_pair(f2, f1, c2, c1)
+    beat = phf - phc
+    beat = beat + TWO_PI if beat < 0.0 else beat
+    phc = beat if heterodyne else phc  # a select, not a branch: the loop stays vectorized
+    uc = phc * to_c
+    uf = phf * to_f
+    u = uf + math.floor((uc - uf) * inv_pf + 0.5) * pitch_f
+    err = (uc - u) * inv_pf
+    mf = f1 * f1 + f2 * f2
+    mc = c1 * c1 + c2 * c2
+    ok = (mf >= min_mod2) & (mc >= min_mod2) & (abs(err) <= max_err) & (u >= -0.5) & (u <= hi)
+    return u if ok else np.nan
 
 
 @njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")
@@ -237,6 +282,44 @@ def atan2_2pi32(y, x):
     return _wrap_2pi32(_octant_poly32(mn / (mx if mx > _ZERO else _ONE), swap), y, x)
 
 
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def atan2_2pi_pair32(y1, x1, y2, x2):
+    """float32 :func:`atan2_2pi_pair`: error <= ~3e-7 rad (the polynomial's 4e-8 plus float32 rounding)."""
+    ax1 = abs(x1)
+    ay1 = abs(y1)
+    swap1 = ay1 > ax1
+    mx1 = ay1 if swap1 else ax1
+    mn1 = ax1 if swap1 else ay1
+    mx1 = mx1 if mx1 > _ZERO else _ONE
+    ax2 = abs(x2)
+    ay2 = abs(y2)
+    swap2 = ay2 > ax2
+    mx2 = ay2 if swap2 else ax2
+    mn2 = ax2 if swap2 else ay2
+    mx2 = mx2 if mx2 > _ZERO else _ONE
+    inv = _ONE / (mx1 * mx2)
+    r1 = _octant_poly32(mn1 * mx2 * inv, swap1)
+    r2 = _octant_poly32(mn2 * mx1 * inv, swap2)
+    return _wrap_2pi32(r1, y1, x1), _wrap_2pi32(r2, y2, x2)
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _unwrap_px32(f1, f2, c1, c2, to_f, to_c, pitch_f, inv_pf, heterodyne, min_mod2, max_err, lo, hi):
+    """float32 :func:`_unwrap_px` (every operand float32)."""
+    phf, phc = atan2_2pi_pair32(f2, f1, c2, c1)
+    beat = phf - phc
+    beat = beat + _TWO_PI32 if beat < _ZERO else beat
+    phc = beat if heterodyne else phc
+    uc = phc * to_c
+    uf = phf * to_f
+    u = uf + np.floor((uc - uf) * inv_pf + _HALF) * pitch_f
+    err = (uc - u) * inv_pf
+    mf = f1 * f1 + f2 * f2
+    mc = c1 * c1 + c2 * c2
+    ok = (mf >= min_mod2) & (mc >= min_mod2) & (abs(err) <= max_err) & (u >= lo) & (u <= hi)
+    return u if ok else _NAN32
+
+
 def _diff32(a, b):
     """``float32(a - b)`` with the difference taken exactly (integers) or in float64 (floats)."""
     return np.float32(np.float64(a) - np.float64(b))
@@ -290,3 +373,44 @@ def nstep_kernel32(frames, coef1, coef2, nblocks, phase_out, mod_out):
                 a2 = acc2[c]
                 phase_out[r, c] = atan2_2pi32(a2, a1)
                 mod_out[r, c] = math.sqrt(a1 * a1 + a2 * a2)
+
+
+@njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")
+def two_level_kernel32(
+    frames, coef1_f, coef2_f, coef1_c, coef2_c, pitch_f, pitch_c, heterodyne, min_mod2, max_err, extent, nblocks,
+    coord_out, mod_out, valid_out,
+):  # fmt: skip
+    """:func:`two_level_kernel` in float32 arithmetic (float32 outputs), by :func:`_unwrap_px32`.
+
+    The modulation test compares squared modulations with ``min_mod2`` (``min_modulation_dn ** 2``,
+    -1 for a threshold <= 0); the mask equals the float64 kernel's except within float32
+    rounding of a threshold (the period choice, the 0.25-period test, the modulation, the edges).
+    """
+    H = frames.shape[1]
+    W = frames.shape[2]
+    nf = coef1_f.shape[0]
+    to_f = _F(pitch_f / TWO_PI)
+    to_c = _F(pitch_c / TWO_PI)
+    pf = _F(pitch_f)
+    inv_pf = _F(1.0 / pitch_f)
+    lo = _F(-0.5)
+    hi = _F(extent - 0.5)
+    mm2 = _F(min_mod2)
+    me = _F(max_err)
+    cf1 = coef1_f.astype(np.float32)
+    cf2 = coef2_f.astype(np.float32)
+    cc1 = coef1_c.astype(np.float32)
+    cc2 = coef2_c.astype(np.float32)
+    for blk in prange(nblocks):
+        f1 = np.empty(W, np.float32)
+        f2 = np.empty(W, np.float32)
+        c1 = np.empty(W, np.float32)
+        c2 = np.empty(W, np.float32)
+        for r in range(blk * H // nblocks, (blk + 1) * H // nblocks):
+            _accumulate32(frames, r, 0, cf1, cf2, f1, f2, W)
+            _accumulate32(frames, r, nf, cc1, cc2, c1, c2, W)
+            for c in range(W):
+                u = _unwrap_px32(f1[c], f2[c], c1[c], c2[c], to_f, to_c, pf, inv_pf, heterodyne, mm2, me, lo, hi)
+                coord_out[r, c] = u
+                mod_out[r, c] = math.sqrt(f1[c] * f1[c] + f2[c] * f2[c])
+                valid_out[r, c] = u == u
