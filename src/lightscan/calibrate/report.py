@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import html
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -38,6 +38,7 @@ __all__ = [
     "PLOT_NAMES",
     "REPORT_FORMATS",
     "DeviceSection",
+    "ReportTable",
     "coverage_fraction",
     "report_sections",
     "write_calibration_report",
@@ -61,6 +62,34 @@ class DeviceSection:
     residuals_px: tuple[np.ndarray, ...]
     parameter_std: dict[str, float]
     lens: str
+
+
+@dataclass(frozen=True)
+class ReportTable:
+    """A further table of the report, under its own heading (e.g. the errors of each device against a truth).
+
+    Attributes
+    ----------
+    title : str
+    header : tuple of str
+    rows : tuple of tuple
+        Cells; floats are printed with 6 significant digits.
+    """
+
+    title: str
+    header: tuple[str, ...]
+    rows: tuple[tuple[Any, ...], ...]
+
+    def __post_init__(self) -> None:
+        header = tuple(str(h) for h in self.header)
+        rows = tuple(tuple(r) for r in self.rows)
+        for k, r in enumerate(rows):
+            if len(r) != len(header):
+                raise InputError(
+                    f"ReportTable.rows: expected {len(header)} cells per row (one per header), got {len(r)} in row {k}"
+                )
+        object.__setattr__(self, "header", header)
+        object.__setattr__(self, "rows", rows)
 
 
 def _sections_camera(cal: CameraCalibration) -> list[DeviceSection]:
@@ -283,6 +312,7 @@ def _blocks(
     board_text: str | None,
     not_used: Mapping[str, str],
     extra: Mapping[str, Any] | None,
+    tables: Sequence[ReportTable] = (),
 ) -> list[tuple[str, Any]]:
     b: list[tuple[str, Any]] = [("h1", title)]
     if board_text:
@@ -335,6 +365,9 @@ def _blocks(
     if extra:
         b.append(("h2", "Further figures"))
         b.append(("table", (["figure", "value"], [[k, _fmt(v)] for k, v in extra.items()])))
+    for t in tables:
+        b.append(("h2", t.title))
+        b.append(("table", (list(t.header), [[_fmt(c) for c in row] for row in t.rows])))
     b.append(("h2", "Plots"))
     for name, caption in zip(
         PLOT_NAMES, ("Reprojection residuals", "Coverage of the image by the views", "Error per view"), strict=True
@@ -401,6 +434,7 @@ def write_calibration_report(
     extra: Mapping[str, Any] | None = None,
     fmt: Literal["markdown", "html"] = "markdown",
     overwrite: bool = False,
+    tables: Sequence[ReportTable] = (),
 ) -> Path:
     """Write the report and its plots into ``folder`` (created if needed).
 
@@ -416,6 +450,8 @@ def write_calibration_report(
         reason; merged with those the calibration itself rejected.
     extra : mapping, optional
         Further figures to list (name to value).
+    tables : sequence of ReportTable
+        Further tables, each under its own heading after the further figures.
     fmt : {"markdown", "html"}
     overwrite : bool
         Replace existing report files.
@@ -440,7 +476,10 @@ def write_calibration_report(
     missing: dict[str, str] = dict(not_used or {})
     for k, v in getattr(result, "rejected", {}).items():
         missing.setdefault(k, v)
-    blocks = _blocks(result, sections, title, board_text, missing, extra)
+    for t in tables:
+        if not isinstance(t, ReportTable):
+            raise InputError(f"tables: expected ReportTable items, got {type(t).__name__}")
+    blocks = _blocks(result, sections, title, board_text, missing, extra, tables)
     _plot_residuals(sections, root / PLOT_NAMES[0], overwrite)
     _plot_coverage(sections, root / PLOT_NAMES[1], overwrite)
     _plot_view_errors(sections, root / PLOT_NAMES[2], overwrite)

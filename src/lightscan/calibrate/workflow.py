@@ -38,6 +38,7 @@ from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
 from lightscan.calibrate.boards import Board, detect_board
 from lightscan.calibrate.camera import BoardView, CameraCalibration, LensModel, calibrate_camera
+from lightscan.calibrate.multi import MultiCameraCalibration
 from lightscan.calibrate.projector import (
     DEFAULT_WINDOW_PX,
     ProjectorView,
@@ -45,7 +46,7 @@ from lightscan.calibrate.projector import (
     calibrate_projector_camera,
     projector_corners,
 )
-from lightscan.calibrate.report import write_calibration_report
+from lightscan.calibrate.report import ReportTable, write_calibration_report
 from lightscan.calibrate.rig_file import save_rig_calibration
 from lightscan.geometry.rig_model import RigModel
 from lightscan.patterns._base import Codec
@@ -306,14 +307,16 @@ def _calibrate_pair(
 
 def _write_rig(
     out: Path,
-    result: StereoCalibration,
+    result: StereoCalibration | MultiCameraCalibration,
     not_used: dict[str, str],
     options: CalibrationOptions,
     source: str,
     extra: dict[str, Any],
     overwrite: bool,
     fmt: Literal["markdown", "html"],
+    tables: Sequence[ReportTable] = (),
 ) -> tuple[Path, Path]:
+    """Write ``rig.json`` and the report into ``out`` (a new or empty folder unless ``overwrite``)."""
     ensure_new_dir(out, overwrite=overwrite)
     rig_path = save_rig_calibration(out / "rig.json", result.to_rig_calibration(source), overwrite=overwrite)
     report = write_calibration_report(
@@ -325,6 +328,7 @@ def _write_rig(
         extra=extra,
         fmt=fmt,
         overwrite=overwrite,
+        tables=tables,
     )
     return rig_path, report
 

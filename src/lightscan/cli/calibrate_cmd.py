@@ -114,6 +114,44 @@ def _print_run(run: Any, title: str) -> None:
     console.print(table)
 
 
+def _print_multi_run(run: Any, title: str) -> None:
+    """A table of the devices (RMS, intrinsics, views), one of their errors against the truth (virtual rig), the rest."""
+    import numpy as np
+
+    res = run.result
+    table = Table(title=title, title_justify="left")
+    for h in ("device", "RMS (px)", "fx (px)", "fy (px)", "cx (px)", "cy (px)", "views used"):
+        table.add_column(h, no_wrap=True)
+    proj_views = "+".join(str(sum(1 for e in errs if e.n_projector_points)) for errs in res.camera_view_errors)
+    devices = [(f"camera {i}", cam, res.camera_rms_px[i], str(len(res.camera_view_errors[i])))
+               for i, cam in enumerate(res.rig.cameras)]  # fmt: skip
+    devices.append(("projector", res.rig.projector, res.projector_rms_px, proj_views))
+    for name, m, rms, n_views in devices:
+        table.add_row(name, f"{rms:.4f}", f"{m.fx:.3f}", f"{m.fy:.3f}", f"{m.cx:.3f}", f"{m.cy:.3f}", n_views)
+    console.print(table)
+    if run.truth:
+        truth = Table(title="errors against the true rig (pos., rot.: in camera 0's frame)", title_justify="left")
+        for h in ("device", "fx (%)", "fy (%)", "cx (px)", "cy (px)", "pos. (mm)", "rot. (deg)"):
+            truth.add_column(h, no_wrap=True)
+        for t in run.truth:
+            truth.add_row(t.device, f"{t.fx_error_pct:+.4f}", f"{t.fy_error_pct:+.4f}", f"{t.cx_error_px:+.3f}",
+                          f"{t.cy_error_px:+.3f}", f"{t.position_error_mm:.4f}", f"{t.rotation_error_deg:.4f}")  # fmt: skip
+        console.print(truth)
+    rest = Table(show_header=False)
+    rest.add_row("stereo RMS", f"{res.stereo_rms_px:.4f} px")
+    for i in range(len(res.rig.cameras)):
+        rest.add_row(f"camera {i} to projector", f"{np.linalg.norm(res.rig.proj_from_cam(i).translation_mm):.3f} mm")
+    for name, why in run.not_used.items():
+        rest.add_row(f"not used: {name}", why)
+    for key, value in run.extra.items():
+        rest.add_row(key.replace("_", " "), f"{value:.6g}" if isinstance(value, float) else str(value))
+    if run.calibration_path is not None:
+        rest.add_row("calibration file", str(run.calibration_path))
+    if run.report_path is not None:
+        rest.add_row("report", str(run.report_path))
+    console.print(rest)
+
+
 @calibrate_app.command("camera")
 def camera_cmd(
     folder: Annotated[Path, typer.Argument(help="Folder of board images (one per pose) or of sequence sub-folders.")],
@@ -167,14 +205,19 @@ def _rig(
     pattern: str,
     report_format: ReportFormat,
     overwrite: bool,
+    cameras: int | None = None,
 ) -> None:
+    from lightscan.calibrate.multi_workflow import calibrate_multi_rig_folder, find_camera_folders
     from lightscan.calibrate.workflow import calibrate_rig_folder
 
     size = parse_size(projector_size)
     try:
         options = _options(board, columns, rows, pitch_mm, marker_mm, camera_lens, projector_lens, refine, min_views)
+        multi = bool(find_camera_folders(folder, cameras))
+        calibrate = calibrate_multi_rig_folder if multi else calibrate_rig_folder
+        kwargs: dict[str, Any] = {"n_cameras": cameras} if multi else {}
         with progress() as report:
-            run = calibrate_rig_folder(
+            run = calibrate(
                 folder,
                 out,
                 projector_size=size,
@@ -183,17 +226,33 @@ def _rig(
                 report_format=report_format.value,  # type: ignore[arg-type]
                 overwrite=overwrite,
                 progress=report,
+                **kwargs,
             )
     except LightscanError as exc:
         fail(exc)
-    _print_run(run, f"rig calibration from {folder}")
+    if multi:
+        _print_multi_run(run, f"multi-camera rig calibration from {folder}")
+    else:
+        _print_run(run, f"rig calibration from {folder}")
 
 
 ProjectorSizeOpt = Annotated[
     str, typer.Option("--projector-size", help="Projector resolution WIDTHxHEIGHT, e.g. 1824x1140.")
 ]
 FolderArg = Annotated[
-    Path, typer.Argument(help="Folder with one sub-folder of pattern frames per board pose (SLStudio's calseq*).")
+    Path,
+    typer.Argument(
+        help="Folder with one sub-folder of pattern frames per board pose (SLStudio's calseq*), "
+        "or with one such folder per camera: cam0/, cam1/, ..."
+    ),
+]
+RigCamerasOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--cameras",
+        min=1,
+        help="Cameras of a multi-camera folder (cam0/, cam1/, ...); default: the cam* folders found.",
+    ),
 ]
 
 
@@ -214,10 +273,15 @@ def rig_cmd(
     pattern: PatternOpt = "*.png",
     report_format: FormatOpt = ReportFormat.markdown,
     overwrite: OverwriteOpt = False,
+    cameras: RigCamerasOpt = None,
 ) -> None:
-    """Calibrate the camera, the projector and their pose from phase-shift sequences (SLStudio layout)."""
+    """Calibrate the camera(s), the projector and their poses from phase-shift sequences (SLStudio layout).
+
+    A folder with cam0/, cam1/, ... sub-folders (the same sequence names in each) is calibrated
+    as one rig: every camera and the projector in camera 0's frame.
+    """
     _rig(folder, projector_size, out, board, columns, rows, pitch_mm, marker_mm, camera_lens, projector_lens,
-         refine, min_views, pattern, report_format, overwrite)  # fmt: skip
+         refine, min_views, pattern, report_format, overwrite, cameras)  # fmt: skip
 
 
 # The projector is calibrated as an inverse camera together with the camera that watched
@@ -237,18 +301,23 @@ def virtual_cmd(
     seed: Annotated[int, typer.Option(help="Seed of the poses and the camera noise.")] = 0,
     report_format: FormatOpt = ReportFormat.markdown,
     overwrite: OverwriteOpt = False,
+    cameras: Annotated[
+        int, typer.Option(min=1, max=2, help="Cameras of the virtual rig (2: the second mirrors the first).")
+    ] = 1,
 ) -> None:
     """Calibrate the built-in virtual rig live (a 9x7 checkerboard under Gray codes) and compare with the truth."""
     from lightscan.calibrate.boards import Board
+    from lightscan.calibrate.multi_workflow import calibrate_virtual_multi
     from lightscan.calibrate.workflow import CalibrationOptions, calibrate_virtual
     from lightscan.sim.default_rig import scaled_rig_model
 
     try:
         options = CalibrationOptions(board=Board("checkerboard", 9, 7, 12.0), refinement=refine.value)  # type: ignore[arg-type]
+        calibrate = calibrate_virtual if cameras == 1 else calibrate_virtual_multi
         with progress() as report:
-            run = calibrate_virtual(
+            run = calibrate(
                 out,
-                rig=scaled_rig_model(scale),
+                rig=scaled_rig_model(scale, n_cameras=cameras),
                 n_views=views,
                 options=options,
                 rng=seed,
@@ -258,7 +327,10 @@ def virtual_cmd(
             )
     except LightscanError as exc:
         fail(exc)
-    _print_run(run, "virtual rig calibration")
+    if cameras == 1:
+        _print_run(run, "virtual rig calibration")
+    else:
+        _print_multi_run(run, f"virtual {cameras}-camera rig calibration")
 
 
 def register(app: typer.Typer) -> None:
