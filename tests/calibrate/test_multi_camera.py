@@ -96,3 +96,26 @@ def test_multi_errors(two_camera) -> None:
         calibrate_multi_camera(views, [rig.cameras[0].size] * 3, rig.projector.size)
     with pytest.raises(CalibrationError, match="camera 0: too few views"):
         calibrate_multi_camera(views[:2], [c.size for c in rig.cameras], rig.projector.size)
+
+
+def test_parameter_std_predicts_the_errors(two_camera) -> None:
+    """The joint fit's standard deviations are kept per device and bound the true errors (4 sigma)."""
+    rig, _views, res = two_camera
+    assert len(res.camera_parameter_std) == 2 and len(res.camera_pose_std) == 2
+    devices = [(res.rig.cameras[i], rig.cameras[i], res.camera_parameter_std[i]) for i in range(2)] + [
+        (res.rig.projector, rig.projector, res.projector_parameter_std)
+    ]
+    for est, true, std in devices:
+        for name, value, truth in (("cx", est.cx, true.cx), ("cy", est.cy, true.cy)):
+            print(f"{name}: error {value - truth:+.4f} px, std {std[name]:.4f} px")
+            assert 0 < std[name] < 1.0  # finite and informative at 0.03 px corner noise
+            assert abs(value - truth) < 4 * std[name]
+    for i in range(2):
+        t_err = res.rig.cams_from_world[i] @ res.rig.proj_from_world.inverse()
+        t_true = rig.cams_from_world[i] @ rig.proj_from_world.inverse()
+        d = np.abs(t_err.translation_mm - t_true.translation_mm)
+        sigma = res.camera_pose_std[i][3:]
+        print(f"camera {i}: cam_from_proj translation error {d} mm, std {sigma} mm")
+        assert np.all(sigma > 0) and np.all(d < 4 * sigma + 1e-9)
+    text = res.to_dict()
+    assert text["camera_pose_std"][1]["t_mm"] == res.camera_pose_std[1][3:].tolist()

@@ -102,6 +102,13 @@ class MultiCameraCalibration:
         Per camera and used view: measured points and residuals.
     projector_points, projector_residuals_px : tuple of tuple of (N, 2) ndarray
         Per camera and used view: projector points decoded through that camera and their residuals.
+    camera_parameter_std : tuple of dict
+        Per camera, the standard deviations of its refined intrinsics (px; distortion unitless),
+        from the joint fit's Jacobian scaled by its residuals.
+    projector_parameter_std : dict
+        The same for the projector.
+    camera_pose_std : tuple of (6,) ndarray
+        Per camera, the std of ``cam_i_from_proj`` (rotation vector, rad; translation, mm).
     """
 
     rig: RigModel
@@ -115,6 +122,9 @@ class MultiCameraCalibration:
     camera_residuals_px: tuple[tuple[np.ndarray, ...], ...] = ()
     projector_points: tuple[tuple[np.ndarray, ...], ...] = ()
     projector_residuals_px: tuple[tuple[np.ndarray, ...], ...] = ()
+    camera_parameter_std: tuple[dict[str, float], ...] = ()
+    projector_parameter_std: dict[str, float] = field(default_factory=dict)
+    camera_pose_std: tuple[np.ndarray, ...] = ()
 
     def to_rig_calibration(self, source: str = "") -> RigCalibration:
         return RigCalibration(self.rig, self.camera_rms_px, self.projector_rms_px, self.stereo_rms_px, source)
@@ -127,6 +137,9 @@ class MultiCameraCalibration:
             "stereo_rms_px": self.stereo_rms_px,
             "camera_views": [[e.to_dict() for e in errs] for errs in self.camera_view_errors],
             "rejected": dict(self.rejected),
+            "camera_parameter_std": [dict(s) for s in self.camera_parameter_std],
+            "projector_parameter_std": dict(self.projector_parameter_std),
+            "camera_pose_std": [{"rvec_rad": s[:3].tolist(), "t_mm": s[3:].tolist()} for s in self.camera_pose_std],
         }
 
 
@@ -286,6 +299,9 @@ def calibrate_multi_camera(
         camera_residuals_px=tuple(tuple(x) for x in cam_res),
         projector_points=tuple(tuple(x) for x in prj_pts),
         projector_residuals_px=tuple(tuple(x) for x in prj_res),
+        camera_parameter_std=tuple(dict(s) for s in res.parameter_std[1:]),
+        projector_parameter_std=dict(res.parameter_std[0]),
+        camera_pose_std=tuple(np.asarray(s, dtype=np.float64) for s in res.pose_std[1:]),
     )
 
 

@@ -153,7 +153,7 @@ def _sections_multi(cal: MultiCameraCalibration) -> list[DeviceSection]:
                 tuple(e.n_camera_points for e in errs),
                 cal.camera_points[i],
                 cal.camera_residuals_px[i],
-                {},
+                dict(cal.camera_parameter_std[i]) if i < len(cal.camera_parameter_std) else {},
                 "",
             )
         )
@@ -170,7 +170,7 @@ def _sections_multi(cal: MultiCameraCalibration) -> list[DeviceSection]:
             tuple(e.n_projector_points for errs in cal.camera_view_errors for e in errs),
             prj_pts,
             prj_res,
-            {},
+            dict(cal.projector_parameter_std),
             "",
         )
     )
