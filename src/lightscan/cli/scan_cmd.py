@@ -195,6 +195,23 @@ def scan(
     pitch: PitchOpt = 16.0,
     frequencies: FrequenciesOpt = 3,
     seed: Annotated[int, typer.Option(help="Seed of the simulated camera noise.")] = 0,
+    cameras: Annotated[
+        int,
+        typer.Option(
+            "--cameras",
+            min=1,
+            max=2,
+            help="Virtual cameras sharing the projector: 2 adds a camera mirrored on the projector's other side; "
+            "each is decoded and triangulated on its own (cam0/, cam1/) and cloud.ply holds the fused cloud "
+            "in camera 0's frame.",
+        ),
+    ] = 1,
+    rig_scale: Annotated[
+        float,
+        typer.Option(
+            "--rig-scale", min=0.05, help="Resolution scale of the virtual rig (0.25: 320x256 camera, a quick scan)."
+        ),
+    ] = 1.0,
     overwrite: OverwriteOpt = False,
     projector: Annotated[
         str | None,
@@ -255,6 +272,11 @@ def scan(
     if scene is SceneName.mesh and mesh is None:
         raise typer.BadParameter("--scene mesh needs --mesh PATH", param_hint="--mesh")
     hardware = projector is not None or camera is not None
+    if hardware and (cameras != 1 or rig_scale != 1.0):
+        raise typer.BadParameter(
+            "--cameras and --rig-scale are options of the virtual rig; a real scan uses one --camera",
+            param_hint="--cameras",
+        )
     if hardware and (projector is None or camera is None or calibration is None):
         raise typer.BadParameter(
             "scanning with real devices needs --projector, --camera and --calibration together",
@@ -302,6 +324,8 @@ def scan(
                     rng=seed,
                     overwrite=overwrite,
                     progress=report,
+                    n_cameras=cameras,
+                    rig_scale=rig_scale,
                 )
     except LightscanError as exc:
         fail(exc)
@@ -310,15 +334,57 @@ def scan(
         if hardware
         else f"scan of the virtual {scene.value!r} scene"
     )
+    if summary.per_camera:
+        title += f" with {len(summary.per_camera)} cameras (fused cloud)"
     summary_table(summary, title)
+    if summary.per_camera:
+        camera_table(summary)
+
+
+def camera_table(summary: Any) -> None:
+    """Per-camera points and ground-truth errors of a multi-camera scan, and the fused cloud."""
+    from rich.table import Table
+
+    from lightscan.cli._common import console
+
+    table = Table(title="per camera", title_justify="left")
+    for col in ("camera", "points", "truth RMS mm", "truth median mm", "truth p99 mm"):
+        table.add_column(col, justify="right")
+
+    def fmt(stats: dict[str, Any], key: str) -> str:
+        return f"{stats[key]:.4f}" if stats.get(key) is not None else "-"
+
+    keys = ("truth_rms_error_mm", "truth_median_error_mm", "truth_p99_error_mm")
+    for i, stats in enumerate(summary.per_camera):
+        table.add_row(f"camera {i}", f"{stats.get('valid_pixels', 0):,}", *(fmt(stats, k) for k in keys))
+    table.add_row("fused", f"{summary.n_points:,}", *(fmt(summary.stats, k) for k in keys))
+    console.print(table)
+    gain = summary.stats.get("coverage_gain")
+    if gain is not None:
+        console.print(
+            f"coverage gain over camera 0: {100 * gain:.1f} % "
+            f"({summary.stats.get('points_new_vs_camera0', 0):,} points where camera 0 reconstructed nothing)"
+        )
 
 
 def reconstruct(
-    captures: Annotated[Path, typer.Argument(help="Folder of captured frames (PNG/TIFF/BMP), in projection order.")],
-    calibration: Annotated[
+    captures: Annotated[
         Path,
-        typer.Option("--calibration", "-c", help="Rig calibration: lightscan JSON or OpenCV XML/YAML (e.g. SLStudio)."),
+        typer.Argument(
+            help="Folder of captured frames (PNG/TIFF/BMP), in projection order; or a scan folder (with "
+            "manifest.json): every camera it lists is reconstructed with the scan's codec (the codec options are "
+            "ignored) and, unless --calibration is given, its rig.json."
+        ),
     ],
+    calibration: Annotated[
+        Path | None,
+        typer.Option(
+            "--calibration",
+            "-c",
+            help="Rig calibration: lightscan JSON or OpenCV XML/YAML (e.g. SLStudio). Needed unless CAPTURES is a "
+            "scan folder.",
+        ),
+    ] = None,
     out: Annotated[Path, typer.Option(help="Scan folder to create.")] = Path("scans/reconstruction"),
     layout: LayoutOpt = Layout.lightscan,
     codec: CodecOpt = CodecName.gray,
@@ -333,10 +399,33 @@ def reconstruct(
     free_running: FreeRunningOpt = False,
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Reconstruct a point cloud from captures on disk with a calibration file."""
+    """Reconstruct a point cloud from captures on disk with a calibration file, or a whole scan folder again."""
     from lightscan.calibrate.rig_file import load_rig_calibration
-    from lightscan.scan.workflow import reconstruct_captures
+    from lightscan.scan.folder import MANIFEST_NAME
+    from lightscan.scan.workflow import reconstruct_captures, reconstruct_scan
 
+    if (captures / MANIFEST_NAME).is_file():
+        try:
+            with progress() as report:
+                summary = reconstruct_scan(
+                    captures,
+                    out,
+                    calibration=calibration,
+                    free_running=free_running,
+                    overwrite=overwrite,
+                    progress=report,
+                )
+        except LightscanError as exc:
+            fail(exc)
+        summary_table(summary, f"reconstruction of the scan {captures}")
+        if summary.per_camera:
+            camera_table(summary)
+        return
+    if calibration is None:
+        raise typer.BadParameter(
+            "a folder of frames needs --calibration (only a scan folder brings its own rig.json)",
+            param_hint="--calibration",
+        )
     try:
         calib = load_rig_calibration(calibration)
         size = calib.model.projector.size

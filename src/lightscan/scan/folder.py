@@ -6,9 +6,10 @@ Layout (paths relative to the scan folder; ``<i>`` is the camera index)::
     cam<i>/captures/frame_000.png  the captured frames, lossless PNG (uint8 or uint16), in pattern order
     cam<i>/decoded.npz            decoded maps: u_proj, v_proj, valid, contrast (what the codec gives)
     cam<i>/pointmap.npz           points_mm (H, W, 3), valid (H, W) [, residual_mm]
-    cloud.ply                     the point cloud, binary PLY, mm
+    cloud.ply                     the point cloud, binary PLY, mm (several cameras: all their points, world frame)
     cloud.xyz                     the same points, ASCII "x y z" lines, mm
-    depth.png                     colour-mapped depth picture (invalid pixels black)
+    depth.png                     colour-mapped depth picture of camera 0 (invalid pixels black)
+    cam<i>/depth.png              (several cameras, i >= 1) camera i's depth picture and depth_figure.png
     depth_figure.png              the depth figure with colour bar and valid-pixel count
     rig.json                      the rig calibration used (written by lightscan.calibrate)
 

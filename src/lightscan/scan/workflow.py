@@ -7,7 +7,7 @@ These are the library functions behind ``lightscan scan``, ``lightscan decode`` 
 from __future__ import annotations
 
 import datetime as _dt
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -15,7 +15,7 @@ from typing import Any, Literal
 import numpy as np
 
 from lightscan import __version__
-from lightscan._core.errors import InputError
+from lightscan._core.errors import CalibrationError, InputError
 from lightscan._core.types import ImageSize
 from lightscan.calibrate.rig_file import RigCalibration, load_rig_calibration, save_rig_calibration
 from lightscan.cloud.depth_image import depth_to_rgb, save_depth_figure, save_depth_png
@@ -36,7 +36,9 @@ __all__ = [
     "decode_captures",
     "decode_stack",
     "reconstruct_captures",
+    "reconstruct_scan",
     "reconstruct_stack",
+    "reconstruct_stacks",
     "scan_virtual",
 ]
 
@@ -50,13 +52,19 @@ def _no_progress(stage: str, done: int, total: int) -> None:
 
 @dataclass(frozen=True)
 class ScanSummary:
-    """What a workflow wrote and the figures it measured."""
+    """What a workflow wrote and the figures it measured.
+
+    For a scan with several cameras ``n_points``, ``valid_fraction`` and ``stats`` describe
+    the fused cloud and ``per_camera`` holds each camera's own figures (also in the
+    manifest's camera entries, key ``"stats"``); a one-camera scan leaves it empty.
+    """
 
     folder: Path
     n_points: int
     valid_fraction: float
     outputs: dict[str, str]
     stats: dict[str, Any] = field(default_factory=dict)
+    per_camera: tuple[dict[str, Any], ...] = ()
 
 
 def decode_stack(codec: Codec, stack: np.ndarray, *, free_running: bool = False) -> Correspondence:
@@ -200,6 +208,229 @@ def _truth_stats(pmap: PointMap, truth: Any) -> dict[str, Any]:
     return stats
 
 
+# --------------------------------------------------------------------------- several cameras
+
+#: A true surface point counts as seen by camera 0 when its depth there is within this fraction of
+#: the depth camera 0's ray hits first (1 % = 5 mm at 500 mm: far above the depth change across one
+#: pixel on all but grazing surfaces, far below the depth steps at occluding edges).
+_VISIBILITY_DEPTH_REL_TOL = 0.01
+
+
+def _world_pointmap(pmap: PointMap, model: RigModel, camera_index: int) -> PointMap:
+    """``pmap`` expressed in the world frame (triangulate already gives it; camera frames are moved)."""
+    if pmap.frame == "world":
+        return pmap
+    if pmap.frame != f"cam{camera_index}":
+        raise InputError(f"pmap.frame: expected 'world' or 'cam{camera_index}', got {pmap.frame!r}")
+    world_from_cam = model.cams_from_world[camera_index].inverse()
+    points = np.full(pmap.points_mm.shape, np.nan)
+    points[pmap.valid] = world_from_cam.apply(pmap.points_mm[pmap.valid])
+    return PointMap(points, pmap.valid, "world", pmap.residual_mm)
+
+
+def _camera_depth(pmap: PointMap, model: RigModel, camera_index: int) -> np.ndarray:
+    """``(H, W)`` depth along camera ``camera_index``'s axis (mm) of a world-frame point map, NaN where invalid."""
+    depth = np.full(pmap.valid.shape, np.nan)
+    depth[pmap.valid] = model.cams_from_world[camera_index].apply(pmap.points_mm[pmap.valid])[:, 2]
+    return depth
+
+
+def _texture_of(codec: Codec, stack: np.ndarray) -> np.ndarray:
+    return stack[0] if getattr(codec, "white_index", None) is None else stack[codec.white_index]  # type: ignore[attr-defined]
+
+
+def _grey_colors(texture: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    grey = np.asarray(texture)[valid]
+    scale = 255.0 / max(float(np.iinfo(texture.dtype).max) if texture.dtype.kind in "ui" else 1.0, 1e-12)
+    g = np.clip(grey.astype(np.float64) * scale, 0, 255).astype(np.uint8)
+    return np.repeat(g[:, None], 3, axis=1)
+
+
+def _truth_errors(pmap: PointMap, truth: Any) -> np.ndarray:
+    both = pmap.valid & truth.lit
+    return np.linalg.norm(pmap.points_mm[both] - truth.points_mm[both], axis=-1)
+
+
+def _fused_truth_stats(pmaps: Sequence[PointMap], truths: Sequence[Any]) -> dict[str, Any]:
+    """Ground-truth error of the fused cloud: the errors of every camera's points together."""
+    err = np.concatenate([_truth_errors(p, t) for p, t in zip(pmaps, truths, strict=True)])
+    if not err.size:
+        return {}
+    return {
+        "truth_rms_error_mm": float(np.sqrt(np.mean(err**2))),
+        "truth_median_error_mm": float(np.median(err)),
+        "truth_p99_error_mm": float(np.percentile(err, 99)),
+    }
+
+
+def _coverage_stats(model: RigModel, pmaps: Sequence[PointMap], truths: Sequence[Any]) -> dict[str, Any]:
+    """What the cameras after the first add to camera 0's cloud, judged with the ground truth.
+
+    A valid point of camera ``i >= 1`` is *new* when its true surface point is not among
+    camera 0's reconstructed pixels: outside camera 0's image, hidden from camera 0 by a
+    nearer surface, or seen by camera 0 but not decoded there.
+    """
+    cam0 = model.cameras[0]
+    h0, w0 = cam0.size.shape
+    depth0 = truths[0].depth_mm
+    n_new = n_hidden = n_outside = 0
+    for i in range(1, len(pmaps)):
+        sel = pmaps[i].valid & truths[i].hit
+        points_cam0 = model.cams_from_world[0].apply(truths[i].points_mm[sel])
+        uv = cam0.project(points_cam0)
+        with np.errstate(invalid="ignore"):
+            inside = np.isfinite(uv).all(axis=1)
+            col = np.where(inside, np.rint(uv[:, 0]), -1).astype(np.int64)
+            row = np.where(inside, np.rint(uv[:, 1]), -1).astype(np.int64)
+            inside &= (col >= 0) & (col < w0) & (row >= 0) & (row < h0)
+        col, row = np.where(inside, col, 0), np.where(inside, row, 0)
+        first_hit = depth0[row, col]
+        with np.errstate(invalid="ignore"):
+            seen = inside & (points_cam0[:, 2] <= first_hit * (1 + _VISIBILITY_DEPTH_REL_TOL))
+        covered = seen & pmaps[0].valid[row, col]
+        n_new += int((~covered).sum())
+        n_hidden += int((inside & ~seen).sum())
+        n_outside += int((~inside).sum())
+    base = pmaps[0].count
+    return {
+        "points_new_vs_camera0": n_new,
+        "points_hidden_from_camera0": n_hidden,
+        "points_outside_camera0_view": n_outside,
+        "coverage_gain": float(n_new / base) if base else None,
+    }
+
+
+def _finish_multi(
+    folder: ScanFolder,
+    codec: Codec,
+    corrs: Sequence[Correspondence],
+    pmaps: Sequence[PointMap],
+    stacks: Sequence[np.ndarray],
+    model: RigModel,
+    *,
+    rig_source: str,
+    camera_stats: Sequence[dict[str, Any]],
+    extra_stats: dict[str, Any],
+    notes: str,
+    progress: ProgressCallback,
+    extra_outputs: dict[str, str] | None = None,
+) -> ScanSummary:
+    """Write the per-camera maps, the fused world-frame cloud and the manifest of a multi-camera scan.
+
+    Layout: ``cam<i>/captures``, ``cam<i>/decoded.npz``, ``cam<i>/pointmap.npz`` (world
+    frame) and, for ``i >= 1``, ``cam<i>/depth.png`` / ``cam<i>/depth_figure.png`` (depth
+    along camera ``i``'s axis); at the top ``cloud.ply`` / ``cloud.xyz`` (all cameras'
+    valid points, world frame = camera 0's frame, camera 0's first), ``depth.png`` /
+    ``depth_figure.png`` (camera 0) and ``rig.json``. Output names: camera 0's keep the
+    one-camera names (``decoded``, ``pointmap``, ``captures``); the others are prefixed
+    ``cam<i>_``.
+    """
+    n = len(pmaps)
+    outputs: dict[str, str] = {}
+    entries = []
+    points_all, colors_all, per_camera = [], [], []
+    total_steps = 2 * n + 2
+    step = 0
+    for i in range(n):
+        corr, pmap, stack = corrs[i], pmaps[i], stacks[i]
+        prefix = "" if i == 0 else f"cam{i}_"
+        maps: dict[str, np.ndarray] = {"valid": corr.valid}
+        for key in ("u_proj", "v_proj", "contrast"):
+            if getattr(corr, key) is not None:
+                maps[key] = getattr(corr, key)
+        folder.write_maps(f"cam{i}/decoded", **maps)
+        pm: dict[str, np.ndarray] = {"points_mm": pmap.points_mm, "valid": pmap.valid}
+        if pmap.residual_mm is not None:
+            pm["residual_mm"] = pmap.residual_mm
+        folder.write_maps(f"cam{i}/pointmap", **pm)
+        outputs[f"{prefix}decoded"] = f"cam{i}/decoded.npz"
+        outputs[f"{prefix}pointmap"] = f"cam{i}/pointmap.npz"
+        outputs[f"{prefix}captures"] = f"cam{i}/captures"
+        step += 1
+        progress("export", step, total_steps)
+        depth = _camera_depth(pmap, model, i)
+        where = "" if i == 0 else f"cam{i}/"
+        save_depth_png(folder.path_of(f"{where}depth.png"), depth_to_rgb(depth, pmap.valid), overwrite=True)
+        save_depth_figure(
+            folder.path_of(f"{where}depth_figure.png"),
+            depth,
+            pmap.valid,
+            title=f"depth map (camera {i})",
+            overwrite=True,
+        )
+        outputs[f"{prefix}depth_png"] = f"{where}depth.png"
+        outputs[f"{prefix}depth_figure"] = f"{where}depth_figure.png"
+        step += 1
+        progress("export", step, total_steps)
+        points_all.append(pmap.points())
+        colors_all.append(_grey_colors(_texture_of(codec, stack), pmap.valid))
+        stats_i = {**_point_stats(pmap), **camera_stats[i]}
+        per_camera.append(stats_i)
+        size = ImageSize(int(stack.shape[2]), int(stack.shape[1]))
+        entries.append(camera_entry(i, n_frames=int(stack.shape[0]), size=size, dtype=str(stack.dtype), stats=stats_i))
+
+    points = np.concatenate(points_all) if points_all else np.empty((0, 3))
+    colors = np.concatenate(colors_all) if colors_all else np.empty((0, 3), np.uint8)
+    comments = (f"lightscan {__version__}", "frame world (camera 0)", f"fused from {n} cameras", "units mm")
+    write_ply(folder.path_of("cloud.ply"), points, colors=colors, overwrite=True, comments=comments)
+    outputs["cloud_ply"] = "cloud.ply"
+    step += 1
+    progress("export", step, total_steps)
+    write_xyz(folder.path_of("cloud.xyz"), points, overwrite=True)
+    outputs["cloud_xyz"] = "cloud.xyz"
+    progress("export", total_steps, total_steps)
+    outputs["calibration"] = "rig.json"
+    outputs.update(extra_outputs or {})
+
+    n_pixels = sum(int(p.valid.size) for p in pmaps)
+    stats: dict[str, Any] = {
+        "n_cameras": n,
+        "valid_pixels": int(points.shape[0]),
+        "valid_fraction": round(float(points.shape[0] / max(n_pixels, 1)), 6),
+        "points_per_camera": [p.count for p in pmaps],
+    }
+    if points.shape[0]:
+        stats["depth_min_mm"] = float(np.min(points[:, 2]))
+        stats["depth_max_mm"] = float(np.max(points[:, 2]))
+    stats.update(extra_stats)
+    manifest = ScanManifest(
+        created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        lightscan_version=__version__,
+        codec=codec.to_dict(),
+        rig_source=rig_source,
+        cameras=tuple(entries),
+        outputs=outputs,
+        stats=stats,
+        notes=notes,
+    )
+    folder.write_manifest(manifest)
+    return ScanSummary(
+        folder.path, int(points.shape[0]), stats["valid_fraction"], outputs, manifest.stats, tuple(per_camera)
+    )
+
+
+def _decode_and_triangulate(
+    codec: Codec,
+    stacks: Sequence[np.ndarray],
+    model: RigModel,
+    *,
+    free_running: bool,
+    progress: ProgressCallback,
+) -> tuple[list[Correspondence], list[PointMap]]:
+    """Decode each camera's stack on its own and triangulate it with its camera index (world frame)."""
+    n = len(stacks)
+    corrs, pmaps = [], []
+    progress("decode", 0, n)
+    for i, stack in enumerate(stacks):
+        corrs.append(decode_stack(codec, stack, free_running=free_running))
+        progress("decode", i + 1, n)
+    progress("triangulate", 0, n)
+    for i, corr in enumerate(corrs):
+        pmaps.append(_world_pointmap(triangulate(corr, model, i), model, i))
+        progress("triangulate", i + 1, n)
+    return corrs, pmaps
+
+
 def scan_virtual(
     out: str | Path,
     *,
@@ -211,8 +442,19 @@ def scan_virtual(
     rng: np.random.Generator | int | None = 0,
     overwrite: bool = False,
     progress: ProgressCallback | None = None,
+    n_cameras: int | None = None,
+    rig_scale: float = 1.0,
 ) -> ScanSummary:
     """Scan a scene on the virtual rig and write a complete scan folder.
+
+    With one camera the folder holds ``cam0/`` and camera 0's cloud. With several
+    cameras sharing the projector, each camera is decoded and triangulated on its own
+    (``cam<i>/captures``, ``cam<i>/decoded.npz``, ``cam<i>/pointmap.npz``, world frame) and
+    ``cloud.ply`` / ``cloud.xyz`` hold the fused cloud: the valid points of every camera
+    in the rig's world frame (camera 0's frame). The manifest lists every camera with
+    its own ground-truth error (``cameras[i]["stats"]``); its ``stats`` describe the
+    fused cloud (error, ``points_per_camera``, ``coverage_gain``: the points the other
+    cameras add where camera 0 reconstructed nothing, as a fraction of camera 0's points).
 
     Parameters
     ----------
@@ -230,29 +472,49 @@ def scan_virtual(
         A ready virtual rig (else the default desktop rig with ``scene``).
     rng : Generator or int or None
         Randomness of the camera noise.
+    n_cameras : int, optional
+        Cameras to scan with: 1 or 2 for the default rig (default 1); for a given
+        ``rig``, its first ``n_cameras`` cameras (default all of them).
+    rig_scale : float
+        Resolution scale of the default rig (:func:`~lightscan.sim.default_rig.scaled_rig_model`;
+        e.g. 0.25 for a quick 320x256 scan); not allowed with ``rig``.
 
     Raises
     ------
     OutputExistsError
         When ``out`` is a non-empty folder and ``overwrite`` is False.
     InputError
-        For an unknown scene or codec, or bad codec parameters.
+        For an unknown scene or codec, bad codec parameters, or a camera count the rig
+        does not have.
     """
     from lightscan.patterns.registry import codec_from_name
-    from lightscan.sim.default_rig import make_virtual_rig
+    from lightscan.sim.default_rig import make_virtual_rig, scaled_rig_model
 
     report = progress or _no_progress
+    n_cams = _check_n_cameras(n_cameras, rig)
+    if rig is not None and rig_scale != 1.0:
+        raise InputError(f"rig_scale: expected 1.0 with a ready rig (it has its own resolution), got {rig_scale!r}")
+    if isinstance(rig_scale, bool) or not isinstance(rig_scale, (int, float)) or not rig_scale > 0:
+        raise InputError(f"rig_scale: expected a number > 0, got {rig_scale!r}")
     folder = ScanFolder.create(out, overwrite=overwrite)
     report("set up rig", 0, 1)
-    vrig = rig if rig is not None else make_virtual_rig(scene, rng=rng, mesh_path=mesh_path)
+    if rig is not None:
+        vrig = rig
+    elif n_cams == 1 and rig_scale == 1.0:
+        vrig = make_virtual_rig(scene, rng=rng, mesh_path=mesh_path)
+    else:
+        rig_model = scaled_rig_model(float(rig_scale), n_cameras=n_cams)  # type: ignore[arg-type]
+        vrig = make_virtual_rig(scene, model=rig_model, rng=rng, mesh_path=mesh_path)
     report("set up rig", 1, 1)
     model: RigModel = vrig.model
     the_codec = codec_from_name(codec, model.projector.size, **(codec_params or {}))
     frames = the_codec.generate()
     labels = the_codec.frame_labels() if hasattr(the_codec, "frame_labels") else None
-    capture = Sequencer(vrig.projector, vrig.cameras).run(
+    capture = Sequencer(vrig.projector, vrig.cameras[:n_cams]).run(
         frames, labels=labels, progress=lambda done, total: report("capture", done, total)
     )
+    if n_cams > 1:
+        return _scan_virtual_multi(folder, the_codec, vrig, capture.stacks, scene=scene, progress=report)
     stack = capture.stacks[0]
     folder.write_captures(0, stack)
     save_rig_calibration(folder.path_of("rig.json"), RigCalibration(model, source="virtual rig"), overwrite=True)
@@ -273,6 +535,49 @@ def scan_virtual(
         extra_stats=stats,
         notes=f"virtual rig, scene {scene!r}",
         progress=report,
+    )
+
+
+def _check_n_cameras(n_cameras: Any, rig: Any) -> int:
+    """The number of cameras to scan with (see :func:`scan_virtual`)."""
+    available = len(rig.model.cameras) if rig is not None else 2
+    if n_cameras is None:
+        return len(rig.model.cameras) if rig is not None else 1
+    if isinstance(n_cameras, bool) or not isinstance(n_cameras, (int, np.integer)) or not 1 <= n_cameras <= available:
+        where = "the rig has" if rig is not None else "the default rig offers"
+        raise InputError(f"n_cameras: expected 1..{available} ({where} {available}), got {n_cameras!r}")
+    return int(n_cameras)
+
+
+def _scan_virtual_multi(
+    folder: ScanFolder,
+    codec: Codec,
+    vrig: Any,
+    stacks: Sequence[np.ndarray],
+    *,
+    scene: str,
+    progress: ProgressCallback,
+) -> ScanSummary:
+    model: RigModel = vrig.model
+    for i, stack in enumerate(stacks):
+        folder.write_captures(i, stack)
+    save_rig_calibration(folder.path_of("rig.json"), RigCalibration(model, source="virtual rig"), overwrite=True)
+    corrs, pmaps = _decode_and_triangulate(codec, stacks, model, free_running=False, progress=progress)
+    truths = [vrig.truth(i) for i in range(len(stacks))]
+    camera_stats = [_truth_stats(p, t) for p, t in zip(pmaps, truths, strict=True)]
+    fused = {**_fused_truth_stats(pmaps, truths), **_coverage_stats(model, pmaps, truths)}
+    return _finish_multi(
+        folder,
+        codec,
+        corrs,
+        pmaps,
+        stacks,
+        model,
+        rig_source="virtual",
+        camera_stats=camera_stats,
+        extra_stats=fused,
+        notes=f"virtual rig, scene {scene!r}, {len(stacks)} cameras",
+        progress=progress,
     )
 
 
@@ -366,6 +671,147 @@ def reconstruct_stack(
         extra_outputs=extra_outputs,
     )
     return summary
+
+
+def reconstruct_stacks(
+    stacks: Sequence[np.ndarray],
+    calib: RigCalibration,
+    codec: Codec,
+    folder: ScanFolder,
+    *,
+    rig_source: str,
+    notes: str = "",
+    free_running: bool = False,
+    extra_outputs: dict[str, str] | None = None,
+    progress: ProgressCallback | None = None,
+) -> ScanSummary:
+    """:func:`reconstruct_stack` for several cameras sharing the projector (stack ``i`` is camera ``i``).
+
+    One stack gives exactly what :func:`reconstruct_stack` gives. Several write the
+    per-camera maps and the fused world-frame cloud (layout in :func:`scan_virtual`).
+
+    Raises
+    ------
+    InputError
+        No stacks, or more stacks than the calibration has cameras.
+    CalibrationError
+        A stack's size differs from its camera's in the calibration.
+    """
+    stacks = list(stacks)
+    if not stacks:
+        raise InputError("stacks: expected one capture stack per camera, got none")
+    n_model = len(calib.model.cameras)
+    if len(stacks) > n_model:
+        raise InputError(f"stacks: the calibration has {n_model} camera(s), got {len(stacks)} capture stacks")
+    if len(stacks) == 1:
+        return reconstruct_stack(
+            stacks[0],
+            calib,
+            codec,
+            folder,
+            rig_source=rig_source,
+            notes=notes,
+            free_running=free_running,
+            extra_outputs=extra_outputs,
+            progress=progress,
+        )
+    report = progress or _no_progress
+    _check_codec_fits(codec, calib.model)
+    for i, stack in enumerate(stacks):
+        if stack.ndim != 3:
+            raise InputError(f"stacks[{i}]: expected a (T, H, W) stack of grey frames, got shape {stack.shape}")
+        calib.model.check_capture_size(i, stack.shape[1], stack.shape[2])
+    for i, stack in enumerate(stacks):
+        folder.write_captures(i, stack)
+    save_rig_calibration(folder.path_of("rig.json"), calib, overwrite=True)
+    corrs, pmaps = _decode_and_triangulate(codec, stacks, calib.model, free_running=free_running, progress=report)
+    return _finish_multi(
+        folder,
+        codec,
+        corrs,
+        pmaps,
+        stacks,
+        calib.model,
+        rig_source=rig_source,
+        camera_stats=[{} for _ in stacks],
+        extra_stats={},
+        notes=notes,
+        progress=report,
+        extra_outputs=extra_outputs,
+    )
+
+
+def reconstruct_scan(
+    scan_dir: str | Path,
+    out: str | Path,
+    *,
+    calibration: str | Path | RigCalibration | None = None,
+    codec: Codec | None = None,
+    free_running: bool = False,
+    overwrite: bool = False,
+    progress: ProgressCallback | None = None,
+) -> ScanSummary:
+    """Reconstruct a scan folder again from its captures, with every camera its manifest lists.
+
+    Parameters
+    ----------
+    scan_dir : path
+        A complete scan folder (with ``manifest.json``); camera ``i`` is the manifest's
+        ``cameras[i]``, its frames the ``frame_*.png`` of its ``captures`` folder.
+    out : path
+        The new scan folder.
+    calibration : path or RigCalibration, optional
+        Default: the scan's own ``rig.json``.
+    codec : Codec, optional
+        Default: the codec of the manifest.
+
+    Raises
+    ------
+    MissingFileError, FileFormatError
+        No such scan folder, no valid manifest, missing or unreadable captures or calibration.
+    InputError
+        A manifest without cameras, or more cameras than the calibration has.
+    CalibrationError
+        The captures do not fit the calibration.
+    OutputExistsError
+        When ``out`` is a non-empty folder and ``overwrite`` is False.
+    """
+    from lightscan.patterns.registry import codec_from_dict
+
+    source_folder = ScanFolder.open(scan_dir)
+    manifest = source_folder.read_manifest()
+    if not manifest.cameras:
+        raise InputError(f"scan_dir: the manifest of {str(scan_dir)!r} lists no cameras")
+    the_codec = codec if codec is not None else codec_from_dict(dict(manifest.codec))
+    if calibration is None:
+        calibration = source_folder.path_of("rig.json")
+    calib = calibration if isinstance(calibration, RigCalibration) else load_rig_calibration(calibration)
+    _check_codec_fits(the_codec, calib.model)
+    if len(manifest.cameras) > len(calib.model.cameras):
+        raise CalibrationError(
+            f"calibration: the scan has {len(manifest.cameras)} cameras, the calibration {len(calib.model.cameras)}"
+        )
+    stacks = []
+    for i, entry in enumerate(manifest.cameras):
+        rel = Path(entry["captures"])
+        where = rel if rel.is_absolute() else source_folder.path / rel
+        stack, _ = read_image_stack(
+            where, pattern="frame_*.png", expected_count=the_codec.n_frames, codec_name=the_codec.name
+        )
+        calib.model.check_capture_size(i, stack.shape[1], stack.shape[2])
+        stacks.append(stack)
+    folder = ScanFolder.create(out, overwrite=overwrite)
+    source = str(calibration) if not isinstance(calibration, RigCalibration) else (calib.source or "in memory")
+    return reconstruct_stacks(
+        stacks,
+        calib,
+        the_codec,
+        folder,
+        rig_source=source,
+        notes=f"reconstructed from scan {scan_dir}",
+        free_running=free_running,
+        progress=progress,
+    )
 
 
 def decode_captures(
