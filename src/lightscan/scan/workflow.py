@@ -19,6 +19,7 @@ from lightscan._core.errors import CalibrationError, InputError
 from lightscan._core.types import ImageSize
 from lightscan.calibrate.rig_file import RigCalibration, load_rig_calibration, save_rig_calibration
 from lightscan.cloud.depth_image import depth_to_rgb, save_depth_figure, save_depth_png
+from lightscan.cloud.fusion import depth_along_camera, fuse_pointmaps, grey_colors, pointmap_in_world
 from lightscan.cloud.io import write_ply, write_xyz
 from lightscan.decode.correspondence import Correspondence
 from lightscan.decode.reorder import reorder_free_running
@@ -29,6 +30,7 @@ from lightscan.patterns._base import Codec
 from lightscan.rig.sequencer import Sequencer
 from lightscan.scan.folder import ScanFolder, ScanManifest, camera_entry
 from lightscan.scan.images import read_image_stack
+from lightscan.scan.truth import coverage_stats, fused_truth_stats, truth_stats
 
 __all__ = [
     "ProgressCallback",
@@ -191,113 +193,11 @@ def _manifest(
     )
 
 
-def _truth_stats(pmap: PointMap, truth: Any) -> dict[str, Any]:
-    """Compare a reconstruction with the virtual rig's ground truth."""
-    both = pmap.valid & truth.lit
-    stats: dict[str, Any] = {
-        "truth_lit_pixels": int(truth.lit.sum()),
-        "truth_shadow_pixels": int((truth.hit & truth.shadow).sum()),
-        "reconstructed_in_shadow": int((pmap.valid & truth.shadow).sum()),
-    }
-    if both.any():
-        err = np.linalg.norm(pmap.points_mm[both] - truth.points_mm[both], axis=-1)
-        stats["truth_rms_error_mm"] = float(np.sqrt(np.mean(err**2)))
-        stats["truth_median_error_mm"] = float(np.median(err))
-        stats["truth_p99_error_mm"] = float(np.percentile(err, 99))
-        stats["coverage_of_lit"] = float(both.sum() / max(int(truth.lit.sum()), 1))
-    return stats
-
-
 # --------------------------------------------------------------------------- several cameras
-
-#: A true surface point counts as seen by camera 0 when its depth there is within this fraction of
-#: the depth camera 0's ray hits first (1 % = 5 mm at 500 mm: far above the depth change across one
-#: pixel on all but grazing surfaces, far below the depth steps at occluding edges).
-_VISIBILITY_DEPTH_REL_TOL = 0.01
-
-
-def _world_pointmap(pmap: PointMap, model: RigModel, camera_index: int) -> PointMap:
-    """``pmap`` expressed in the world frame (triangulate already gives it; camera frames are moved)."""
-    if pmap.frame == "world":
-        return pmap
-    if pmap.frame != f"cam{camera_index}":
-        raise InputError(f"pmap.frame: expected 'world' or 'cam{camera_index}', got {pmap.frame!r}")
-    world_from_cam = model.cams_from_world[camera_index].inverse()
-    points = np.full(pmap.points_mm.shape, np.nan)
-    points[pmap.valid] = world_from_cam.apply(pmap.points_mm[pmap.valid])
-    return PointMap(points, pmap.valid, "world", pmap.residual_mm)
-
-
-def _camera_depth(pmap: PointMap, model: RigModel, camera_index: int) -> np.ndarray:
-    """``(H, W)`` depth along camera ``camera_index``'s axis (mm) of a world-frame point map, NaN where invalid."""
-    depth = np.full(pmap.valid.shape, np.nan)
-    depth[pmap.valid] = model.cams_from_world[camera_index].apply(pmap.points_mm[pmap.valid])[:, 2]
-    return depth
 
 
 def _texture_of(codec: Codec, stack: np.ndarray) -> np.ndarray:
     return stack[0] if getattr(codec, "white_index", None) is None else stack[codec.white_index]  # type: ignore[attr-defined]
-
-
-def _grey_colors(texture: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    grey = np.asarray(texture)[valid]
-    scale = 255.0 / max(float(np.iinfo(texture.dtype).max) if texture.dtype.kind in "ui" else 1.0, 1e-12)
-    g = np.clip(grey.astype(np.float64) * scale, 0, 255).astype(np.uint8)
-    return np.repeat(g[:, None], 3, axis=1)
-
-
-def _truth_errors(pmap: PointMap, truth: Any) -> np.ndarray:
-    both = pmap.valid & truth.lit
-    return np.linalg.norm(pmap.points_mm[both] - truth.points_mm[both], axis=-1)
-
-
-def _fused_truth_stats(pmaps: Sequence[PointMap], truths: Sequence[Any]) -> dict[str, Any]:
-    """Ground-truth error of the fused cloud: the errors of every camera's points together."""
-    err = np.concatenate([_truth_errors(p, t) for p, t in zip(pmaps, truths, strict=True)])
-    if not err.size:
-        return {}
-    return {
-        "truth_rms_error_mm": float(np.sqrt(np.mean(err**2))),
-        "truth_median_error_mm": float(np.median(err)),
-        "truth_p99_error_mm": float(np.percentile(err, 99)),
-    }
-
-
-def _coverage_stats(model: RigModel, pmaps: Sequence[PointMap], truths: Sequence[Any]) -> dict[str, Any]:
-    """What the cameras after the first add to camera 0's cloud, judged with the ground truth.
-
-    A valid point of camera ``i >= 1`` is *new* when its true surface point is not among
-    camera 0's reconstructed pixels: outside camera 0's image, hidden from camera 0 by a
-    nearer surface, or seen by camera 0 but not decoded there.
-    """
-    cam0 = model.cameras[0]
-    h0, w0 = cam0.size.shape
-    depth0 = truths[0].depth_mm
-    n_new = n_hidden = n_outside = 0
-    for i in range(1, len(pmaps)):
-        sel = pmaps[i].valid & truths[i].hit
-        points_cam0 = model.cams_from_world[0].apply(truths[i].points_mm[sel])
-        uv = cam0.project(points_cam0)
-        with np.errstate(invalid="ignore"):
-            inside = np.isfinite(uv).all(axis=1)
-            col = np.where(inside, np.rint(uv[:, 0]), -1).astype(np.int64)
-            row = np.where(inside, np.rint(uv[:, 1]), -1).astype(np.int64)
-            inside &= (col >= 0) & (col < w0) & (row >= 0) & (row < h0)
-        col, row = np.where(inside, col, 0), np.where(inside, row, 0)
-        first_hit = depth0[row, col]
-        with np.errstate(invalid="ignore"):
-            seen = inside & (points_cam0[:, 2] <= first_hit * (1 + _VISIBILITY_DEPTH_REL_TOL))
-        covered = seen & pmaps[0].valid[row, col]
-        n_new += int((~covered).sum())
-        n_hidden += int((inside & ~seen).sum())
-        n_outside += int((~inside).sum())
-    base = pmaps[0].count
-    return {
-        "points_new_vs_camera0": n_new,
-        "points_hidden_from_camera0": n_hidden,
-        "points_outside_camera0_view": n_outside,
-        "coverage_gain": float(n_new / base) if base else None,
-    }
 
 
 def _finish_multi(
@@ -328,7 +228,7 @@ def _finish_multi(
     n = len(pmaps)
     outputs: dict[str, str] = {}
     entries = []
-    points_all, colors_all, per_camera = [], [], []
+    colors_all, per_camera = [], []
     total_steps = 2 * n + 2
     step = 0
     for i in range(n):
@@ -348,7 +248,7 @@ def _finish_multi(
         outputs[f"{prefix}captures"] = f"cam{i}/captures"
         step += 1
         progress("export", step, total_steps)
-        depth = _camera_depth(pmap, model, i)
+        depth = depth_along_camera(pmap, model, i)
         where = "" if i == 0 else f"cam{i}/"
         save_depth_png(folder.path_of(f"{where}depth.png"), depth_to_rgb(depth, pmap.valid), overwrite=True)
         save_depth_figure(
@@ -362,15 +262,13 @@ def _finish_multi(
         outputs[f"{prefix}depth_figure"] = f"{where}depth_figure.png"
         step += 1
         progress("export", step, total_steps)
-        points_all.append(pmap.points())
-        colors_all.append(_grey_colors(_texture_of(codec, stack), pmap.valid))
+        colors_all.append(grey_colors(_texture_of(codec, stack), pmap.valid))
         stats_i = {**_point_stats(pmap), **camera_stats[i]}
         per_camera.append(stats_i)
         size = ImageSize(int(stack.shape[2]), int(stack.shape[1]))
         entries.append(camera_entry(i, n_frames=int(stack.shape[0]), size=size, dtype=str(stack.dtype), stats=stats_i))
 
-    points = np.concatenate(points_all) if points_all else np.empty((0, 3))
-    colors = np.concatenate(colors_all) if colors_all else np.empty((0, 3), np.uint8)
+    points, colors = fuse_pointmaps(pmaps, colors_all)
     comments = (f"lightscan {__version__}", "frame world (camera 0)", f"fused from {n} cameras", "units mm")
     write_ply(folder.path_of("cloud.ply"), points, colors=colors, overwrite=True, comments=comments)
     outputs["cloud_ply"] = "cloud.ply"
@@ -426,7 +324,7 @@ def _decode_and_triangulate(
         progress("decode", i + 1, n)
     progress("triangulate", 0, n)
     for i, corr in enumerate(corrs):
-        pmaps.append(_world_pointmap(triangulate(corr, model, i), model, i))
+        pmaps.append(pointmap_in_world(triangulate(corr, model, i), model, i))
         progress("triangulate", i + 1, n)
     return corrs, pmaps
 
@@ -524,7 +422,7 @@ def scan_virtual(
     report("triangulate", 0, 1)
     pmap = triangulate(corr, model, 0)
     report("triangulate", 1, 1)
-    stats = _truth_stats(pmap, vrig.truth(0))
+    stats = truth_stats(pmap, vrig.truth(0))
     return _finish(
         folder,
         the_codec,
@@ -564,8 +462,8 @@ def _scan_virtual_multi(
     save_rig_calibration(folder.path_of("rig.json"), RigCalibration(model, source="virtual rig"), overwrite=True)
     corrs, pmaps = _decode_and_triangulate(codec, stacks, model, free_running=False, progress=progress)
     truths = [vrig.truth(i) for i in range(len(stacks))]
-    camera_stats = [_truth_stats(p, t) for p, t in zip(pmaps, truths, strict=True)]
-    fused = {**_fused_truth_stats(pmaps, truths), **_coverage_stats(model, pmaps, truths)}
+    camera_stats = [truth_stats(p, t) for p, t in zip(pmaps, truths, strict=True)]
+    fused = {**fused_truth_stats(pmaps, truths), **coverage_stats(model, pmaps, truths)}
     return _finish_multi(
         folder,
         codec,
