@@ -169,3 +169,10 @@ def test_scan_with_phase_codecs(tmp_path: Path, codec: str, extra: list[str]) ->
     # sub-pixel fringes: far below the ~0.3 mm of Gray-code quantization on this rig
     assert stats["truth_rms_error_mm"] < 0.15
     assert stats["valid_fraction"] > 0.9
+
+
+def test_missing_capture_folder_without_calibration(tmp_path: Path) -> None:
+    """Without --calibration the error is still about the missing folder, not about the calibration."""
+    result = _run("reconstruct", str(tmp_path / "nope"), "--out", str(tmp_path / "o"))
+    _assert_one_line_error(result, "nope", "does not exist")
+    assert not (tmp_path / "o").exists()

@@ -421,6 +421,11 @@ def reconstruct(
         if summary.per_camera:
             camera_table(summary)
         return
+    if not captures.is_dir():
+        from lightscan._core.errors import MissingFileError
+
+        what = "is a file" if captures.exists() else "does not exist"
+        fail(MissingFileError(f"captures: expected a folder of frames or a scan folder, got {captures}, which {what}"))
     if calibration is None:
         raise typer.BadParameter(
             "a folder of frames needs --calibration (only a scan folder brings its own rig.json)",
