@@ -21,6 +21,7 @@ from lightscan.decode._kernels.phase import (
     _accumulate32,
     _unwrap_px,
     _unwrap_px32,
+    unwrap_constants32,
 )
 from lightscan.geometry.fast_triangulate import _newton_depth
 from lightscan.geometry.grid_triangulate import depth_row, expand_grid_rows, newton_row, write_points_row
@@ -129,14 +130,7 @@ def phase_points_kernel32(
     nf = coef1_f.shape[0]
     nc = coef1_c.shape[0]
     nq = grid.shape[0]
-    to_f = _F(pitch_f / TWO_PI)
-    to_c = _F(pitch_c / TWO_PI)
-    pf = _F(pitch_f)
-    inv_pf = _F(1.0 / pitch_f)
-    lo = _F(-0.5)
-    hi = _F(extent - 0.5)
-    mm2 = _F(min_mod2)
-    me = _F(max_err)
+    to_f, to_c, pf, inv_pf, lo, hi, mm2, me = unwrap_constants32(pitch_f, pitch_c, extent, min_mod2, max_err)
     k32 = consts.astype(np.float32)
     cc32 = _F(corr_c)
     ci32 = _F(corr_inv_hw)

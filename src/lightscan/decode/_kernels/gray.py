@@ -593,6 +593,28 @@ def _block_rows(blk, nblocks, H, A):
 
 
 @njit(cache=True, error_model="numpy")
+def _pipeline_buffers(A, W):
+    """One block's ring buffers of the pipeline (``RING`` rows each) and its row scratch.
+
+    ``(con, ok, hm, s2, wd, v0, v1, vf, mrow, vrow)``: contrast, per-pixel ok, the horizontal
+    max of the masked contrast, the stripe sums per axis, the stripe widths, the masks after
+    the spill and the first jump stage, the final mask row, and two float rows of scratch.
+    """
+    return (
+        np.empty((RING, W), np.float32),
+        np.empty((RING, W), np.uint8),
+        np.empty((RING, W), np.float32),
+        np.empty((A, RING, W), np.int32),
+        np.empty((RING, W), np.int32),
+        np.empty((RING, W), np.uint8),
+        np.empty((RING, W), np.uint8),
+        np.empty(W, np.uint8),
+        np.empty(W, np.float32),
+        np.empty(W, np.float32),
+    )
+
+
+@njit(cache=True, error_model="numpy")
 def _stages_after_a(
     i, H, W, A, r0, r1, b_lo, b_hi, halo, con, ok, hm, v0, v1, vf, s2, wd, vrow, spill_on, ratio32, jump_on, t2,
     coord_out, valid_out, contrast_out, unc_out, unc_k32,
@@ -632,20 +654,11 @@ def gray_batch_kernel(
     n_groups = (max(nbits.max(), 1) + GROUP - 1) // GROUP
     for blk in prange(nblocks):
         r0, r1, a_lo, a_hi, b_lo, b_hi, halo = _block_rows(blk, nblocks, H, A)
-        con = np.empty((RING, W), np.float32)
-        ok = np.empty((RING, W), np.uint8)
-        hm = np.empty((RING, W), np.float32)
-        s2 = np.empty((A, RING, W), np.int32)
-        wd = np.empty((RING, W), np.int32)
-        v0 = np.empty((RING, W), np.uint8)
-        v1 = np.empty((RING, W), np.uint8)
-        vf = np.empty(W, np.uint8)
+        con, ok, hm, s2, wd, v0, v1, vf, mrow, vrow = _pipeline_buffers(A, W)
         acc = np.empty((n_groups, W), np.uint8)
         code = np.empty(W, np.int32)
         thr_pp = np.empty((1, 1, W), np.float32)
         thr_g = np.full((1, 1, W), thr)
-        mrow = np.empty(W, np.float32)
-        vrow = np.empty(W, np.float32)
         for i in range(a_lo, r1 + halo):
             if i < a_hi:
                 _row_from_stack(
@@ -674,16 +687,7 @@ def gray_stream_finalize_kernel(
     black3 = black.reshape((1, H, W))
     for blk in prange(nblocks):
         r0, r1, a_lo, a_hi, b_lo, b_hi, halo = _block_rows(blk, nblocks, H, A)
-        con = np.empty((RING, W), np.float32)
-        ok = np.empty((RING, W), np.uint8)
-        hm = np.empty((RING, W), np.float32)
-        s2 = np.empty((A, RING, W), np.int32)
-        wd = np.empty((RING, W), np.int32)
-        v0 = np.empty((RING, W), np.uint8)
-        v1 = np.empty((RING, W), np.uint8)
-        vf = np.empty(W, np.uint8)
-        mrow = np.empty(W, np.float32)
-        vrow = np.empty(W, np.float32)
+        con, ok, hm, s2, wd, v0, v1, vf, mrow, vrow = _pipeline_buffers(A, W)
         for i in range(a_lo, r1 + halo):
             if i < a_hi:
                 _row_from_state(white3, black3, code_acc, ok_acc, i, W, sizes, drop, min_c32, spill_on, want_wd,

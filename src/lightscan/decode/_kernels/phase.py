@@ -27,6 +27,7 @@ __all__ = [
     "nstep_kernel32",
     "two_level_kernel",
     "two_level_kernel32",
+    "unwrap_constants32",
 ]
 
 _FASTMATH = {"contract"}
@@ -375,6 +376,26 @@ def nstep_kernel32(frames, coef1, coef2, nblocks, phase_out, mod_out):
                 mod_out[r, c] = math.sqrt(a1 * a1 + a2 * a2)
 
 
+@njit(cache=True, error_model="numpy")
+def unwrap_constants32(pitch_f, pitch_c, extent, min_mod2, max_err):
+    """The float32 operands of :func:`_unwrap_px32` after ``(f1, f2, c1, c2)``, from the float64 parameters.
+
+    ``(to_f, to_c, pitch_f, 1 / pitch_f, lo, hi, min_mod2, max_err)``: phase-to-pixel factors
+    of both sets, the fine pitch and its inverse, the projector's coordinate range
+    ``[-0.5, extent - 0.5]``, the squared-modulation threshold and the 0.25-period test.
+    """
+    return (
+        _F(pitch_f / TWO_PI),
+        _F(pitch_c / TWO_PI),
+        _F(pitch_f),
+        _F(1.0 / pitch_f),
+        _F(-0.5),
+        _F(extent - 0.5),
+        _F(min_mod2),
+        _F(max_err),
+    )
+
+
 @njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")
 def two_level_kernel32(
     frames, coef1_f, coef2_f, coef1_c, coef2_c, pitch_f, pitch_c, heterodyne, min_mod2, max_err, extent, nblocks,
@@ -389,14 +410,7 @@ def two_level_kernel32(
     H = frames.shape[1]
     W = frames.shape[2]
     nf = coef1_f.shape[0]
-    to_f = _F(pitch_f / TWO_PI)
-    to_c = _F(pitch_c / TWO_PI)
-    pf = _F(pitch_f)
-    inv_pf = _F(1.0 / pitch_f)
-    lo = _F(-0.5)
-    hi = _F(extent - 0.5)
-    mm2 = _F(min_mod2)
-    me = _F(max_err)
+    to_f, to_c, pf, inv_pf, lo, hi, mm2, me = unwrap_constants32(pitch_f, pitch_c, extent, min_mod2, max_err)
     cf1 = coef1_f.astype(np.float32)
     cf2 = coef2_f.astype(np.float32)
     cc1 = coef1_c.astype(np.float32)
