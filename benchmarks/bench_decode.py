@@ -67,9 +67,9 @@ if __package__ in (None, ""):  # run as a script: make ``benchmarks`` importable
 
 from benchmarks import floor as _floor
 from benchmarks.synthetic import capture_binary, capture_fringes, make_view
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.types import ImageSize
 from lightscan.decode import kernels as K
-from lightscan.decode.correspondence import Correspondence
 from lightscan.geometry import PointMap, triangulate
 from lightscan.geometry.fast_triangulate import TriangulationTable
 from lightscan.geometry.grid_triangulate import GridTriangulationTable

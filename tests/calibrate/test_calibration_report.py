@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lightscan._core.boards import Board
 from lightscan._core.errors import InputError, OutputExistsError
 from lightscan._core.types import ImageSize
-from lightscan.calibrate.boards import Board
 from lightscan.calibrate.camera import BoardView, calibrate_camera
 from lightscan.calibrate.projector import ProjectorView, calibrate_projector_camera
 from lightscan.calibrate.report import PLOT_NAMES, coverage_fraction, report_sections, write_calibration_report

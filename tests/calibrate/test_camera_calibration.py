@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lightscan._core.boards import Board
 from lightscan._core.errors import CalibrationError, InputError
 from lightscan._core.types import ImageSize
-from lightscan.calibrate.boards import Board
 from lightscan.calibrate.camera import BoardView, LensModel, calibrate_camera
 from lightscan.geometry.camera import CameraModel
 from lightscan.geometry.pose import Pose

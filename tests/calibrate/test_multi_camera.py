@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lightscan._core.boards import Board
 from lightscan._core.errors import CalibrationError, InputError
-from lightscan.calibrate.boards import Board
 from lightscan.calibrate.multi import MultiView, calibrate_multi_camera
 from lightscan.calibrate.report import write_calibration_report
 from lightscan.geometry.pose import Pose

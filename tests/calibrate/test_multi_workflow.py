@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lightscan._core.boards import Board
 from lightscan._core.errors import InputError, MissingFileError, OutputExistsError
-from lightscan.calibrate.boards import Board
+from lightscan._core.images import write_image_stack
 from lightscan.calibrate.multi_workflow import (
     calibrate_multi_rig_folder,
     calibrate_virtual_multi,
@@ -23,7 +24,6 @@ from lightscan.calibrate.workflow import CalibrationOptions
 from lightscan.geometry.pose import Pose
 from lightscan.geometry.rig_model import RigModel
 from lightscan.patterns.registry import codec_from_name
-from lightscan.scan.images import write_image_stack
 from lightscan.sim import scaled_rig_model
 from lightscan.sim.board import random_board_poses, render_calibration_captures
 

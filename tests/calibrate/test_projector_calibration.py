@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lightscan._core.boards import Board
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError
-from lightscan.calibrate.boards import Board
 from lightscan.calibrate.camera import LensModel
 from lightscan.calibrate.projector import (
     JointObservation,
@@ -19,7 +20,6 @@ from lightscan.calibrate.projector import (
 )
 from lightscan.calibrate.rig_file import load_rig_calibration
 from lightscan.calibrate.workflow import CalibrationOptions, collect_projector_views, truth_comparison
-from lightscan.decode.correspondence import Correspondence
 from lightscan.geometry.camera import CameraModel
 from lightscan.geometry.pose import Pose
 from lightscan.patterns.phase_shift import PhaseCueCodec, PhaseCueParams

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import CalibrationError, InputError
 from lightscan.calibrate.reference_plane import (
     HeightSample,
@@ -12,7 +13,6 @@ from lightscan.calibrate.reference_plane import (
     fit_reference_plane,
     heights_from_reference,
 )
-from lightscan.decode.correspondence import Correspondence
 from lightscan.patterns.registry import codec_from_name
 from lightscan.rig.sequencer import Sequencer
 from lightscan.sim import Plane, Renderer, RenderSettings, Scene, make_virtual_rig, scaled_rig_model

@@ -18,6 +18,7 @@ import pytest
 from scipy import io as sio
 from scipy.spatial import cKDTree
 
+from lightscan._core.images import read_image_stack
 from lightscan._core.types import ImageSize
 from lightscan.calibrate.camera import BoardView, LensModel, calibrate_camera
 from lightscan.calibrate.projector import calibrate_projector_camera
@@ -25,7 +26,6 @@ from lightscan.calibrate.rig_file import load_rig_calibration
 from lightscan.calibrate.workflow import CalibrationOptions, calibrate_rig_folder
 from lightscan.geometry.triangulate import triangulate
 from lightscan.patterns.registry import codec_from_name, slstudio_gray_params
-from lightscan.scan.images import read_image_stack
 
 pytestmark = pytest.mark.realdata
 

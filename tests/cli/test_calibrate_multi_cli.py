@@ -9,10 +9,10 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from lightscan.calibrate.boards import Board
+from lightscan._core.boards import Board
+from lightscan._core.images import write_image_stack
 from lightscan.calibrate.workflow import slstudio_calibration_codec
 from lightscan.cli import calibrate_cmd
-from lightscan.scan.images import write_image_stack
 from lightscan.sim import scaled_rig_model
 from lightscan.sim.board import random_board_poses, render_calibration_captures
 

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan.decode import kernels
-from lightscan.decode.correspondence import Correspondence
 from lightscan.decode.kernels import (
     FAST_ATAN2_MAX_ERROR_RAD,
     StreamingGrayDecoder,

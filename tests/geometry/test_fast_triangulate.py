@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import CalibrationError, InputError, ShapeError
 from lightscan._core.types import ImageSize
-from lightscan.decode.correspondence import Correspondence
 from lightscan.geometry import CameraModel, PointMap, Pose, RigModel, triangulate
 from lightscan.geometry.fast_triangulate import TABLE_TOLERANCE_MM, TriangulationTable
 

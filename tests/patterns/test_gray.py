@@ -12,9 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
-from lightscan.decode.correspondence import Correspondence
 from lightscan.patterns import Codec, GrayCodeCodec, GrayCodeParams, gray_decode, gray_encode, n_code_bits
 
 #: Standard deviation of the projector coordinate within a stripe one pixel wide (uniform distribution), px.

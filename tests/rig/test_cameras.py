@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from lightscan._core.errors import DeviceError, FileFormatError, MissingFileError
+from lightscan._core.images import write_image_stack
 from lightscan._core.types import ImageSize
 from lightscan.rig.cameras import (
     CameraInfo,
@@ -20,7 +21,6 @@ from lightscan.rig.cameras import (
 )
 from lightscan.rig.devices import Camera
 from lightscan.rig.sequencer import Sequencer
-from lightscan.scan.images import write_image_stack
 from lightscan.sim.devices import VirtualProjector
 
 SIZE = ImageSize(64, 48)

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError
-from lightscan.decode.correspondence import Correspondence
 from lightscan.geometry.triangulate import triangulate
 from lightscan.scan.folder import ScanFolder
 from lightscan.scan.workflow import reconstruct_scan, scan_virtual

@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from lightscan.decode.correspondence import Correspondence
+from lightscan._core.correspondence import Correspondence
 from lightscan.decode.gamma import gamma_phase_error, grey_frames, grey_levels, measure_response
 from lightscan.decode.phase import IntensityNoise
 from lightscan.geometry.pose import Pose

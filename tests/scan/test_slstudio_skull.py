@@ -15,10 +15,10 @@ import pytest
 from scipy import io as sio
 from scipy.spatial import cKDTree
 
+from lightscan._core.images import read_image_stack
 from lightscan.calibrate.rig_file import load_rig_calibration
 from lightscan.geometry.triangulate import triangulate
 from lightscan.patterns.registry import codec_from_name, slstudio_gray_params
-from lightscan.scan.images import read_image_stack
 
 pytestmark = pytest.mark.realdata
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from lightscan.decode.correspondence import Correspondence
+from lightscan._core.correspondence import Correspondence
 from lightscan.geometry.triangulate import triangulate
 from lightscan.patterns.registry import codec_from_name
 from lightscan.rig.sequencer import Sequencer

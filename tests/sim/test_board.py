@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lightscan._core.boards import Board
 from lightscan._core.errors import InputError
-from lightscan.calibrate.boards import Board
 from lightscan.geometry.pose import Pose
 from lightscan.patterns.registry import codec_from_name
 from lightscan.sim import Plane, Renderer, RenderSettings, Scene, scaled_rig_model

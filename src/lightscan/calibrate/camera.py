@@ -386,7 +386,7 @@ def calibrate_camera(
 
     Examples
     --------
-    >>> from lightscan.calibrate.boards import Board
+    >>> from lightscan._core.boards import Board
     >>> board = Board("checkerboard", 8, 6, 20.0)
     >>> cam = CameraModel.from_fov(ImageSize(640, 480), 0.9)
     >>> views = []

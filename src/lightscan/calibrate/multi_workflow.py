@@ -45,10 +45,10 @@ from typing import Any, Literal
 
 import numpy as np
 
+from lightscan._core.boards import Board
 from lightscan._core.errors import InputError, LightscanError, MissingFileError
 from lightscan._core.files import ensure_new_dir
 from lightscan._core.types import ImageSize
-from lightscan.calibrate.boards import Board
 from lightscan.calibrate.multi import MultiCameraCalibration, MultiView, calibrate_multi_camera
 from lightscan.calibrate.projector import ProjectorView
 from lightscan.calibrate.report import ReportTable
@@ -207,7 +207,7 @@ def _read_camera_sequences(
     cam_dirs: Sequence[Path], codec: Codec, pattern: str, progress: Progress
 ) -> list[list[tuple[str, np.ndarray]]]:
     """Read every camera's sequences, after checking that the cameras share sequences with equal frame counts."""
-    from lightscan.scan.images import read_image_stack
+    from lightscan._core.images import read_image_stack
 
     per_cam = [find_sequences(d) for d in cam_dirs]
     names = [{s.name for s in seqs} for seqs in per_cam]

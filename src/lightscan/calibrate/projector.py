@@ -50,6 +50,7 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import CalibrationError, InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice, check_positive
@@ -65,7 +66,6 @@ from lightscan.calibrate.camera import (
     calibrate_camera,
 )
 from lightscan.calibrate.rig_file import RigCalibration
-from lightscan.decode.correspondence import Correspondence
 from lightscan.geometry.camera import CameraModel
 from lightscan.geometry.pose import Pose
 from lightscan.geometry.rig_model import RigModel

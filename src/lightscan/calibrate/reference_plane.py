@@ -28,9 +28,9 @@ from typing import Any, Literal
 
 import numpy as np
 
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import CalibrationError, InputError, ShapeError
 from lightscan._core.validation import check_choice
-from lightscan.decode.correspondence import Correspondence
 
 __all__ = [
     "HeightMap",

@@ -153,7 +153,7 @@ class CalibrationRun:
 
 # -- inputs ---------------------------------------------------------------------------------------------------------------
 def _natural_key(name: str) -> tuple[Any, ...]:
-    from lightscan.scan.images import natural_sort_key
+    from lightscan._core.images import natural_sort_key
 
     return natural_sort_key(name)
 
@@ -374,7 +374,7 @@ def calibrate_rig_folder(
     MissingFileError, InputError, CalibrationError
         Missing folder, mixed image sizes, board not found, too few views.
     """
-    from lightscan.scan.images import read_image_stack
+    from lightscan._core.images import read_image_stack
 
     options = CalibrationOptions() if options is None else options
     codec = slstudio_calibration_codec(projector_size) if codec is None else codec
@@ -416,7 +416,7 @@ def calibrate_camera_folder(
     MissingFileError, InputError, CalibrationError
         Missing folder, no images, mixed image sizes, board not found, too few views.
     """
-    from lightscan.scan.images import read_image, read_image_stack
+    from lightscan._core.images import read_image, read_image_stack
 
     options = CalibrationOptions() if options is None else options
     root = Path(folder)

@@ -72,7 +72,7 @@ def _options(
     refine: Refinement,
     min_views: int,
 ) -> Any:
-    from lightscan.calibrate.boards import Board
+    from lightscan._core.boards import Board
     from lightscan.calibrate.camera import LensModel
     from lightscan.calibrate.workflow import CalibrationOptions
 
@@ -306,7 +306,7 @@ def virtual_cmd(
     ] = 1,
 ) -> None:
     """Calibrate the built-in virtual rig live (a 9x7 checkerboard under Gray codes) and compare with the truth."""
-    from lightscan.calibrate.boards import Board
+    from lightscan._core.boards import Board
     from lightscan.calibrate.multi_workflow import calibrate_virtual_multi
     from lightscan.calibrate.workflow import CalibrationOptions, calibrate_virtual
     from lightscan.sim.default_rig import scaled_rig_model

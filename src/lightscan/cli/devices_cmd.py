@@ -79,7 +79,7 @@ def latency(
             proj, cam = rig.projector, rig.cameras[0]
             where = "the threaded virtual rig"
         else:
-            from lightscan.rig.hardware_scan import open_camera, open_projector
+            from lightscan.scan.hardware import open_camera, open_projector
 
             proj = open_projector(projector)
             opened.append(proj)

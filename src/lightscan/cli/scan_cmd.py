@@ -295,7 +295,7 @@ def scan(
         )
         with progress() as report:
             if hardware:
-                from lightscan.rig.hardware_scan import scan_with_devices
+                from lightscan.scan.hardware import scan_with_devices
 
                 assert projector is not None and camera is not None and calibration is not None
                 summary = scan_with_devices(

@@ -1,5 +1,6 @@
 """Pieces shared by codecs: the Correspondence result, binarization, phase, unwrapping, masks, gamma."""
 
+from lightscan._core.correspondence import Correspondence
 from lightscan.decode.binarize import (
     CLASSIFY_METHODS,
     classify,
@@ -10,7 +11,6 @@ from lightscan.decode.binarize import (
     contrast_mask,
     default_min_contrast,
 )
-from lightscan.decode.correspondence import Correspondence
 from lightscan.decode.filters import jump_mask, spill_mask
 from lightscan.decode.gamma import (
     ProjectorResponse,

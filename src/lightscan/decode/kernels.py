@@ -47,12 +47,12 @@ from typing import Literal
 import numba
 import numpy as np
 
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.validation import check_choice, check_positive
 from lightscan.decode._kernels import gray as _gk
 from lightscan.decode._kernels import phase as _pk
 from lightscan.decode.binarize import contrast_mask, default_min_contrast
-from lightscan.decode.correspondence import Correspondence
 from lightscan.decode.filters import spill_mask
 
 __all__ = [

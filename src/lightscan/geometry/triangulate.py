@@ -34,9 +34,9 @@ from typing import Literal
 
 import numpy as np
 
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import CalibrationError, InputError, ShapeError
 from lightscan._core.validation import check_choice, check_positive
-from lightscan.decode.correspondence import Correspondence
 from lightscan.geometry.camera import CameraModel
 from lightscan.geometry.pointmap import PointMap
 from lightscan.geometry.pose import Pose

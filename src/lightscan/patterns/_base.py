@@ -6,8 +6,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.types import ImageSize
-from lightscan.decode.correspondence import Correspondence
 
 __all__ = ["Codec"]
 

@@ -25,11 +25,11 @@ from typing import Any, Literal
 
 import numpy as np
 
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
 from lightscan.decode.binarize import classify, contrast_mask, default_min_contrast
-from lightscan.decode.correspondence import Correspondence
 from lightscan.decode.filters import jump_mask, spill_mask
 from lightscan.patterns._params import params_from_dict, params_to_dict
 

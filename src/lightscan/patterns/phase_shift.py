@@ -49,10 +49,10 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
-from lightscan.decode.correspondence import Correspondence
 from lightscan.decode.filters import jump_mask, spill_mask
 from lightscan.decode.phase import (
     PHASE_METHODS,

@@ -3,7 +3,7 @@
 Real devices: :mod:`lightscan.rig.projector_window` (needs the ``hardware`` extra, pygame)
 and :mod:`lightscan.rig.cameras`; synchronization strategies in :mod:`lightscan.rig.sync`;
 latency and exposure in :mod:`lightscan.rig.latency` and :mod:`lightscan.rig.exposure`;
-scanning with them in :mod:`lightscan.rig.hardware_scan`.
+scanning with them is :mod:`lightscan.scan.hardware`.
 """
 
 from lightscan.rig.devices import Camera, Projector

@@ -7,14 +7,14 @@
   driver refused is reported in :attr:`OpenCVCamera.refused` rather than ignored.
 - :class:`VideoFileCamera`: the frames of a video file, one per grab.
 - :class:`ImageFolderCamera`: a folder of captured frames replayed in natural name order
-  (read with :mod:`lightscan.scan.images`).
+  (read with :mod:`lightscan._core.images`).
 - :class:`GenICamCamera`: industrial cameras through the optional ``harvesters`` package
   and a GenTL producer (``.cti``), with hardware-trigger configuration.
 - :func:`list_cameras`: the video devices this machine has.
 
 Colour frames are returned as RGB ``(H, W, 3)`` (OpenCV's BGR is converted) unless
 ``grey=True``, which converts with ``cv2.COLOR_BGR2GRAY`` (the same weights as
-:mod:`lightscan.scan.images`). The dtype is kept (uint8 for most webcams, uint16 for
+:mod:`lightscan._core.images`). The dtype is kept (uint8 for most webcams, uint16 for
 16-bit images and industrial cameras).
 """
 
@@ -386,7 +386,7 @@ class ImageFolderCamera:
     def __init__(
         self, folder: str | os.PathLike[str], *, pattern: str = "*.png", grey: bool = True, loop: bool = False
     ) -> None:
-        from lightscan.scan.images import natural_sort_key, read_image
+        from lightscan._core.images import natural_sort_key, read_image
 
         root = Path(folder)
         if not root.is_dir():

@@ -300,7 +300,7 @@ class Sequencer:
 
 def _write_frames(folder: Path, stack: np.ndarray) -> None:
     """Lossless PNG frames: grey through ``write_image_stack``, colour (RGB) frame by frame."""
-    from lightscan.scan.images import write_image_stack
+    from lightscan._core.images import write_image_stack
 
     if stack.ndim == 3:
         write_image_stack(folder, stack)

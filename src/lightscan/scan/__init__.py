@@ -4,8 +4,8 @@ The end-to-end workflows are in :mod:`lightscan.scan.workflow` (not imported her
 since they pull in every stage).
 """
 
+from lightscan._core.images import natural_sort_key, read_image, read_image_stack, write_image_stack
 from lightscan.scan.folder import MANIFEST_NAME, ScanFolder, ScanManifest, camera_entry
-from lightscan.scan.images import natural_sort_key, read_image, read_image_stack, write_image_stack
 
 __all__ = [
     "MANIFEST_NAME",

@@ -47,8 +47,8 @@ import numpy as np
 from lightscan import __version__
 from lightscan._core.errors import FileFormatError, InputError, MissingFileError
 from lightscan._core.files import atomic_path, atomic_write_text, ensure_new_dir
+from lightscan._core.images import read_image_stack, write_image_stack
 from lightscan._core.types import ImageSize
-from lightscan.scan.images import read_image_stack, write_image_stack
 
 __all__ = [
     "FORMAT_NAME",
@@ -384,7 +384,7 @@ class ScanFolder:
         """Write camera ``camera_index``'s ``(T, H, W)`` uint8/uint16 stack as PNG frames.
 
         Returns the files written (``cam<i>/captures/frame_000.png`` ...).
-        See :func:`lightscan.scan.images.write_image_stack` for the rules.
+        See :func:`lightscan._core.images.write_image_stack` for the rules.
         """
         folder = self.path_of(self.captures_relative(camera_index))
         return write_image_stack(folder, stack, prefix="frame_", overwrite=self._overwrite)
@@ -395,7 +395,7 @@ class ScanFolder:
         Raises
         ------
         MissingFileError, FileFormatError, ShapeError
-            As for :func:`lightscan.scan.images.read_image_stack`.
+            As for :func:`lightscan._core.images.read_image_stack`.
         """
         folder = self.path_of(self.captures_relative(camera_index))
         stack, _ = read_image_stack(folder, pattern=_CAPTURE_PATTERN, expected_count=expected_count, to_gray=False)

@@ -15,13 +15,14 @@ from typing import Any, Literal
 import numpy as np
 
 from lightscan import __version__
+from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import CalibrationError, InputError
+from lightscan._core.images import read_image_stack
 from lightscan._core.types import ImageSize
 from lightscan.calibrate.rig_file import RigCalibration, load_rig_calibration, save_rig_calibration
 from lightscan.cloud.depth_image import depth_to_rgb, save_depth_figure, save_depth_png
 from lightscan.cloud.fusion import depth_along_camera, fuse_pointmaps, grey_colors, pointmap_in_world
 from lightscan.cloud.io import write_ply, write_xyz
-from lightscan.decode.correspondence import Correspondence
 from lightscan.decode.reorder import reorder_free_running
 from lightscan.geometry.pointmap import PointMap
 from lightscan.geometry.rig_model import RigModel
@@ -29,7 +30,6 @@ from lightscan.geometry.triangulate import triangulate
 from lightscan.patterns._base import Codec
 from lightscan.rig.sequencer import Sequencer
 from lightscan.scan.folder import ScanFolder, ScanManifest, camera_entry
-from lightscan.scan.images import read_image_stack
 from lightscan.scan.truth import coverage_stats, fused_truth_stats, truth_stats
 
 __all__ = [

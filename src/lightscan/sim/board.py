@@ -23,9 +23,9 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from lightscan._core.boards import Board
 from lightscan._core.errors import InputError
 from lightscan._core.validation import as_rng, check_positive, check_range
-from lightscan.calibrate.boards import Board
 from lightscan.geometry.pose import Pose
 from lightscan.geometry.rig_model import RigModel
 from lightscan.patterns._base import Codec

@@ -8,15 +8,15 @@ import numpy as np
 import pytest
 
 from lightscan._core.errors import CalibrationError, InputError, OutputExistsError
+from lightscan._core.images import write_image_stack
 from lightscan._core.types import ImageSize
 from lightscan.calibrate.rig_file import RigCalibration, save_rig_calibration
 from lightscan.geometry.triangulate import triangulate
 from lightscan.patterns.registry import codec_from_name
 from lightscan.rig.cameras import ImageFolderCamera, VideoFileCamera
-from lightscan.rig.hardware_scan import open_camera, open_projector, scan_with_devices
 from lightscan.rig.sequencer import Sequencer
 from lightscan.scan.folder import ScanFolder
-from lightscan.scan.images import write_image_stack
+from lightscan.scan.hardware import open_camera, open_projector, scan_with_devices
 from lightscan.scan.workflow import reconstruct_captures
 from lightscan.sim import default_rig_model, make_virtual_rig, scaled_rig_model
 from lightscan.sim.devices import VirtualProjector

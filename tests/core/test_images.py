@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lightscan._core.errors import FileFormatError, InputError, MissingFileError, OutputExistsError, ShapeError
-from lightscan.scan.images import natural_sort_key, read_image, read_image_stack, write_image_stack
+from lightscan._core.images import natural_sort_key, read_image, read_image_stack, write_image_stack
 
 H, W = 24, 32  # small frames: these tests are about files, not pixels
 
