@@ -8,7 +8,8 @@ Usage (from the repository root, with only Python >= 3.11 and pip on the machine
 
 Set-up is idempotent: it creates ``.venv`` beside this file, installs the system
 library Open3D needs (libusb-1.0) with apt-get where it is missing and we are root,
-and (re)installs the package when ``pyproject.toml`` changed.
+(re)installs the package when ``pyproject.toml`` changed and compiles the kernels the
+default scan runs. It prints the time of each step.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 import venv
 from pathlib import Path
 
@@ -55,6 +57,30 @@ def ensure_system_libraries() -> None:
     run([*prefix, apt, "install", "-y", "-qq", "libusb-1.0-0"], env=env)
 
 
+#: Kernel groups the default ``lightscan scan`` runs (Gray code on uint8 captures, then the
+#: triangulation tables), compiled at set-up, one process per group so that both cores work.
+#: Every other kernel compiles on its first use and is cached on disk like these.
+SETUP_KERNEL_GROUPS = ("gray", "triangulate")
+SETUP_KERNEL_DTYPES = "uint8"
+
+
+def compile_kernels() -> float:
+    """Compile the default scan's numba kernels in parallel processes; return the wall time (s)."""
+    start = time.perf_counter()
+    code = (
+        "import sys; from lightscan.decode.kernels import warm_up; "
+        "warm_up(groups=(sys.argv[1],), dtypes=tuple(sys.argv[2].split(',')))"
+    )
+    procs = [
+        (group, subprocess.Popen([str(PY), "-c", code, group, SETUP_KERNEL_DTYPES])) for group in SETUP_KERNEL_GROUPS
+    ]
+    failed = [group for group, proc in procs if proc.wait() != 0]
+    if failed:
+        say(f"compiling the kernel groups {failed} failed (see above)")
+        sys.exit(1)
+    return time.perf_counter() - start
+
+
 def ensure_venv() -> None:
     if not PY.exists():
         say(f"creating virtual environment {VENV}")
@@ -62,16 +88,14 @@ def ensure_venv() -> None:
     digest = hashlib.sha256((ROOT / "pyproject.toml").read_bytes()).hexdigest()
     if STAMP.exists() and STAMP.read_text().strip() == digest:
         return
+    start = time.perf_counter()
     run([str(PY), "-m", "pip", "install", "-q", "--upgrade", "pip"])
     run([str(PY), "-m", "pip", "install", "-q", "-e", f"{ROOT}[dev]"])
-    # compile the numba kernels once now (cached on disk) so the first scan does not pay for it
-    run(
-        [
-            str(PY),
-            "-c",
-            "from lightscan.decode.kernels import warm_up; print('kernels compiled in %.1f s' % warm_up()['total'])",
-        ]
-    )
+    installed = time.perf_counter() - start
+    say(f"installed in {installed:.1f} s")
+    # compile the default scan's kernels once now (cached on disk) so that the first scan does not pay for them
+    say(f"compiling the kernels of the default scan ({', '.join(SETUP_KERNEL_GROUPS)}; one process each)")
+    say(f"kernels compiled in {compile_kernels():.1f} s")
     STAMP.write_text(digest)
 
 
@@ -85,11 +109,15 @@ def main(argv: list[str]) -> int:
     env = dict(os.environ, MPLBACKEND="Agg")
     if job == "scan":
         args = rest or ["--out", "scans/demo", "--overwrite"]
-        return subprocess.call([str(BIN / "lightscan"), "scan", *args], cwd=ROOT, env=env)
+        start = time.perf_counter()
+        code = subprocess.call([str(BIN / "lightscan"), "scan", *args], cwd=ROOT, env=env)
+        say(f"scan finished in {time.perf_counter() - start:.1f} s")
+        return code
     checks = [
         [str(BIN / "ruff"), "check", "src", "tests", "benchmarks", "bootstrap.py"],
         [str(BIN / "ruff"), "format", "--check", "src", "tests", "benchmarks", "bootstrap.py"],
         [str(PY), "-m", "mypy"],
+        [str(BIN / "lint-imports")],  # the layer contract of pyproject.toml [tool.importlinter]
     ]
     for cmd in checks:
         cmd = [c for c in cmd if c not in ("benchmarks",) or (ROOT / c).exists()]
