@@ -20,7 +20,7 @@ kind                      ``columns`` x ``rows`` counts / ``pitch_mm``
                           OpenCV predefined dictionary name (``"DICT_4X4_50"``)
 ========================  ==============================================================
 
-Seed 002 (section 3.2) prefers circle boards when patterns are projected onto the
+Circle boards are preferred when patterns are projected onto the
 board: circle centres stay easy to extract, corners are disturbed by the fringes.
 """
 

@@ -1,4 +1,4 @@
-"""Several cameras sharing one projector (seed 002: four cameras around one DLP), in one frame.
+"""Several cameras sharing one projector (e.g. four cameras around one DLP), in one frame.
 
 Each camera is first calibrated with the projector as a pair
 (:func:`~lightscan.calibrate.projector.calibrate_projector_camera`); the pairs give every

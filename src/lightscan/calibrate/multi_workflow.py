@@ -1,6 +1,6 @@
 """Multi-camera calibration workflows: several cameras sharing one projector, to one rig file and one report.
 
-Seed 002's rig (several cameras around one projector) is calibrated from the same board
+A rig of several cameras around one projector is calibrated from the same board
 poses seen by every camera at once: each camera's sequences are decoded as in the
 single-camera workflow (:func:`~lightscan.calibrate.workflow.collect_projector_views`),
 the views are matched across cameras by name into

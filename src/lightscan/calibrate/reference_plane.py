@@ -1,6 +1,6 @@
-"""Reference-plane mode: heights without a calibrated rig (seed 000, section 3.5.1.3).
+"""Reference-plane mode: heights without a calibrated rig.
 
-A flat surface (the seed used a foam-core screen) is scanned once as the *reference*;
+A flat surface (a foam-core screen, say) is scanned once as the *reference*;
 an object is then scanned with the same rig and codec, and the decoded projector
 coordinates of the object are subtracted from those of the reference, pixel by pixel.
 The code difference ``Δ = code_reference - code_object`` (projector px) grows with the

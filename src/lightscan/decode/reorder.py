@@ -1,8 +1,7 @@
 """Re-ordering the frames of a free-running capture.
 
-A projector that cycles its pattern sequence without a trigger (seed 000,
-section 3.5.1.1) gives a capture that starts anywhere in the cycle. The all-black
-frame is the darkest of the sequence; rotating the stack so that it lands where
+A projector that cycles its pattern sequence without a trigger gives a capture that
+starts anywhere in the cycle. The all-black frame is the darkest of the sequence; rotating the stack so that it lands where
 the codec expects it restores the projection order.
 """
 

@@ -1,6 +1,6 @@
 """Exposure: choose it from a white/black pair, or merge several exposures (HDR).
 
-Automatic exposure (seed 003, section 4.2.2: the camera's own automatic exposure must be
+Automatic exposure (the camera's own automatic exposure must be
 off, and one fixed exposure used for the whole sequence) shows the all-white frame and
 adjusts the camera's ``exposure`` until a high percentile of the object's pixels sits at
 ``target`` of full scale with (almost) no saturated pixel, then checks that white and
