@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
-#: ``../shared/data`` relative to the project root (read-only, may be absent).
-SHARED_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+#: The reference data folder: ``$LIGHTSCAN_DATA``, else ``../shared/data`` beside the checkout
+#: (read-only, may be absent).
+SHARED_DATA = Path(os.environ.get("LIGHTSCAN_DATA") or Path(__file__).resolve().parents[1].parent / "shared" / "data")
 SLSTUDIO = SHARED_DATA / "slstudio"
 
 
