@@ -52,19 +52,25 @@ from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.validation import check_choice, check_positive
 from lightscan.decode._kernels import gray as _gk
 from lightscan.decode._kernels import phase as _pk
+from lightscan.decode._kernels import phase_codec as _pc
 from lightscan.decode.binarize import contrast_mask, default_min_contrast
 from lightscan.decode.filters import spill_mask
+from lightscan.decode.phase_plan import PhaseAxisPlan, PhaseDecodePlan, PhaseMaskPlan, PhaseNoisePlan
 
 __all__ = [
     "F32_WRAP_ROUNDING_RAD",
     "FAST_ATAN2_MAX_ERROR_RAD",
     "float32_phase_error_bound",
     "SUPPORTED_DTYPES",
+    "PHASE_COORD_TOLERANCE_PER_PITCH",
+    "PhaseDecodeBuffers",
     "PhaseMaps",
     "StreamingGrayDecoder",
     "UnwrappedMaps",
     "decode_gray_fast",
     "decode_gray_into",
+    "decode_phase_into",
+    "decode_phase_plan",
     "fast_atan2",
     "nstep_phase",
     "nstep_phase_numpy",
@@ -981,6 +987,210 @@ def phase_to_points(
         *table.kernel_args(), n_blocks(h), points, valid,
     )  # fmt: skip
     return out if out is not None else PointMap(points, valid, "world", None)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Phase codecs: a PhaseDecodePlan -> Correspondence (the default decode of every phase codec)
+# ---------------------------------------------------------------------------------------------------------------
+
+#: Bound on ``|coordinate - reference coordinate|`` of :func:`decode_phase_plan` per finest pitch (px per px of
+#: pitch): the polynomial atan2's error (:data:`FAST_ATAN2_MAX_ERROR_RAD`) plus float64 rounding of the phase
+#: sums and of the unwrapping (a few ulp of the absolute phase, < 1e-12 rad at 2 pi x 1000 periods), over 2 pi.
+PHASE_COORD_TOLERANCE_PER_PITCH = (FAST_ATAN2_MAX_ERROR_RAD + 1e-12) / (2.0 * math.pi)
+
+
+@functools.lru_cache(maxsize=64)
+def _axis_bundles(axis: PhaseAxisPlan, masks: PhaseMaskPlan, noise: PhaseNoisePlan, float_frames: bool):
+    """The kernel bundles of one axis (cached: a plan is immutable, a real-time loop reuses it)."""
+    from lightscan.decode.phase import shift_design
+
+    n_lv = len(axis.fringes)
+    n_max = max(len(f.indices) for f in axis.fringes)
+    idx = np.full((n_lv, n_max), -1, np.int64)
+    op = np.zeros((n_lv, 3, n_max), np.float64)
+    nsteps = np.zeros(n_lv, np.int64)
+    formula = np.zeros(n_lv, np.int64)
+    start = np.zeros(n_lv, np.float64)
+    direction = np.ones(n_lv, np.float64)
+    codes = {"lsq": _pc.FORMULA_LSQ, "three_step": _pc.FORMULA_THREE_STEP, "four_step": _pc.FORMULA_FOUR_STEP}
+    for lvl, f in enumerate(axis.fringes):
+        n = len(f.indices)
+        idx[lvl, :n] = f.indices
+        op[lvl, :, :n] = shift_design(np.asarray(f.shifts_rad))[0]
+        nsteps[lvl] = n
+        formula[lvl] = codes[f.formula]
+        start[lvl] = f.start_rad
+        direction[lvl] = f.direction
+    levels = _pc.Levels(idx, nsteps, formula, op, start, direction)
+    ratio = axis.fringes[1].pitch_px / axis.fringes[0].pitch_px if axis.unwrap == "cue" else 1.0
+    beat = np.asarray(axis.beat_pitches_px if axis.beat_pitches_px else (axis.pitch_px,), np.float64)
+    unwrap = _pc.Unwrap(
+        _pc.UNWRAP_CODES[axis.unwrap],
+        float(axis.start_rad),
+        float(ratio),
+        beat,
+        np.asarray(axis.gray_indices if axis.gray_indices else (0,), np.int64)[: len(axis.gray_indices)],
+        int(axis.gray_max_code),
+        float(masks.max_error_periods),
+    )
+    sat = masks.saturation_dn
+    pixel = _pc.PixelMasks(
+        float(masks.min_modulation_dn),
+        float(sat) if sat is not None else 0.0,
+        sat is not None,
+        bool(float_frames),
+        float(axis.pitch_px),
+        float(masks.origin_px),
+        -0.5,
+        float(axis.extent_px) - 0.5,
+    )
+    cov = shift_design(np.asarray(axis.fringes[0].shifts_rad))[1]
+    c11, c22, c12 = float(cov[1, 1]), float(cov[2, 2]), float(cov[1, 2])
+    iso = abs(c11 - c22) <= 1e-12 * c11 and abs(c12) <= 1e-12 * c11
+    gain = noise.electrons_per_dn
+    noise_b = _pc.Noise(
+        float(noise.read_noise_dn**2 + noise.quantization_step_dn**2 / 12.0),
+        0.0 if gain is None else 1.0 / float(gain),
+        0.5 * (c11 + c22) if iso else c11,
+        c22,
+        c12,
+        iso,
+    )
+    jump = masks.max_jump_periods
+    spill = masks.min_relative_modulation
+    neighbours = _pc.Neighbours(
+        jump is not None,
+        float(jump * axis.pitch_px) if jump is not None else 1.0,
+        spill is not None,
+        np.float32(spill if spill is not None else 0.5),
+        int(masks.spill_window_px) // 2,
+        int(masks.min_support),
+    )
+    return levels, unwrap, pixel, noise_b, neighbours
+
+
+def _spatial_coordinate(phase: np.ndarray, ok: np.ndarray, axis: PhaseAxisPlan, origin_px: float):
+    """The ``spatial`` method after the kernel: scikit-image unwrapping, the period offset, the coordinate."""
+    from lightscan.decode.unwrap import spatial_unwrap
+
+    absolute, ok = spatial_unwrap(phase, ok)
+    pitch = axis.pitch_px
+    if ok.any():
+        coord = origin_px + pitch * absolute[ok] / (2.0 * math.pi)
+        absolute = absolute + 2.0 * math.pi * np.rint((axis.anchor_px - np.median(coord)) / pitch)
+    coord = origin_px + pitch * absolute / (2.0 * math.pi)
+    with np.errstate(invalid="ignore"):
+        ok &= (coord >= -0.5) & (coord <= axis.extent_px - 0.5)
+    return coord, ok
+
+
+@dataclass
+class PhaseDecodeBuffers:
+    """Preallocated outputs and scratch of :func:`decode_phase_into` for ``A`` axes of ``(H, W)`` captures."""
+
+    coords: np.ndarray  # (A, H, W) float64
+    valid: np.ndarray  # (H, W) bool
+    contrast: np.ndarray  # (H, W) float32
+    uncertainty: np.ndarray  # (H, W) float32
+    ok: np.ndarray  # (H, W) bool scratch
+    ok_tmp: np.ndarray  # (H, W) bool scratch
+    modulation: np.ndarray  # (H, W) float32 scratch
+    sigma: np.ndarray  # (H, W) float32 scratch
+    local_max: np.ndarray  # (H, W) float32 scratch
+
+    @classmethod
+    def allocate(cls, n_axes: int, shape: tuple[int, int]) -> PhaseDecodeBuffers:
+        """New buffers for ``n_axes`` axes of ``shape = (H, W)`` captures."""
+        return cls(
+            np.empty((n_axes, *shape), np.float64),
+            np.empty(shape, bool),
+            np.empty(shape, np.float32),
+            np.empty(shape, np.float32),
+            np.empty(shape, bool),
+            np.empty(shape, bool),
+            np.empty(shape, np.float32),
+            np.empty(shape, np.float32),
+            np.empty(shape, np.float32),
+        )
+
+
+def decode_phase_into(plan: PhaseDecodePlan, captures: np.ndarray, buffers: PhaseDecodeBuffers) -> None:
+    """Decode a phase codec's captures by its plan into preallocated buffers (the real-time form).
+
+    Per axis: :func:`~lightscan.decode._kernels.phase_codec.phase_axis_kernel` (phases, masks,
+    unwrapping, coordinate, uncertainty), then for ``spatial`` axes scikit-image's unwrapping, then
+    :func:`~lightscan.decode._kernels.phase_codec.neighbour_masks_kernel` (jump, spill, support).
+    ``buffers.coords[a]`` gets axis ``a``'s coordinate (projector px, NaN where invalid),
+    ``buffers.valid`` the mask (all axes), ``buffers.contrast`` ``2 B`` of the first axis's finest
+    fringe (DN), ``buffers.uncertainty`` the largest axis sigma (px, NaN where invalid).
+
+    Raises
+    ------
+    ShapeError, InputError
+        For captures that are not ``(n_frames, H, W)`` of a supported dtype, or buffers of another shape.
+    """
+    stack = _check_frames(captures, plan.n_frames, "captures")
+    shape = stack.shape[1:]
+    if buffers.coords.shape != (len(plan.axes), *shape):
+        raise ShapeError(
+            f"buffers: expected buffers for {len(plan.axes)} axes of {shape}, got coords {buffers.coords.shape}"
+        )
+    nb = _n_blocks(shape[0])
+    float_frames = stack.dtype.kind == "f"
+    b = buffers
+    for a, axis in enumerate(plan.axes):
+        levels, unwrap, pixel, noise, neighbours = _axis_bundles(axis, plan.masks, plan.noise, float_frames)
+        coord = b.coords[a]
+        ok = b.valid if a == 0 else b.ok
+        _pc.phase_axis_kernel(stack, levels, unwrap, pixel, noise, nb, coord, ok, b.modulation, b.sigma)
+        if axis.unwrap == "spatial":
+            c, o = _spatial_coordinate(coord, ok, axis, plan.masks.origin_px)
+            coord[...] = c
+            ok[...] = o
+        _pc.neighbour_masks_kernel(coord, ok, b.modulation, neighbours, nb, b.ok_tmp, b.local_max)
+        if a == 0:
+            np.multiply(b.modulation, np.float32(2.0), out=b.contrast)
+            b.uncertainty[...] = b.sigma
+        else:
+            np.logical_and(b.valid, ok, out=b.valid)
+            np.maximum(b.uncertainty, b.sigma, out=b.uncertainty)
+    _pc.invalidate_kernel(b.coords, b.valid, b.uncertainty, nb)
+
+
+def decode_phase_plan(plan: PhaseDecodePlan, captures: np.ndarray) -> Correspondence:
+    """Decode a phase codec's captures by its plan: the compiled form of the codec's NumPy decode.
+
+    Parameters
+    ----------
+    plan : PhaseDecodePlan
+        From the codec (``codec.decode_plan(dtype)``).
+    captures : (T, H, W) uint8, uint16, float32 or float64
+        The frames in the codec's order (DN).
+
+    Returns
+    -------
+    Correspondence
+        ``u_proj`` / ``v_proj`` as the axes of the plan (views of one (A, H, W) float64 array).
+        Equal to the codec's ``decode(..., backend="numpy")`` but at threshold ties, coordinates within
+        :data:`PHASE_COORD_TOLERANCE_PER_PITCH` x the finest pitch (see the module table).
+
+    Raises
+    ------
+    ShapeError, InputError
+        As :func:`decode_phase_into`.
+    """
+    stack = _check_frames(captures, plan.n_frames, "captures")
+    buffers = PhaseDecodeBuffers.allocate(len(plan.axes), stack.shape[1:])
+    decode_phase_into(plan, stack, buffers)
+    names = [a.axis for a in plan.axes]
+    return Correspondence(
+        u_proj=buffers.coords[names.index("u")] if "u" in names else None,
+        v_proj=buffers.coords[names.index("v")] if "v" in names else None,
+        valid=buffers.valid,
+        projector_size=plan.projector_size,
+        contrast=buffers.contrast,
+        uncertainty_px=buffers.uncertainty,
+    )
 
 
 def fast_atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -62,6 +62,14 @@ from lightscan.decode.phase import (
     equal_shifts,
     wrapped_phase,
 )
+from lightscan.decode.phase_plan import (
+    FringePlan,
+    PhaseAxisPlan,
+    PhaseDecodePlan,
+    PhaseMaskPlan,
+    PhaseNoisePlan,
+    fringe_plan,
+)
 from lightscan.decode.unwrap import (
     beat_hierarchy,
     gray_phase_unwrap,
@@ -549,6 +557,7 @@ class _FringeCodec:
             self._white_index = self._add_label("white")
             self._black_index = self._add_label("black")
         self._labels_t = tuple(self._labels)
+        self._plans: dict[np.dtype, PhaseDecodePlan] = {}
 
     # layout -----------------------------------------------------------------------------------------------------------
     def _add_label(self, label: str) -> int:
@@ -694,13 +703,19 @@ class _FringeCodec:
         """Absolute phase of the finest fringe of ``axis`` (rad), its mask and its WrappedPhase."""
         raise NotImplementedError  # pragma: no cover
 
-    def decode(self, captures: np.ndarray) -> Correspondence:
+    def decode(self, captures: np.ndarray, *, backend: Literal["numba", "numpy"] = "numba") -> Correspondence:
         """Decode a capture stack into sub-pixel projector coordinates.
 
         Parameters
         ----------
         captures : (T, H, W) array, any integer or float dtype
             The frames in the order of :meth:`frame_labels` (DN, unchanged dtype).
+        backend : {"numba", "numpy"}
+            ``"numba"`` (default): the compiled kernels of :func:`lightscan.decode.kernels.decode_phase_plan`
+            fed with :meth:`decode_plan`; ``"numpy"``: the readable reference (the test oracle). They give
+            the same mask but at threshold ties and coordinates within
+            :data:`~lightscan.decode.kernels.PHASE_COORD_TOLERANCE_PER_PITCH` x the pitch. Dtypes other
+            than uint8, uint16, float32, float64 and ``phase_correction_gamma`` use the reference.
 
         Returns
         -------
@@ -715,10 +730,59 @@ class _FringeCodec:
         ShapeError
             If ``captures`` does not hold ``n_frames`` frames of shape (H, W).
         InputError
-            For a colour stack or a non-numeric dtype.
+            For a colour stack, a non-numeric dtype or an unknown backend.
         """
-        p = self._params
+        check_choice(backend, ("numba", "numpy"), "backend")
         stack = self._check_captures(captures)
+        if backend == "numba" and self._params.phase_correction_gamma is None:
+            from lightscan.decode.kernels import SUPPORTED_DTYPES, decode_phase_plan
+
+            if stack.dtype in SUPPORTED_DTYPES:
+                return decode_phase_plan(self.decode_plan(stack.dtype), stack)
+        return self._decode_numpy(stack)
+
+    def decode_plan(self, dtype: Any) -> PhaseDecodePlan:
+        """The structured plan the kernels decode captures of ``dtype`` with (cached per dtype).
+
+        Frame indices, shifts and pitch of every fringe per axis, the unwrapping method and its
+        constants, and the mask thresholds resolved for ``dtype`` (default modulation floor and
+        saturation level).
+        """
+        dt = np.dtype(dtype)
+        plan = self._plans.get(dt)
+        if plan is None:
+            p = self._params
+            masks = PhaseMaskPlan(
+                min_modulation_dn=self._min_modulation(dt),
+                saturation_dn=self._saturation(dt),
+                max_error_periods=p.max_error_periods,
+                min_relative_modulation=p.min_relative_modulation,
+                spill_window_px=SPILL_WINDOW_PX,
+                max_jump_periods=p.max_jump_periods,
+                min_support=MIN_SUPPORT,
+                origin_px=p.phase_origin_px,
+            )
+            noise = p.noise_model(dt)
+            plan = PhaseDecodePlan(
+                n_frames=self.n_frames,
+                projector_size=self.projector_size,
+                axes=tuple(self._axis_plan(axis) for axis in p.axes),
+                masks=masks,
+                noise=PhaseNoisePlan(noise.read_noise_dn, noise.quantization_step_dn, noise.electrons_per_dn),
+            )
+            self._plans[dt] = plan
+        return plan
+
+    def _fringe_plan(self, key: str, axis: str) -> FringePlan:
+        f = self._fringes[(axis, key)]
+        return fringe_plan(f.indices, f.shifts, f.pitch_px, self._params.phase_method)
+
+    def _axis_plan(self, axis: str) -> PhaseAxisPlan:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _decode_numpy(self, stack: np.ndarray) -> Correspondence:
+        """The NumPy reference decode of a checked stack."""
+        p = self._params
         noise = p.noise_model(stack.dtype)
         coords: dict[str, np.ndarray] = {}
         valid: np.ndarray | None = None
@@ -821,6 +885,15 @@ class PhaseShiftCodec(_FringeCodec):
     def _layout_axis(self, axis: str) -> None:
         self._add_fringe(self._FINE, axis, self._params.pitch_for(axis), self._params.n_steps, f"{axis}")
 
+    def _axis_plan(self, axis: str) -> PhaseAxisPlan:
+        p: PhaseShiftParams = self._params  # type: ignore[assignment]
+        fine = self._fringe_plan(self._FINE, axis)
+        if fine.pitch_px >= p.extent(axis):
+            start = _single_period_start(p, axis, fine.pitch_px)
+            return PhaseAxisPlan(axis, p.extent(axis), (fine,), "single_period", start_rad=start)  # type: ignore[arg-type]
+        anchor = (p.extent(axis) - 1) / 2.0 if p.anchor_px is None else p.anchor_px
+        return PhaseAxisPlan(axis, p.extent(axis), (fine,), "spatial", anchor_px=float(anchor))  # type: ignore[arg-type]
+
     def _absolute(self, stack: np.ndarray, axis: str) -> tuple[np.ndarray, np.ndarray, WrappedPhase]:
         p: PhaseShiftParams = self._params  # type: ignore[assignment]
         fringe = self._fringes[(axis, self._FINE)]
@@ -862,6 +935,12 @@ class PhaseCueCodec(_FringeCodec):
         self._add_fringe(self._FINE, axis, p.pitch_for(axis), p.n_steps, f"{axis} fine")
         self._add_fringe("cue", axis, p.cue_pitch_for(axis), p.cue_steps, f"{axis} cue")
 
+    def _axis_plan(self, axis: str) -> PhaseAxisPlan:
+        p: PhaseCueParams = self._params  # type: ignore[assignment]
+        fine, cue = self._fringe_plan(self._FINE, axis), self._fringe_plan("cue", axis)
+        start = _single_period_start(p, axis, cue.pitch_px)
+        return PhaseAxisPlan(axis, p.extent(axis), (fine, cue), "cue", start_rad=start)  # type: ignore[arg-type]
+
     def _absolute(self, stack: np.ndarray, axis: str) -> tuple[np.ndarray, np.ndarray, WrappedPhase]:
         p: PhaseCueParams = self._params  # type: ignore[assignment]
         fine = self._fringes[(axis, self._FINE)]
@@ -896,6 +975,21 @@ class HeterodyneCodec(_FringeCodec):
         for i, pitch in enumerate(p.pitches_for(axis)):
             key = self._FINE if i == 0 else f"f{i}"
             self._add_fringe(key, axis, pitch, p.n_steps, f"{axis} f{i}")
+
+    def _axis_plan(self, axis: str) -> PhaseAxisPlan:
+        p: HeterodyneParams = self._params  # type: ignore[assignment]
+        pitches = p.pitches_for(axis)
+        keys = [self._FINE] + [f"f{i}" for i in range(1, len(pitches))]
+        levels = beat_hierarchy(pitches)
+        top = abs(levels[-1].pitches_px[0])
+        return PhaseAxisPlan(
+            axis,  # type: ignore[arg-type]
+            p.extent(axis),
+            tuple(self._fringe_plan(k, axis) for k in keys),
+            "heterodyne",
+            start_rad=_single_period_start(p, axis, top),
+            beat_pitches_px=tuple(lv.pitches_px[0] for lv in levels),
+        )
 
     def _absolute(self, stack: np.ndarray, axis: str) -> tuple[np.ndarray, np.ndarray, WrappedPhase]:
         p: HeterodyneParams = self._params  # type: ignore[assignment]
@@ -953,6 +1047,17 @@ class GrayPhaseCodec(_FringeCodec):
         p: GrayPhaseParams = self._params  # type: ignore[assignment]
         codes = gray_encode(p.half_period_codes(axis))
         return [((codes >> bit) & 1).astype(bool) for _, bit in self._binary[axis]]
+
+    def _axis_plan(self, axis: str) -> PhaseAxisPlan:
+        p: GrayPhaseParams = self._params  # type: ignore[assignment]
+        return PhaseAxisPlan(
+            axis,  # type: ignore[arg-type]
+            p.extent(axis),
+            (self._fringe_plan(self._FINE, axis),),
+            "gray",
+            gray_indices=tuple(index for index, _ in self._binary[axis]),
+            gray_max_code=int(p.half_period_codes(axis).max()),
+        )
 
     def _absolute(self, stack: np.ndarray, axis: str) -> tuple[np.ndarray, np.ndarray, WrappedPhase]:
         p: GrayPhaseParams = self._params  # type: ignore[assignment]
