@@ -1,4 +1,4 @@
-"""Devices and capture: the Camera / Projector protocols, real drivers, synchronization, the Sequencer.
+"""Devices and capture: the Camera / Projector / LightSource protocols, real drivers, synchronization, the Sequencer.
 
 Real devices: :mod:`lightscan.rig.projector_window` (needs the ``hardware`` extra, pygame)
 and :mod:`lightscan.rig.cameras`; synchronization strategies in :mod:`lightscan.rig.sync`;
@@ -6,7 +6,7 @@ latency and exposure in :mod:`lightscan.rig.latency` and :mod:`lightscan.rig.exp
 scanning with them is :mod:`lightscan.scan.hardware`.
 """
 
-from lightscan.rig.devices import Camera, Projector
+from lightscan.rig.devices import Camera, LightSource, Projector
 from lightscan.rig.exposure import ExposureResult, HdrCapture, auto_exposure, capture_hdr, merge_hdr
 from lightscan.rig.latency import LatencyReport, measure_latency
 from lightscan.rig.sequencer import CaptureSet, Sequencer
@@ -21,6 +21,7 @@ from lightscan.rig.sync import (
 
 __all__ = [
     "Camera",
+    "LightSource",
     "CaptureSet",
     "DirectSync",
     "ExposureResult",

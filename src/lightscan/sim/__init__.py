@@ -14,6 +14,7 @@ Examples
 """
 
 from lightscan.sim.board import BoardObject, random_board_poses, render_calibration_captures
+from lightscan.sim.colour import DEFAULT_CROSSTALK, CameraColour
 from lightscan.sim.default_rig import (
     DEFAULT_BASELINE_MM,
     DEFAULT_CAMERA_SIZE,
@@ -25,6 +26,7 @@ from lightscan.sim.default_rig import (
     scaled_rig_model,
 )
 from lightscan.sim.devices import VirtualCamera, VirtualProjector
+from lightscan.sim.lights import DirectionalLight, PointLight, VirtualLight
 from lightscan.sim.renderer import GroundTruth, Renderer, RenderSettings
 from lightscan.sim.scene import (
     Box,
@@ -39,6 +41,7 @@ from lightscan.sim.scene import (
     make_scene,
     step_block,
 )
+from lightscan.sim.textures import DEFAULT_PATCH_COLOURS, Checker, ColourPatches, Texture
 from lightscan.sim.threaded import (
     ThreadedCamera,
     ThreadedProjector,
@@ -54,20 +57,29 @@ __all__ = [
     "DEFAULT_WORKING_DISTANCE_MM",
     "BoardObject",
     "Box",
+    "CameraColour",
+    "Checker",
+    "ColourPatches",
     "Cylinder",
+    "DEFAULT_CROSSTALK",
+    "DEFAULT_PATCH_COLOURS",
+    "DirectionalLight",
     "GroundTruth",
     "Hit",
     "MeshObject",
     "Plane",
+    "PointLight",
     "RenderSettings",
     "Renderer",
     "Scene",
     "SceneObject",
     "Sphere",
+    "Texture",
     "ThreadedCamera",
     "ThreadedProjector",
     "ThreadedRig",
     "VirtualCamera",
+    "VirtualLight",
     "VirtualProjector",
     "VirtualRig",
     "default_rig_model",

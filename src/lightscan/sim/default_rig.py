@@ -19,6 +19,7 @@ so the whole camera view is lit. Smaller rigs with the same fields of view come 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -32,6 +33,7 @@ from lightscan.geometry.camera import CameraModel
 from lightscan.geometry.pose import Pose
 from lightscan.geometry.rig_model import RigModel
 from lightscan.sim.devices import VirtualCamera, VirtualProjector
+from lightscan.sim.lights import LightSpec, VirtualLight
 from lightscan.sim.renderer import GroundTruth, Renderer, RenderSettings
 from lightscan.sim.scene import Scene, make_scene
 
@@ -131,13 +133,14 @@ def scaled_rig_model(scale: float, **kwargs: Any) -> RigModel:
 
 @dataclass(frozen=True)
 class VirtualRig:
-    """A complete virtual rig: model, scene, one renderer and camera per camera model, a projector."""
+    """A complete virtual rig: model, scene, one renderer and camera per camera model, a projector, lights."""
 
     model: RigModel
     scene: Scene
     renderers: tuple[Renderer, ...]
     projector: VirtualProjector
     cameras: tuple[VirtualCamera, ...]
+    lights: tuple[VirtualLight, ...] = ()
 
     def truth(self, camera_index: int = 0) -> GroundTruth:
         """Ground truth of camera ``camera_index``."""
@@ -147,12 +150,13 @@ class VirtualRig:
 
 
 def make_virtual_rig(
-    scene: Literal["plane", "sphere", "steps", "dumbbell", "mesh"] | Scene = "plane",
+    scene: Literal["plane", "sphere", "steps", "dumbbell", "mesh", "textured"] | Scene = "plane",
     *,
     model: RigModel | None = None,
     settings: RenderSettings | None = None,
     rng: np.random.Generator | int | None = None,
     mesh_path: str | Path | None = None,
+    lights: Sequence[LightSpec] = (),
 ) -> VirtualRig:
     """Build a virtual rig around a scene.
 
@@ -164,11 +168,14 @@ def make_virtual_rig(
     model : RigModel, optional
         Defaults to :func:`default_rig_model`.
     settings : RenderSettings, optional
-        Photometric model shared by all cameras.
+        Photometric model shared by all cameras (``settings.colour`` makes them RGB cameras).
     rng : numpy.random.Generator or int or None
         Noise source; each camera gets an independent stream spawned from it.
     mesh_path : path, optional
         Mesh file for the ``"mesh"`` scene.
+    lights : sequence of PointLight or DirectionalLight
+        Light sources; the rig gets one :class:`~lightscan.sim.lights.VirtualLight` each
+        (initially on), shared by every camera.
 
     Returns
     -------
@@ -182,12 +189,15 @@ def make_virtual_rig(
     elif not isinstance(scene, Scene):
         raise InputError(f"scene: expected a scene name or a Scene, got {type(scene).__name__}")
     gen = as_rng(rng)
-    renderers = tuple(Renderer(scene, model, i, settings) for i in range(len(model.cameras)))
+    specs = tuple(lights)
+    renderers = tuple(Renderer(scene, model, i, settings, specs) for i in range(len(model.cameras)))
     projector = VirtualProjector(model.projector.size)
+    devices = tuple(VirtualLight(spec) for spec in specs)
     cameras = tuple(
-        VirtualCamera(r, projector, child) for r, child in zip(renderers, gen.spawn(len(renderers)), strict=True)
+        VirtualCamera(r, projector, child, devices)
+        for r, child in zip(renderers, gen.spawn(len(renderers)), strict=True)
     )
-    return VirtualRig(model, scene, renderers, projector, cameras)
+    return VirtualRig(model, scene, renderers, projector, cameras, devices)
 
 
 def _working_distance(model: RigModel) -> float:

@@ -1,12 +1,22 @@
-"""Virtual projector and camera implementing the device protocols of :mod:`lightscan.rig.devices`."""
+"""Virtual projector and camera implementing the device protocols of :mod:`lightscan.rig.devices`.
+
+The projector shows grey ``(Hp, Wp)`` or RGB ``(Hp, Wp, 3)`` uint8 images; its primaries,
+gamma and black level are the renderer's (:class:`~lightscan.sim.renderer.RenderSettings`).
+The camera is monochrome or RGB as its renderer's settings say, and renders what the
+projector shows plus the light sources (:class:`~lightscan.sim.lights.VirtualLight`) that
+are on when it grabs. The light devices are in :mod:`lightscan.sim.lights`.
+"""
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import as_rng
+from lightscan.sim.lights import VirtualLight
 from lightscan.sim.renderer import Renderer
 
 __all__ = ["VirtualCamera", "VirtualProjector"]
@@ -73,15 +83,23 @@ class VirtualCamera:
         The projector whose current image is rendered; same size as the renderer's projector.
     rng : numpy.random.Generator or int or None
         Noise source; successive grabs draw fresh noise from it.
+    lights : sequence of VirtualLight
+        The devices of the renderer's light sources, in the renderer's order (their
+        state is read at every grab); empty when the renderer has no lights.
 
     Raises
     ------
     InputError
-        Wrong argument types, or the projector size differs from the renderer's.
+        Wrong argument types, the projector size differs from the renderer's, or the
+        lights do not match the renderer's.
     """
 
     def __init__(
-        self, renderer: Renderer, projector: VirtualProjector, rng: np.random.Generator | int | None = None
+        self,
+        renderer: Renderer,
+        projector: VirtualProjector,
+        rng: np.random.Generator | int | None = None,
+        lights: Sequence[VirtualLight] = (),
     ) -> None:
         if not isinstance(renderer, Renderer):
             raise InputError(f"renderer: expected a Renderer, got {type(renderer).__name__}")
@@ -91,8 +109,17 @@ class VirtualCamera:
             raise InputError(
                 f"projector: expected size {renderer.projector_size} (the renderer's projector), got {projector.size}"
             )
+        devices = tuple(lights)
+        if len(devices) != len(renderer.lights) or any(
+            not isinstance(d, VirtualLight) or d.spec != spec for d, spec in zip(devices, renderer.lights, strict=False)
+        ):
+            raise InputError(
+                f"lights: expected one VirtualLight per light of the renderer ({len(renderer.lights)}, same specs), "
+                f"got {len(devices)}"
+            )
         self.renderer = renderer
         self.projector = projector
+        self.lights = devices
         self._rng = as_rng(rng)
 
     @property
@@ -103,6 +130,17 @@ class VirtualCamera:
     def bit_depth(self) -> int:
         return self.renderer.settings.bit_depth
 
+    @property
+    def channels(self) -> int:
+        """1: frames ``(H, W)``; 3: RGB frames ``(H, W, 3)``."""
+        return self.renderer.channels
+
     def grab(self) -> np.ndarray:
-        """Render the projector's current image: (H, W) uint8 (or uint16 above 8 bit)."""
-        return self.renderer.render(self.projector.current, self._rng)
+        """Render the projector's current image and the lights that are on.
+
+        Returns
+        -------
+        (H, W) (mono) or (H, W, 3) (RGB) uint8, or uint16 above 8 bit
+        """
+        light_rgb = np.array([d.rgb_power for d in self.lights]).reshape(-1, 3) if self.lights else None
+        return self.renderer.render(self.projector.current, self._rng, light_rgb)

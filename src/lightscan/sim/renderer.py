@@ -8,13 +8,25 @@ photometric chain:
 1. projector gamma and black level per projector pixel (a 256-entry table),
 2. exact bilinear sampling at the true projector coordinates (pixel centres at integers),
 3. shading (Lambert or flat) and exposure, plus ambient room light on every surface,
+   plus the light of any coloured light source that is on (:mod:`lightscan.sim.lights`),
 4. camera defocus (Gaussian blur),
 5. shot noise (Gaussian approximation of Poisson in electrons) and read noise,
 6. rounding to integer DN and saturation at ``2**bit_depth - 1``.
+
+Light is carried in three bands, those of the projector's red, green and blue primaries
+(``RenderSettings.projector_primaries`` scales each). A monochrome camera (the default,
+``RenderSettings.colour=None``) weighs the bands with
+:data:`~lightscan.sim.scene.MONO_RESPONSE_RGB` and gives ``(H, W)`` frames; an RGB camera
+(``colour=CameraColour(...)``) mixes them through its cross-talk matrix and white balance
+(:mod:`lightscan.sim.colour`) and gives ``(H, W, 3)`` RGB frames, every channel with its own
+noise. Surfaces may be grey or coloured (RGB albedo, textures; :mod:`lightscan.sim.scene`).
+A mono camera, a grey scene and no light sources take the original grey path, so existing
+renders are reproduced bit for bit.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
@@ -25,14 +37,17 @@ from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import as_rng, check_choice, check_positive, check_range
 from lightscan.geometry.rig_model import RigModel
-from lightscan.sim.scene import Scene, _apply, _rotate
+from lightscan.sim.colour import CameraColour
+from lightscan.sim.lights import DirectionalLight, LightSpec, PointLight
+from lightscan.sim.scene import MONO_RESPONSE_RGB, Scene, _apply, _dot, _rotate
 
 __all__ = ["GroundTruth", "RenderSettings", "Renderer"]
 
 SHADINGS = ("lambert", "flat")
 SHADOW_REL_TOL = 1e-6  # shadow ray: an occluder must be closer than d - (1e-6 d + 1e-6 mm)
 SHADOW_ABS_TOL_MM = 1e-6
-_GREY_WEIGHTS_RGB = np.array([0.299, 0.587, 0.114], dtype=np.float32)  # mono sensor response to R, G, B
+_GREY_WEIGHTS_RGB = np.array(MONO_RESPONSE_RGB, dtype=np.float32)  # mono sensor response to R, G, B
+LIGHT_SHADOW_T_MIN_MM = 1e-4  # shadow rays toward a light source start this far from the surface
 _PROJECTOR_FOV_MARGIN = 1.25  # reject points far outside the projector's field (distortion fold-back)
 
 
@@ -58,7 +73,15 @@ class RenderSettings:
     falloff_reference_mm        mm      if set, irradiance also scales by
                                         ``(falloff_reference_mm / distance to projector) ** 2``
     noise                       --      ``False`` switches shot and read noise off
+    projector_primaries         --      relative output of the R, G, B primaries at full drive
+                                        (each in (0, 1]); white is all three together
+    colour                      --      ``None``: monochrome camera, ``(H, W)`` frames;
+                                        a :class:`~lightscan.sim.colour.CameraColour`: RGB
+                                        camera, ``(H, W, 3)`` frames
     =========================== ======= ==========================================================
+
+    Ambient room light has the projector white's spectrum (it lights every band as a
+    white projector pixel does).
 
     Shot noise uses the Gaussian approximation of Poisson statistics (variance = signal in
     electrons), exact in mean and variance and accurate above ~20 electrons (0.5 DN with
@@ -76,6 +99,8 @@ class RenderSettings:
     shading: Literal["lambert", "flat"] = "lambert"
     falloff_reference_mm: float | None = None
     noise: bool = True
+    projector_primaries: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    colour: CameraColour | None = None
 
     def __post_init__(self) -> None:
         if (
@@ -114,6 +139,31 @@ class RenderSettings:
         if not isinstance(self.noise, (bool, np.bool_)):
             raise InputError(f"RenderSettings.noise: expected True or False, got {self.noise!r}")
         object.__setattr__(self, "noise", bool(self.noise))
+        try:
+            primaries = np.asarray(self.projector_primaries, dtype=np.float64)
+        except (TypeError, ValueError):
+            primaries = np.zeros(0)
+        if primaries.shape != (3,) or not np.all((primaries > 0) & (primaries <= 1)):
+            raise InputError(
+                "RenderSettings.projector_primaries: expected three numbers in (0, 1] (R, G, B), "
+                f"got {self.projector_primaries!r}"
+            )
+        object.__setattr__(self, "projector_primaries", tuple(float(x) for x in primaries))
+        if self.colour is not None and not isinstance(self.colour, CameraColour):
+            raise InputError(
+                f"RenderSettings.colour: expected None (mono camera) or a CameraColour, got {type(self.colour).__name__}"
+            )
+
+    @property
+    def channels(self) -> int:
+        """Channels of a camera frame: 1 (mono, ``(H, W)``) or 3 (RGB, ``(H, W, 3)``)."""
+        return 1 if self.colour is None else 3
+
+    def channel_response(self) -> np.ndarray:
+        """``(C, 3)`` response of each camera channel to each band (white balance included)."""
+        if self.colour is None:
+            return np.asarray(MONO_RESPONSE_RGB, dtype=np.float64)[None, :]
+        return self.colour.response(self.projector_primaries)
 
     @property
     def max_dn(self) -> int:
@@ -137,15 +187,31 @@ class RenderSettings:
         return (black + (1.0 - black) * levels**self.projector_gamma).astype(np.float32)
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """JSON-ready parameters (``colour`` as a dict or ``None``, tuples as lists)."""
+        data = asdict(self)
+        data["projector_primaries"] = list(self.projector_primaries)
+        data["colour"] = None if self.colour is None else self.colour.to_dict()
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RenderSettings:
+        """Inverse of :meth:`to_dict`; missing keys take their defaults.
+
+        Raises
+        ------
+        InputError
+            Unknown keys or invalid values.
+        """
         known = set(cls.__dataclass_fields__)
         unknown = set(data) - known
         if unknown:
             raise InputError(f"RenderSettings: unknown keys {sorted(unknown)}, expected some of {sorted(known)}")
-        return cls(**data)
+        values = dict(data)
+        if "projector_primaries" in values:
+            values["projector_primaries"] = tuple(values["projector_primaries"])
+        if isinstance(values.get("colour"), dict):
+            values["colour"] = CameraColour.from_dict(values["colour"])
+        return cls(**values)
 
 
 @dataclass(frozen=True)
@@ -172,6 +238,13 @@ class GroundTruth:
         The surface point projects inside the projector image.
     object_index : (H, W) int64
         Index into the scene's objects, -1 where no surface.
+    albedo_rgb : (H, W, 3) float64 or None
+        True RGB albedo of the surface (three equal channels on grey surfaces), NaN where
+        no surface. ``None`` only in truths built without it.
+    irradiance : (H, W) float64 or None
+        Irradiance of a full-white projector frame on the surface, relative to
+        ``RenderSettings.exposure`` (``cos`` for Lambert shading, times the falloff if set;
+        1 for flat shading), 0 where not ``lit``, NaN where no surface.
     """
 
     depth_mm: np.ndarray
@@ -183,9 +256,15 @@ class GroundTruth:
     shadow: np.ndarray
     in_projector: np.ndarray
     object_index: np.ndarray
+    albedo_rgb: np.ndarray | None = None
+    irradiance: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         shape = np.shape(self.hit)
+        if self.irradiance is not None and np.shape(self.irradiance) != shape:
+            raise ShapeError(f"GroundTruth.irradiance: expected shape {shape}, got {np.shape(self.irradiance)}")
+        if self.albedo_rgb is not None and np.shape(self.albedo_rgb) != (*shape, 3):
+            raise ShapeError(f"GroundTruth.albedo_rgb: expected shape {(*shape, 3)}, got {np.shape(self.albedo_rgb)}")
         for name in ("depth_mm", "u_proj", "v_proj", "shadow", "in_projector", "object_index"):
             if np.shape(getattr(self, name)) != shape:
                 raise ShapeError(f"GroundTruth.{name}: expected shape {shape}, got {np.shape(getattr(self, name))}")
@@ -222,12 +301,15 @@ class Renderer:
     camera_index : int
         Which camera of ``rig`` to render.
     settings : RenderSettings, optional
-        Photometric model (defaults: 8-bit industrial camera).
+        Photometric model (defaults: 8-bit monochrome industrial camera).
+    lights : sequence of PointLight or DirectionalLight
+        Light sources besides the projector; each frame says how much each one sends
+        (``light_rgb`` of :meth:`render`).
 
     Raises
     ------
     InputError
-        Bad ``camera_index`` or argument types.
+        Bad ``camera_index``, lights or argument types.
 
     Examples
     --------
@@ -239,7 +321,12 @@ class Renderer:
     """
 
     def __init__(
-        self, scene: Scene, rig: RigModel, camera_index: int = 0, settings: RenderSettings | None = None
+        self,
+        scene: Scene,
+        rig: RigModel,
+        camera_index: int = 0,
+        settings: RenderSettings | None = None,
+        lights: Sequence[LightSpec] = (),
     ) -> None:
         if not isinstance(scene, Scene):
             raise InputError(f"scene: expected a Scene, got {type(scene).__name__}")
@@ -252,10 +339,15 @@ class Renderer:
             raise InputError(f"camera_index: expected an integer, got {camera_index!r}")
         if not 0 <= camera_index < len(rig.cameras):
             raise InputError(f"camera_index: expected 0..{len(rig.cameras) - 1}, got {camera_index}")
+        light_specs = tuple(lights)
+        for i, spec in enumerate(light_specs):
+            if not isinstance(spec, (PointLight, DirectionalLight)):
+                raise InputError(f"lights[{i}]: expected a PointLight or DirectionalLight, got {type(spec).__name__}")
         self.scene = scene
         self.rig = rig
         self.camera_index = int(camera_index)
         self.settings = settings
+        self.lights = light_specs
         self._truth = self._compute_geometry()
         self._lut = settings.projector_lut()
 
@@ -272,6 +364,42 @@ class Renderer:
     def truth(self) -> GroundTruth:
         """The exact geometry behind every camera pixel."""
         return self._truth
+
+    @property
+    def channels(self) -> int:
+        """1 for a mono camera (``(H, W)`` frames), 3 for an RGB one (``(H, W, 3)``)."""
+        return self.settings.channels
+
+    def camera_albedo(self) -> np.ndarray:
+        """The true albedo as the camera's channels read it, relative to the projector's white.
+
+        ``response @ (primaries * albedo_rgb)`` per pixel, with the camera's white-balanced
+        channel response: for an auto white-balanced RGB camera a white surface (albedo 1)
+        reads 1 in every channel. The noise-free, unblurred white frame is
+        ``exposure * (irradiance + ambient) * camera_albedo()``.
+
+        Returns
+        -------
+        (H, W) float64 (mono) or (H, W, 3) float64 (RGB); NaN where no surface.
+        """
+        truth = self._truth
+        assert truth.albedo_rgb is not None
+        weights = self.settings.channel_response() * np.asarray(self.settings.projector_primaries)[None, :]
+        h, w = truth.shape
+        flat = truth.albedo_rgb.reshape(-1, 3)
+        out = np.stack([_dot(flat, weights[c]) for c in range(weights.shape[0])], axis=1)
+        return out.reshape(h, w) if self.channels == 1 else out.reshape(h, w, 3)
+
+    def white_reference_dn(self) -> np.ndarray:
+        """``(H, W)`` float64: noise-free, unblurred DN of an albedo-1 white surface in the white frame.
+
+        ``exposure * (irradiance + ambient)`` where a surface is hit, NaN elsewhere; times
+        :meth:`camera_albedo` it is the white frame the camera sees before blur and noise.
+        """
+        truth = self._truth
+        assert truth.irradiance is not None
+        s = self.settings
+        return s.exposure * (truth.irradiance + s.ambient)
 
     # -- geometry (once) --------------------------------------------------------------------------------------------------
     def _compute_geometry(self) -> GroundTruth:
@@ -329,14 +457,28 @@ class Renderer:
         s = self.settings
         albedo = np.where(is_hit, hit.albedo, 0.0)
         shading = albedo.copy()
+        irradiance = np.where(is_hit, 0.0, np.nan)
+        irradiance[rows] = 1.0
         if s.shading == "lambert":
             shading[rows] *= np.clip(cos_incidence, 0.0, None)
+            irradiance[rows] *= np.clip(cos_incidence, 0.0, None)
         if s.falloff_reference_mm is not None:
             shading[rows] *= (s.falloff_reference_mm / dist) ** 2
+            irradiance[rows] *= (s.falloff_reference_mm / dist) ** 2
+        irradiance[is_hit & ~lit] = 0.0
         self._lit_index = np.flatnonzero(lit)
         self._lit_gain = (s.exposure * shading[self._lit_index]).astype(np.float32)
         self._offset = (s.exposure * s.ambient * albedo).astype(np.float32).reshape(h, w)
         self._prepare_sampling(u_proj[self._lit_index], v_proj[self._lit_index])
+        if hit.albedo_rgb is None:
+            albedo_rgb = np.where(is_hit[:, None], hit.albedo[:, None], np.nan) * np.ones(3)
+        else:
+            albedo_rgb = np.where(is_hit[:, None], hit.albedo_rgb, np.nan)
+        # the original grey path: mono camera, grey scene, no lights (bit-identical to earlier renders)
+        self._grey_path = s.colour is None and hit.albedo_rgb is None and not self.lights
+        if not self._grey_path:
+            self._prepare_bands(np.nan_to_num(albedo_rgb), irradiance, h, w)
+            self._prepare_lights(points, normals, is_hit, np.nan_to_num(albedo_rgb))
 
         depth = np.full(n, np.nan)
         depth[rows] = _apply(cam_from_world, points[rows])[:, 2]
@@ -350,7 +492,56 @@ class Renderer:
             shadow=_readonly(shadow.reshape(h, w)),
             in_projector=_readonly(in_projector.reshape(h, w)),
             object_index=_readonly(hit.object_index.reshape(h, w)),
+            albedo_rgb=_readonly(albedo_rgb.reshape(h, w, 3)),
+            irradiance=_readonly(irradiance.reshape(h, w)),
         )
+
+    def _prepare_bands(self, albedo_rgb: np.ndarray, irradiance: np.ndarray, h: int, w: int) -> None:
+        """Per-band gains ``(n_lit, C, 3)`` and the ambient offset ``(H*W, C)`` of the general path."""
+        s = self.settings
+        weights = s.channel_response() * np.asarray(s.projector_primaries)[None, :]  # (C, 3)
+        lit = self._lit_index
+        base = s.exposure * irradiance[lit]
+        reflect = albedo_rgb[lit]
+        self._band_gain = (base[:, None, None] * weights[None, :, :] * reflect[:, None, :]).astype(np.float32)
+        self._band_gain_sum = self._band_gain.sum(axis=2)
+        ambient = s.exposure * s.ambient * np.stack([_dot(albedo_rgb, weights[c]) for c in range(len(weights))], 1)
+        self._band_offset = ambient.astype(np.float32).reshape(h * w, -1)
+
+    def _prepare_lights(
+        self, points: np.ndarray, normals: np.ndarray, is_hit: np.ndarray, albedo_rgb: np.ndarray
+    ) -> None:
+        """For each light: the pixels it reaches and their per-band gains ``(m, C, 3)`` per unit power."""
+        s = self.settings
+        response = s.channel_response()  # (C, 3); a light's colour replaces the projector primaries
+        self._light_index: list[np.ndarray] = []
+        self._light_gain: list[np.ndarray] = []
+        rows = np.flatnonzero(is_hit)
+        for spec in self.lights:
+            p = points[rows]
+            if isinstance(spec, PointLight):
+                to_light = np.asarray(spec.position_mm) - p
+                dist = np.linalg.norm(to_light, axis=1)
+                to_light = to_light / dist[:, None]
+                falloff = (spec.reference_distance_mm / dist) ** 2
+            else:
+                to_light = np.broadcast_to(-np.asarray(spec.direction), p.shape).copy()
+                dist = np.full(p.shape[0], np.inf)
+                falloff = np.ones(p.shape[0])
+            cos = np.einsum("ij,ij->i", normals[rows], to_light)
+            facing = cos > 0
+            blocker = self.scene.intersect(p[facing], to_light[facing], t_min=LIGHT_SHADOW_T_MIN_MM)
+            reached = np.zeros(rows.size, dtype=bool)
+            reached[np.flatnonzero(facing)] = blocker.t_mm >= dist[facing] - (
+                SHADOW_REL_TOL * np.where(np.isfinite(dist[facing]), dist[facing], 0.0) + SHADOW_ABS_TOL_MM
+            )
+            sel = rows[reached]
+            geom = s.exposure * cos[reached] * falloff[reached]
+            if s.shading == "flat":
+                geom = s.exposure * falloff[reached]
+            gain = geom[:, None, None] * response[None, :, :] * albedo_rgb[sel][:, None, :]
+            self._light_index.append(sel)
+            self._light_gain.append(gain.astype(np.float32))
 
     def _prepare_sampling(self, u: np.ndarray, v: np.ndarray) -> None:
         """Bilinear sampling indices and weights; coordinates clamp to the outermost pixel centres."""
@@ -367,8 +558,7 @@ class Renderer:
         self._w = tuple(x.astype(np.float32) for x in ((1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv))
 
     # -- per frame --------------------------------------------------------------------------------------------------------
-    def _pattern_light(self, pattern: np.ndarray) -> np.ndarray:
-        """Relative projector light ``(Hp*Wp,)`` float32 of a pattern (gamma, black level, grey conversion)."""
+    def _check_pattern(self, pattern: np.ndarray) -> np.ndarray:
         p = np.asarray(pattern)
         hp, wp = self.projector_size.shape
         if p.dtype != np.uint8:
@@ -377,42 +567,98 @@ class Renderer:
             raise ShapeError(
                 f"pattern: expected shape ({hp}, {wp}) or ({hp}, {wp}, 3) (projector {self.projector_size}), got {p.shape}"
             )
+        return p
+
+    def _pattern_light(self, pattern: np.ndarray) -> np.ndarray:
+        """Relative projector light ``(Hp*Wp,)`` float32 of a pattern (gamma, black level, grey conversion)."""
+        p = self._check_pattern(pattern)
         if p.ndim == 2:
             return self._lut[p.reshape(-1)]
         return self._lut[p.reshape(-1, 3)] @ _GREY_WEIGHTS_RGB
 
-    def expected(self, pattern: np.ndarray) -> np.ndarray:
+    def _sample(self, light: np.ndarray) -> np.ndarray:
+        """Bilinear samples ``(n_lit,)`` or ``(n_lit, 3)`` of per-projector-pixel light at the lit pixels."""
+        i00, i01, i10, i11 = self._idx
+        w00, w01, w10, w11 = self._w
+        if light.ndim == 2:
+            w00, w01, w10, w11 = (x[:, None] for x in (w00, w01, w10, w11))
+        sampled = w00 * light[i00]
+        sampled += w01 * light[i01]
+        sampled += w10 * light[i10]
+        sampled += w11 * light[i11]
+        return sampled
+
+    def _light_rgb(self, light_rgb: Any) -> np.ndarray:
+        if light_rgb is None:
+            return np.array([np.asarray(spec.colour_rgb) * spec.intensity for spec in self.lights]).reshape(-1, 3)
+        q = np.asarray(light_rgb, dtype=np.float64).reshape(-1, 3) if np.size(light_rgb) else np.zeros((0, 3))
+        if q.shape != (len(self.lights), 3) or not np.all(np.isfinite(q)) or np.any(q < 0):
+            raise InputError(
+                f"light_rgb: expected ({len(self.lights)}, 3) RGB powers >= 0 (one row per light), "
+                f"got {np.shape(light_rgb)}"
+            )
+        return q
+
+    def _expected_bands(self, pattern: np.ndarray, light_rgb: Any) -> np.ndarray:
+        """The general path: per-band light, any camera response, light sources; ``(H*W, C)`` float32."""
+        p = self._check_pattern(pattern)
+        q = self._light_rgb(light_rgb)
+        image = self._band_offset.copy()
+        if p.ndim == 2:
+            sampled = self._sample(self._lut[p.reshape(-1)])
+            image[self._lit_index] += self._band_gain_sum * sampled[:, None]
+        else:
+            sampled = self._sample(self._lut[p.reshape(-1, 3)])
+            contribution = self._band_gain[:, :, 0] * sampled[:, 0:1]
+            contribution += self._band_gain[:, :, 1] * sampled[:, 1:2]
+            contribution += self._band_gain[:, :, 2] * sampled[:, 2:3]
+            image[self._lit_index] += contribution
+        for index, gain, power in zip(self._light_index, self._light_gain, q, strict=True):
+            if np.any(power > 0):
+                power32 = power.astype(np.float32)
+                image[index] += gain[:, :, 0] * power32[0] + gain[:, :, 1] * power32[1] + gain[:, :, 2] * power32[2]
+        return image
+
+    def expected(self, pattern: np.ndarray, light_rgb: Any = None) -> np.ndarray:
         """Noise-free camera signal (DN, float32, before rounding and saturation) for ``pattern``.
 
         Parameters
         ----------
         pattern : (Hp, Wp) or (Hp, Wp, 3) uint8
-            The projector image (colour is RGB, seen by a mono sensor).
+            The projector image (grey, or RGB: one level per primary).
+        light_rgb : (L, 3) array_like, optional
+            RGB power (colour times intensity; zeros = off) of each of the renderer's
+            ``L`` light sources for this frame; default: each at its own colour and intensity.
 
         Returns
         -------
-        (H, W) float32
+        (H, W) float32 for a mono camera, (H, W, 3) float32 (RGB) for a colour one
 
         Raises
         ------
         ShapeError, InputError
-            Wrong pattern shape or dtype.
+            Wrong pattern shape or dtype, bad ``light_rgb``.
         """
-        light = self._pattern_light(pattern)
-        i00, i01, i10, i11 = self._idx
-        w00, w01, w10, w11 = self._w
-        sampled = w00 * light[i00]
-        sampled += w01 * light[i01]
-        sampled += w10 * light[i10]
-        sampled += w11 * light[i11]
-        image = self._offset.copy()
-        image.reshape(-1)[self._lit_index] += self._lit_gain * sampled
+        h, w = self.camera_size.shape
+        image: np.ndarray
+        if self._grey_path:
+            light = self._pattern_light(pattern)
+            sampled = self._sample(light)
+            image = self._offset.copy()
+            image.reshape(-1)[self._lit_index] += self._lit_gain * sampled
+            if light_rgb is not None:
+                self._light_rgb(light_rgb)
+        else:
+            bands = self._expected_bands(pattern, light_rgb)
+            image = bands.reshape(h, w) if self.channels == 1 else bands.reshape(h, w, 3)
         if self.settings.blur_sigma_px > 0:
             blurred = cv2.GaussianBlur(image, (0, 0), self.settings.blur_sigma_px, borderType=cv2.BORDER_REFLECT)
             return np.asarray(blurred, dtype=np.float32)
         return image
 
-    def render(self, pattern: np.ndarray, rng: np.random.Generator | int | None = None) -> np.ndarray:
+    def render(
+        self, pattern: np.ndarray, rng: np.random.Generator | int | None = None, light_rgb: Any = None
+    ) -> np.ndarray:
         """One camera frame of ``pattern``: signal, noise, rounding, saturation.
 
         Parameters
@@ -421,17 +667,19 @@ class Renderer:
             The projector image.
         rng : numpy.random.Generator or int or None
             Noise source (ignored when ``settings.noise`` is False).
+        light_rgb : (L, 3) array_like, optional
+            RGB power of each light source (see :meth:`expected`).
 
         Returns
         -------
-        (H, W) uint8 (bit depth <= 8) or uint16
+        (H, W) (mono) or (H, W, 3) (RGB), uint8 (bit depth <= 8) or uint16
 
         Raises
         ------
         ShapeError, InputError
-            Wrong pattern shape or dtype, bad ``rng``.
+            Wrong pattern shape or dtype, bad ``rng`` or ``light_rgb``.
         """
-        image = self.expected(pattern)
+        image = self.expected(pattern, light_rgb)
         s = self.settings
         if s.noise:
             gen = as_rng(rng)

@@ -1,6 +1,10 @@
 """Scene objects of the virtual rig and exact ray casting against them.
 
-Every object lives in the world frame (mm) and has an ``albedo`` in [0, 1]. The
+Every object lives in the world frame (mm) and has an ``albedo``: a scalar in [0, 1]
+(grey) or an RGB triple (reflectance in the bands of the projector's red, green and blue
+primaries). :class:`Plane`, :class:`Sphere` and :class:`Box` may also carry a
+``texture`` (:mod:`lightscan.sim.textures`) giving an RGB albedo per hit point in the
+object's own frame (mm). The
 primitives (:class:`Plane`, :class:`Sphere`, :class:`Box`, :class:`Cylinder`) are
 intersected analytically in float64; :class:`MeshObject` is ray cast with Open3D's
 ``RaycastingScene`` (float32) and the distance is then recomputed in float64 on the
@@ -24,11 +28,13 @@ import numpy as np
 from lightscan._core.errors import FileFormatError, InputError, MissingFileError, ShapeError
 from lightscan._core.validation import check_choice, check_positive, check_range, check_shape
 from lightscan.geometry.pose import Pose
+from lightscan.sim.textures import DEFAULT_PATCH_COLOURS, ColourPatches, Texture, check_rgb
 
 __all__ = [
     "Box",
     "Cylinder",
     "Hit",
+    "MONO_RESPONSE_RGB",
     "MeshObject",
     "Plane",
     "Scene",
@@ -39,7 +45,10 @@ __all__ = [
     "step_block",
 ]
 
-SCENE_NAMES = ("plane", "sphere", "steps", "dumbbell", "mesh")
+SCENE_NAMES = ("plane", "sphere", "steps", "dumbbell", "mesh", "textured")
+#: Relative response of a monochrome sensor to the projector's red, green and blue primaries
+#: (Rec. 601 luma weights, summing to 1): a grey albedo of a colour surface as a mono camera sees it.
+MONO_RESPONSE_RGB = (0.299, 0.587, 0.114)
 _PARALLEL_EPS = 1e-15  # |n . d| below which a ray counts as parallel to a plane
 _MESH_SUFFIXES = (".ply", ".obj", ".stl")
 
@@ -63,9 +72,28 @@ def _as_unit(value: Any, name: str) -> np.ndarray:
     return v
 
 
+def _albedo_value(value: Any, name: str) -> float | tuple[float, float, float]:
+    """A scalar albedo in [0, 1] as a float, an RGB triple as a tuple of three floats."""
+    if np.ndim(value) == 0:
+        return float(check_range(value, 0.0, 1.0, name))
+    return check_rgb(value, name)
+
+
 def _check_albedo(obj: Any) -> None:
-    check_range(obj.albedo, 0.0, 1.0, f"{type(obj).__name__}.albedo")
-    object.__setattr__(obj, "albedo", float(obj.albedo))
+    object.__setattr__(obj, "albedo", _albedo_value(obj.albedo, f"{type(obj).__name__}.albedo"))
+    texture = getattr(obj, "texture", None)
+    if texture is not None and not isinstance(texture, Texture):
+        raise InputError(
+            f"{type(obj).__name__}.texture: expected a texture with rgb_at (e.g. ColourPatches), "
+            f"got {type(texture).__name__}"
+        )
+
+
+def _constant_albedo(albedo: float | tuple[float, float, float], m: int) -> np.ndarray:
+    """``(M,)`` for a grey albedo, ``(M, 3)`` for an RGB one."""
+    if isinstance(albedo, tuple):
+        return np.broadcast_to(np.asarray(albedo, dtype=np.float64), (m, 3)).copy()
+    return np.full(m, albedo)
 
 
 def _check_rays(origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -124,11 +152,12 @@ def _in_plane_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 class SceneObject(Protocol):
     """Anything that can be ray cast: ``intersect`` returns ``(t_mm (N,), normals (N, 3))``.
 
-    An object may also have a method ``albedo_at(points_mm (M, 3)) -> (M,)`` giving the
-    albedo in [0, 1] of each of its hit points (a texture); ``albedo`` is then its mean.
+    ``albedo`` is a scalar in [0, 1] or an RGB triple. An object may also have a method
+    ``albedo_at(points_mm (M, 3)) -> (M,) or (M, 3)`` giving the grey or RGB albedo of each
+    of its hit points (a texture); ``albedo`` is then a representative value.
     """
 
-    albedo: float
+    albedo: float | tuple[float, float, float]
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray, t_min: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """Nearest hit with ``t > t_min`` along unit ``dirs``; ``inf`` and zero normals where none."""
@@ -142,12 +171,15 @@ class Plane:
     The square's sides follow the in-plane axes ``e2`` (world +y projected onto the plane,
     or world +z when the normal is along y) and ``e1 = e2 x normal``; for a plane facing the
     camera these are the camera's x and y axes.
+
+    A ``texture`` is indexed by ``(s, t) = ((p - point_mm) . e1, (p - point_mm) . e2)`` in mm.
     """
 
     point_mm: np.ndarray
     normal: np.ndarray
-    albedo: float = 0.9
+    albedo: float | tuple[float, float, float] = 0.9
     half_extent_mm: float | None = None
+    texture: Texture | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "point_mm", _as_vector(self.point_mm, "Plane.point_mm"))
@@ -172,14 +204,31 @@ class Plane:
         normals = np.broadcast_to(n, dirs.shape).copy()
         return t, normals
 
+    def texture_coords(self, points_mm: np.ndarray) -> np.ndarray:
+        """``(M, 2)`` texture coordinates ``(s, t)`` in mm of points on the plane."""
+        e1, e2 = _in_plane_axes(self.normal)
+        rel = np.asarray(points_mm, dtype=np.float64) - self.point_mm
+        return np.stack([_dot(rel, e1), _dot(rel, e2)], axis=1)
+
+    def albedo_at(self, points_mm: np.ndarray) -> np.ndarray:
+        """Albedo of points on the plane: ``(M,)`` grey, or ``(M, 3)`` RGB (an RGB albedo or a texture)."""
+        if self.texture is None:
+            return _constant_albedo(self.albedo, len(points_mm))
+        return np.asarray(self.texture.rgb_at(self.texture_coords(points_mm)), dtype=np.float64)
+
 
 @dataclass(frozen=True)
 class Sphere:
-    """A sphere of radius ``radius_mm`` centred at ``center_mm``."""
+    """A sphere of radius ``radius_mm`` centred at ``center_mm``.
+
+    A ``texture`` is indexed by ``(s, t) = (x - cx, y - cy)`` in mm (world axes): it is
+    projected onto the sphere along world z, as a slide seen from the default camera.
+    """
 
     center_mm: np.ndarray
     radius_mm: float
-    albedo: float = 0.9
+    albedo: float | tuple[float, float, float] = 0.9
+    texture: Texture | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "center_mm", _as_vector(self.center_mm, "Sphere.center_mm"))
@@ -201,17 +250,31 @@ class Sphere:
         normals = np.where(finite[:, None], (points - self.center_mm) / self.radius_mm, 0.0)
         return t, normals
 
+    def texture_coords(self, points_mm: np.ndarray) -> np.ndarray:
+        """``(M, 2)`` texture coordinates ``(s, t)`` in mm (world x and y relative to the centre)."""
+        rel = np.asarray(points_mm, dtype=np.float64) - self.center_mm
+        return np.ascontiguousarray(rel[:, :2])
+
+    def albedo_at(self, points_mm: np.ndarray) -> np.ndarray:
+        """Albedo of points on the sphere: ``(M,)`` grey, or ``(M, 3)`` RGB (an RGB albedo or a texture)."""
+        if self.texture is None:
+            return _constant_albedo(self.albedo, len(points_mm))
+        return np.asarray(self.texture.rgb_at(self.texture_coords(points_mm)), dtype=np.float64)
+
 
 @dataclass(frozen=True)
 class Box:
     """A rectangular box of edge lengths ``size_mm`` (x, y, z of its own frame), centred on that frame's origin.
 
-    ``world_from_box`` places it in the world.
+    ``world_from_box`` places it in the world. A ``texture`` is indexed on each face by
+    the face's two in-plane box coordinates in mm (x, y on the z faces; x, z on the y
+    faces; y, z on the x faces), measured from the box centre.
     """
 
     size_mm: np.ndarray
     world_from_box: Pose = field(default_factory=Pose)
-    albedo: float = 0.9
+    albedo: float | tuple[float, float, float] = 0.9
+    texture: Texture | None = None
 
     def __post_init__(self) -> None:
         size = _as_vector(self.size_mm, "Box.size_mm")
@@ -258,6 +321,20 @@ class Box:
         normals_box[rows, axis[rows]] = np.sign(points_box[np.arange(rows.size), axis[rows]])
         return t, _rotate(self.world_from_box.rotation, normals_box)
 
+    def texture_coords(self, points_mm: np.ndarray) -> np.ndarray:
+        """``(M, 2)`` texture coordinates in mm of points on the box's faces (see the class notes)."""
+        local = _apply(self.world_from_box.inverse(), np.asarray(points_mm, dtype=np.float64))
+        face_axis = np.argmax(np.abs(local) / (0.5 * self.size_mm), axis=1)
+        others = np.array([[1, 2], [0, 2], [0, 1]])[face_axis]
+        rows = np.arange(local.shape[0])
+        return np.stack([local[rows, others[:, 0]], local[rows, others[:, 1]]], axis=1)
+
+    def albedo_at(self, points_mm: np.ndarray) -> np.ndarray:
+        """Albedo of points on the box: ``(M,)`` grey, or ``(M, 3)`` RGB (an RGB albedo or a texture)."""
+        if self.texture is None:
+            return _constant_albedo(self.albedo, len(points_mm))
+        return np.asarray(self.texture.rgb_at(self.texture_coords(points_mm)), dtype=np.float64)
+
 
 @dataclass(frozen=True)
 class Cylinder:
@@ -269,7 +346,7 @@ class Cylinder:
     radius_mm: float
     length_mm: float
     world_from_cylinder: Pose = field(default_factory=Pose)
-    albedo: float = 0.9
+    albedo: float | tuple[float, float, float] = 0.9
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "radius_mm", check_positive(self.radius_mm, "Cylinder.radius_mm"))
@@ -330,8 +407,8 @@ class MeshObject:
         Vertex positions in the world frame (mm).
     triangles : (M, 3) array_like of int
         Vertex indices of each triangle.
-    albedo : float
-        Diffuse reflectance in [0, 1].
+    albedo : float or (3,) sequence of float
+        Diffuse reflectance in [0, 1], grey or RGB.
 
     Raises
     ------
@@ -341,7 +418,7 @@ class MeshObject:
         If an index is out of range, there are no triangles or values are not finite.
     """
 
-    def __init__(self, vertices: Any, triangles: Any, albedo: float = 0.9) -> None:
+    def __init__(self, vertices: Any, triangles: Any, albedo: float | tuple[float, float, float] = 0.9) -> None:
         v = check_shape(np.asarray(vertices, dtype=np.float64), (None, 3), "MeshObject.vertices").copy()
         tri = check_shape(np.asarray(triangles), (None, 3), "MeshObject.triangles")
         if not np.issubdtype(tri.dtype, np.integer):
@@ -358,7 +435,7 @@ class MeshObject:
         self.triangles = tri.astype(np.int64)
         self.vertices.setflags(write=False)
         self.triangles.setflags(write=False)
-        self.albedo = float(check_range(albedo, 0.0, 1.0, "MeshObject.albedo"))
+        self.albedo = _albedo_value(albedo, "MeshObject.albedo")
         self._offset = 0.5 * (v.min(axis=0) + v.max(axis=0))  # cast in a local frame for float32 precision
         self._raycaster: Any = None
 
@@ -368,7 +445,7 @@ class MeshObject:
         )
 
     @classmethod
-    def from_file(cls, path: str | Path, albedo: float = 0.9) -> MeshObject:
+    def from_file(cls, path: str | Path, albedo: float | tuple[float, float, float] = 0.9) -> MeshObject:
         """Read a triangle mesh (PLY, OBJ or STL, coordinates in mm) with Open3D.
 
         Raises
@@ -538,9 +615,13 @@ class Hit:
     normals : (N, 3) float64
         Unit surface normals facing the ray origin, NaN where nothing is hit.
     albedo : (N,) float64
-        Albedo of the object hit, NaN where nothing is hit.
+        Grey albedo of the surface hit (for a colour surface what a mono sensor sees under
+        white light: ``MONO_RESPONSE_RGB @ albedo_rgb``), NaN where nothing is hit.
     object_index : (N,) int64
         Index into ``Scene.objects``, -1 where nothing is hit.
+    albedo_rgb : (N, 3) float64 or None
+        RGB albedo of the surface hit (grey surfaces have three equal channels), NaN where
+        nothing is hit; ``None`` when every surface hit is grey.
     """
 
     t_mm: np.ndarray
@@ -548,6 +629,7 @@ class Hit:
     normals: np.ndarray
     albedo: np.ndarray
     object_index: np.ndarray
+    albedo_rgb: np.ndarray | None = None
 
     @property
     def hit(self) -> np.ndarray:
@@ -621,19 +703,42 @@ class Scene:
         points = np.where(hit[:, None], o + np.where(hit, best_t, 0.0)[:, None] * d, np.nan)
         facing = np.einsum("ij,ij->i", np.where(hit[:, None], best_n, 0.0), d)
         best_n = np.where((facing > 0)[:, None], -best_n, best_n)
-        albedo = np.array([obj.albedo for obj in self.objects] + [np.nan])[index]
+        albedo, albedo_rgb = self._albedo(points, index)
+        return Hit(best_t, points, best_n, albedo, index, albedo_rgb)
+
+    def _albedo(self, points: np.ndarray, index: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Grey ``(N,)`` and RGB ``(N, 3)`` (or ``None``: all grey) albedo of each hit point."""
+        n = index.shape[0]
+        grey = np.full(n, np.nan)
+        rgb = np.full((n, 3), np.nan)
+        coloured = False
+        mono = np.asarray(MONO_RESPONSE_RGB)
         for k, obj in enumerate(self.objects):
-            # textured objects (e.g. calibration boards) give the albedo of each hit point
+            mine = index == k
+            if not np.any(mine):
+                continue
+            # textured objects (calibration boards, colour patches) give the albedo of each hit point
             albedo_at = getattr(obj, "albedo_at", None)
-            if albedo_at is not None:
-                mine = index == k
-                if np.any(mine):
-                    albedo[mine] = np.asarray(albedo_at(points[mine]), dtype=np.float64)
-        return Hit(best_t, points, best_n, albedo, index)
+            m = int(mine.sum())
+            if albedo_at is None:
+                values = np.asarray(obj.albedo, dtype=np.float64)
+                values = np.broadcast_to(values, (m,) if values.ndim == 0 else (m, 3))
+            else:
+                values = np.asarray(albedo_at(points[mine]), dtype=np.float64)
+            if values.shape == (m,):
+                grey[mine] = values
+                rgb[mine] = values[:, None]
+            elif values.shape == (m, 3):
+                coloured = True
+                rgb[mine] = values
+                grey[mine] = _dot(values, mono)
+            else:
+                raise ShapeError(f"Scene.objects[{k}].albedo_at: expected ({m},) or ({m}, 3), got {values.shape}")
+        return grey, (rgb if coloured else None)
 
 
 def make_scene(
-    name: Literal["plane", "sphere", "steps", "dumbbell", "mesh"],
+    name: Literal["plane", "sphere", "steps", "dumbbell", "mesh", "textured"],
     *,
     working_distance_mm: float = 500.0,
     mesh_path: str | Path | None = None,
@@ -649,6 +754,9 @@ def make_scene(
     dumbbell   two r = 15 mm spheres, gap 30 mm, bar r = 4 mm, at z = d; back plane z = d + 50
     mesh       the mesh of ``mesh_path`` (a torus of radii 40/12 mm if ``None``), its
                bounding box centred at (0, 0, d); back plane 30 mm behind it
+    textured   the sphere scene in colour: :class:`~lightscan.sim.textures.ColourPatches`
+               of 20 mm on the sphere (the default palette) and 30 mm patches of the
+               same palette, shifted, on the back plane
     ========== ==========================================================================
 
     Raises
@@ -667,6 +775,15 @@ def make_scene(
 
     if name == "plane":
         return Scene((Plane(np.array([0.0, 0.0, d]), toward_camera, albedo=0.9),))
+    if name == "textured":
+        sphere_tex = ColourPatches(patch_mm=20.0, origin_mm=(-10.0, -10.0))
+        back_tex = ColourPatches(patch_mm=30.0, colours=DEFAULT_PATCH_COLOURS[3:] + DEFAULT_PATCH_COLOURS[:3])
+        return Scene(
+            (
+                Sphere(np.array([0.0, 0.0, d]), 40.0, albedo=0.9, texture=sphere_tex),
+                Plane(np.array([0.0, 0.0, d + 60.0]), toward_camera, albedo=0.8, texture=back_tex),
+            )
+        )
     if name == "sphere":
         return Scene((Sphere(np.array([0.0, 0.0, d]), 40.0, albedo=0.9), back_plane(d + 60.0)))
     if name == "steps":
