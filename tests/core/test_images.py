@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+from lightscan._core.colour import rgb_to_grey
 from lightscan._core.errors import FileFormatError, InputError, MissingFileError, OutputExistsError, ShapeError
 from lightscan._core.images import natural_sort_key, read_image, read_image_stack, write_image_stack
 
@@ -76,14 +77,55 @@ def test_colour_frames_to_grey_or_refused(tmp_path: Path) -> None:
         _imwrite(tmp_path / f"c{i}.png", f)
     stack, _ = read_image_stack(tmp_path)
     assert stack.shape == (2, H, W) and stack.dtype == np.uint8
-    np.testing.assert_array_equal(stack[1], cv2.cvtColor(bgr[1], cv2.COLOR_BGR2GRAY))
+    # the one documented conversion (RGB order), within 1 DN of OpenCV's fixed-point one
+    np.testing.assert_array_equal(stack[1], rgb_to_grey(bgr[1][:, :, ::-1]))
+    assert np.abs(stack[1].astype(int) - cv2.cvtColor(bgr[1], cv2.COLOR_BGR2GRAY)).max() <= 1
     with pytest.raises(ShapeError, match=r"c0\.png.*to_gray"):
         read_image_stack(tmp_path, to_gray=False)
     bgr16 = bgr[0].astype(np.uint16) * 257
     _imwrite(tmp_path / "deep.png", bgr16)
     grey16 = read_image(tmp_path / "deep.png")
     assert grey16.dtype == np.uint16
-    np.testing.assert_array_equal(grey16, cv2.cvtColor(bgr16, cv2.COLOR_BGR2GRAY))
+    np.testing.assert_array_equal(grey16, rgb_to_grey(bgr16[:, :, ::-1]))
+
+
+@pytest.mark.parametrize(
+    ("dtype", "suffix"), [(np.uint8, ".png"), (np.uint16, ".png"), (np.uint16, ".tif"), (np.float32, ".tif")]
+)
+def test_colour_stack_round_trip_is_exact_rgb(tmp_path: Path, dtype: type, suffix: str) -> None:
+    rng = np.random.default_rng(7)
+    if np.issubdtype(dtype, np.integer):
+        stack = rng.integers(0, np.iinfo(dtype).max, size=(3, H, W, 3), endpoint=True).astype(dtype)
+    else:
+        stack = rng.random((3, H, W, 3)).astype(dtype) * 1000
+    stack[0, 0, 0] = (np.iinfo(dtype).max if np.issubdtype(dtype, np.integer) else 1.0, 0, 0)  # pure red
+    files = write_image_stack(tmp_path, stack, suffix=suffix)
+    back, _ = read_image_stack(tmp_path, pattern=f"*{suffix}", colour=True)
+    assert back.dtype == stack.dtype and back.shape == stack.shape
+    np.testing.assert_array_equal(back, stack)
+    # the files are RGB for other tools: OpenCV (BGR) sees red in its last channel
+    assert cv2.imread(str(files[0]), cv2.IMREAD_UNCHANGED)[0, 0, 2] == stack[0, 0, 0, 0]
+    grey, _ = read_image_stack(tmp_path, pattern=f"*{suffix}")
+    np.testing.assert_array_equal(grey, rgb_to_grey(stack))
+
+
+def test_colour_mode_keeps_grey_frames_and_refuses_mixed_stacks(tmp_path: Path) -> None:
+    grey = np.arange(2 * H * W, dtype=np.uint8).reshape(2, H, W)
+    write_image_stack(tmp_path, grey)
+    back, _ = read_image_stack(tmp_path, colour=True)
+    np.testing.assert_array_equal(back, grey)
+    _imwrite(tmp_path / "frame_002.png", np.zeros((H, W, 3), np.uint8))
+    with pytest.raises(FileFormatError, match=r"frame_002\.png.*colour.*frame_000\.png.*grey"):
+        read_image_stack(tmp_path, colour=True)
+    with pytest.raises(InputError, match="to_gray"):
+        read_image_stack(tmp_path, colour=True, to_gray=True)
+
+
+def test_write_refuses_float_png_and_bad_channels(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match=r"lossless \.png.*float32"):
+        write_image_stack(tmp_path, np.zeros((1, H, W, 3), np.float32))
+    with pytest.raises(ShapeError, match=r"\(T, H, W, 3\)"):
+        write_image_stack(tmp_path, np.zeros((1, H, W, 4), np.uint8))
 
 
 def test_missing_folder(tmp_path: Path) -> None:

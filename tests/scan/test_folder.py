@@ -61,6 +61,7 @@ def test_manifest_round_trip_and_json_normalisation() -> None:
         "captures": "cam0/captures",
         "n_frames": 4,
         "size": {"width": W, "height": H},
+        "channels": 1,
         "dtype": "uint8",
     }
 
@@ -276,3 +277,23 @@ def test_full_layout_written_and_reopened(tmp_path: Path) -> None:
         "cloud.ply",
         "manifest.json",
     ]
+
+
+# --------------------------------------------------------------------------- colour captures
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_colour_captures_round_trip_exactly_and_the_manifest_records_channels(tmp_path: Path, dtype: type) -> None:
+    rgb = np.random.default_rng(4).integers(0, np.iinfo(dtype).max, size=(3, H, W, 3), endpoint=True).astype(dtype)
+    folder = ScanFolder.create(tmp_path / "scan")
+    files = folder.write_captures(0, rgb)
+    back = folder.read_captures(0, expected_count=3)
+    assert back.dtype == rgb.dtype
+    np.testing.assert_array_equal(back, rgb)
+    assert files[0].suffix == ".png"
+    entry = camera_entry(0, n_frames=3, size=ImageSize(W, H), channels=3)
+    assert entry["channels"] == 3
+    m = ScanManifest(codec={"name": "gray"}, rig_source="virtual", cameras=(entry,))
+    assert ScanManifest.from_dict(json.loads(json.dumps(m.to_dict()))).cameras[0]["channels"] == 3
+    with pytest.raises(InputError, match="channels"):
+        camera_entry(0, n_frames=3, size=ImageSize(W, H), channels=2)

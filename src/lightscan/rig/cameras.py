@@ -3,7 +3,7 @@
 - :class:`OpenCVCamera`: UVC / V4L2 webcams (or anything ``cv2.VideoCapture`` opens) with
   manual exposure, gain and white balance. Automatic exposure, white balance and focus
   are switched off where the backend allows: a webcam that re-adjusts itself between
-  frames (seed 003, section 4.2.2) makes the frames of one sequence incomparable. What the
+  frames makes the frames of one sequence incomparable. What the
   driver refused is reported in :attr:`OpenCVCamera.refused` rather than ignored.
 - :class:`VideoFileCamera`: the frames of a video file, one per grab.
 - :class:`ImageFolderCamera`: a folder of captured frames replayed in natural name order
@@ -12,10 +12,13 @@
   and a GenTL producer (``.cti``), with hardware-trigger configuration.
 - :func:`list_cameras`: the video devices this machine has.
 
-Colour frames are returned as RGB ``(H, W, 3)`` (OpenCV's BGR is converted) unless
-``grey=True``, which converts with ``cv2.COLOR_BGR2GRAY`` (the same weights as
-:mod:`lightscan._core.images`). The dtype is kept (uint8 for most webcams, uint16 for
-16-bit images and industrial cameras).
+Colour: every driver returns RGB ``(H, W, 3)`` (red first). OpenCV delivers BGR; it is
+converted to RGB once, in the driver, right after the frame is read. ``grey=True``
+converts to grey instead, with :func:`lightscan._core.colour.rgb_to_grey` (Rec. 601).
+The live and video cameras return colour unless ``grey=True``; :class:`ImageFolderCamera`
+returns grey unless ``grey=False`` (then colour files come as RGB, as
+:func:`lightscan._core.images.read_image` with ``colour=True`` reads them). The dtype is
+kept (uint8 for most webcams, uint16 for 16-bit images and industrial cameras).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from lightscan._core.colour import rgb_to_grey
 from lightscan._core.errors import DeviceError, FileFormatError, InputError, MissingFileError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_positive
@@ -67,9 +71,8 @@ def _bgr_to_output(frame: np.ndarray, grey: bool) -> np.ndarray:
         return frame
     if frame.shape[2] == 4:
         frame = cv2.cvtColor(frame, cv2.COLOR_BGRA2BGR)
-    if grey:
-        return cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-    return cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)
+    rgb = cv2.cvtColor(frame, cv2.COLOR_BGR2RGB)  # the one BGR -> RGB conversion of the OpenCV drivers
+    return rgb_to_grey(rgb) if grey else rgb
 
 
 def _bit_depth(dtype: np.dtype) -> int:
@@ -373,7 +376,8 @@ class ImageFolderCamera:
     pattern : str
         Glob pattern of the frames (``"*.png"``; hidden files skipped).
     grey : bool
-        Convert colour frames to grey (else a colour frame is a ShapeError when read).
+        Convert colour frames to grey (the default); ``False`` keeps them as RGB
+        ``(H, W, 3)`` (grey files stay ``(H, W)``).
     loop : bool
         Start again after the last frame.
 
@@ -401,7 +405,7 @@ class ImageFolderCamera:
         self.loop = bool(loop)
         self._read = read_image
         self._index = 0
-        first = read_image(files[0], to_gray=self.grey)
+        first = read_image(files[0], colour=not self.grey)
         self._first = first
         self._size = ImageSize(int(first.shape[1]), int(first.shape[0]))
         self._dtype = first.dtype
@@ -434,10 +438,10 @@ class ImageFolderCamera:
         f = self.files[self._index]
         self._index += 1
         try:
-            image = self._first if self._index == 1 else self._read(f, to_gray=self.grey)
+            image = self._first if self._index == 1 else self._read(f, colour=not self.grey)
         except (FileFormatError, MissingFileError) as exc:
             raise DeviceError(f"image folder: frame {f.name!r} cannot be read: {exc}") from exc
-        if image.shape[:2] != self._size.shape or image.dtype != self._dtype:
+        if image.shape != self._first.shape or image.dtype != self._dtype:
             raise DeviceError(
                 f"image folder: frame {f.name!r} is {image.shape} {image.dtype}, the first frame is "
                 f"{self._first.shape} {self._dtype}"

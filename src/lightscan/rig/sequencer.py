@@ -10,11 +10,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from lightscan._core.errors import DeviceError, InputError, LightscanError, OutputExistsError, ShapeError
-from lightscan._core.files import atomic_write_bytes, atomic_write_text
+from lightscan._core.files import atomic_write_text
+from lightscan._core.images import write_image_stack
 from lightscan.rig.devices import Camera, Projector
 from lightscan.rig.sync import DEFAULT_GRAB_TIMEOUT_S, CaptureContext, DirectSync, SyncStrategy
 
@@ -299,18 +299,5 @@ class Sequencer:
 
 
 def _write_frames(folder: Path, stack: np.ndarray) -> None:
-    """Lossless PNG frames: grey through ``write_image_stack``, colour (RGB) frame by frame."""
-    from lightscan._core.images import write_image_stack
-
-    if stack.ndim == 3:
-        write_image_stack(folder, stack)
-        return
-    if stack.dtype not in (np.uint8, np.uint16):
-        raise InputError(f"stack: expected dtype uint8 or uint16 (lossless PNG), got {stack.dtype}")
-    folder.mkdir(parents=True, exist_ok=True)
-    width = max(3, len(str(stack.shape[0] - 1)))
-    for i, frame in enumerate(stack):
-        ok, buf = cv2.imencode(".png", np.ascontiguousarray(frame[:, :, ::-1]))
-        if not ok:
-            raise InputError(f"stack: OpenCV could not encode frame {i} as PNG")
-        atomic_write_bytes(folder / f"frame_{i:0{width}d}.png", buf.tobytes())
+    """Lossless PNG frames, grey or RGB (:func:`~lightscan._core.images.write_image_stack`)."""
+    write_image_stack(folder, stack)

@@ -3,7 +3,7 @@
 Layout (paths relative to the scan folder; ``<i>`` is the camera index)::
 
     manifest.json                 ScanManifest: format, version, codec, rig, cameras, outputs, stats
-    cam<i>/captures/frame_000.png  the captured frames, lossless PNG (uint8 or uint16), in pattern order
+    cam<i>/captures/frame_000.png  the captured frames, lossless PNG (uint8 or uint16), grey or RGB, in pattern order
     cam<i>/decoded.npz            decoded maps: u_proj, v_proj, valid, contrast (what the codec gives)
     cam<i>/pointmap.npz           points_mm (H, W, 3), valid (H, W) [, residual_mm]
     cloud.ply                     the point cloud, binary PLY, mm (several cameras: all their points, world frame)
@@ -118,16 +118,32 @@ def _camera_index(camera_index: Any) -> int:
     return int(camera_index)
 
 
-def camera_entry(camera_index: int, *, n_frames: int, size: ImageSize, **extra: Any) -> dict[str, Any]:
+def camera_entry(
+    camera_index: int, *, n_frames: int, size: ImageSize, channels: int = 1, **extra: Any
+) -> dict[str, Any]:
     """One element of :attr:`ScanManifest.cameras`.
 
-    Returns ``{"captures": "cam<i>/captures", "n_frames": n_frames, "size": {"width", "height"}, **extra}``
-    (``extra`` e.g. ``dtype="uint8"``).
+    Returns ``{"captures": "cam<i>/captures", "n_frames": n_frames, "size": {"width", "height"},
+    "channels": channels, **extra}`` (``channels`` 1 for grey frames, 3 for RGB; ``extra``
+    e.g. ``dtype="uint8"``).
+
+    Raises
+    ------
+    InputError
+        A bad index, size or channel count.
     """
     i = _camera_index(camera_index)
     if not isinstance(size, ImageSize):
         raise InputError(f"size: expected an ImageSize, got {type(size).__name__}")
-    return {"captures": f"cam{i}/captures", "n_frames": int(n_frames), "size": size.to_dict(), **extra}
+    if channels not in (1, 3) or isinstance(channels, bool):
+        raise InputError(f"channels: expected 1 (grey) or 3 (RGB), got {channels!r}")
+    return {
+        "captures": f"cam{i}/captures",
+        "n_frames": int(n_frames),
+        "size": size.to_dict(),
+        "channels": int(channels),
+        **extra,
+    }
 
 
 # --------------------------------------------------------------------------- manifest
@@ -144,8 +160,9 @@ class ScanManifest:
     rig_source : str
         Where the rig model came from: ``"virtual"`` or the path of a calibration file.
     cameras : tuple of dict
-        Per camera: ``{"captures": "cam0/captures", "n_frames": int, "size": {"width", "height"}}``
-        and any further JSON keys (e.g. ``"dtype"``); see :func:`camera_entry`. ``captures``
+        Per camera: ``{"captures": "cam0/captures", "n_frames": int, "size": {"width", "height"}}``,
+        optionally ``"channels"`` (1 grey, 3 RGB; absent means 1), and any further JSON keys
+        (e.g. ``"dtype"``); see :func:`camera_entry`. ``captures``
         is relative to the scan folder, or absolute for captures kept outside it (a
         decode-only run); write an absolute path rather than one relative to the
         working directory.
@@ -205,6 +222,8 @@ class ScanManifest:
             if not isinstance(entry["size"], Mapping):
                 raise InputError(f"{where}['size']: expected {{'width', 'height'}}, got {entry['size']!r}")
             ImageSize.from_dict(dict(entry["size"]))
+            if entry.get("channels", 1) not in (1, 3) or isinstance(entry.get("channels"), bool):
+                raise InputError(f"{where}['channels']: expected 1 (grey) or 3 (RGB), got {entry['channels']!r}")
             cameras.append(entry)
         object.__setattr__(self, "cameras", tuple(cameras))
         if not isinstance(self.outputs, Mapping):
@@ -381,7 +400,7 @@ class ScanFolder:
     # ---- captures
 
     def write_captures(self, camera_index: int, stack: np.ndarray) -> list[Path]:
-        """Write camera ``camera_index``'s ``(T, H, W)`` uint8/uint16 stack as PNG frames.
+        """Write camera ``camera_index``'s ``(T, H, W)`` or RGB ``(T, H, W, 3)`` uint8/uint16 stack as PNG frames.
 
         Returns the files written (``cam<i>/captures/frame_000.png`` ...).
         See :func:`lightscan._core.images.write_image_stack` for the rules.
@@ -390,7 +409,7 @@ class ScanFolder:
         return write_image_stack(folder, stack, prefix="frame_", overwrite=self._overwrite)
 
     def read_captures(self, camera_index: int, *, expected_count: int | None = None) -> np.ndarray:
-        """Read camera ``camera_index``'s frames as a ``(T, H, W)`` stack in their dtype.
+        """Read camera ``camera_index``'s frames as they were written: ``(T, H, W)`` or RGB ``(T, H, W, 3)``, their dtype.
 
         Raises
         ------
@@ -398,7 +417,7 @@ class ScanFolder:
             As for :func:`lightscan._core.images.read_image_stack`.
         """
         folder = self.path_of(self.captures_relative(camera_index))
-        stack, _ = read_image_stack(folder, pattern=_CAPTURE_PATTERN, expected_count=expected_count, to_gray=False)
+        stack, _ = read_image_stack(folder, pattern=_CAPTURE_PATTERN, expected_count=expected_count, colour=True)
         return stack
 
     # ---- maps
