@@ -8,7 +8,11 @@ import numpy as np
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.validation import check_positive
 
-__all__ = ["jump_mask", "spill_mask"]
+__all__ = ["SPILL_WINDOW_PX", "jump_mask", "spill_mask"]
+
+#: Side (px) of the square window over which a pixel's contrast is compared with its neighbours'
+#: (:func:`spill_mask`): the lens blur of a lit neighbour reaches about 2 px.
+SPILL_WINDOW_PX = 5
 
 
 def jump_mask(coord: np.ndarray, valid: np.ndarray, max_jump_px: float) -> np.ndarray:
@@ -57,7 +61,9 @@ def jump_mask(coord: np.ndarray, valid: np.ndarray, max_jump_px: float) -> np.nd
     return out
 
 
-def spill_mask(contrast: np.ndarray, valid: np.ndarray, min_ratio: float, window_px: int = 5) -> np.ndarray:
+def spill_mask(
+    contrast: np.ndarray, valid: np.ndarray, min_ratio: float, window_px: int = SPILL_WINDOW_PX
+) -> np.ndarray:
     """Pixels whose contrast is a small fraction of the brightest contrast nearby.
 
     A pixel in a shadow, or just outside a lit object, still receives some of the
@@ -75,7 +81,7 @@ def spill_mask(contrast: np.ndarray, valid: np.ndarray, min_ratio: float, window
     min_ratio : float in (0, 1)
         Smallest accepted ``contrast / max(contrast in the window)``.
     window_px : int
-        Side of the square window (odd, >= 3).
+        Side of the square window (odd, >= 3; default :data:`SPILL_WINDOW_PX`).
 
     Returns
     -------
