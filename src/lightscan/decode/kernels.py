@@ -1019,7 +1019,8 @@ def _axis_bundles(axis: PhaseAxisPlan, masks: PhaseMaskPlan, noise: PhaseNoisePl
         op[lvl, :, :n] = shift_design(np.asarray(f.shifts_rad))[0]
         nsteps[lvl] = n
         formula[lvl] = codes[f.formula]
-        start[lvl] = f.start_rad
+        # the closed forms wrap start + psi by exact steps for |start| <= 2 pi (a larger start is reduced once)
+        start[lvl] = f.start_rad if abs(f.start_rad) <= 2.0 * math.pi else float(np.mod(f.start_rad, 2.0 * math.pi))
         direction[lvl] = f.direction
     levels = _pc.Levels(idx, nsteps, formula, op, start, direction)
     ratio = axis.fringes[1].pitch_px / axis.fringes[0].pitch_px if axis.unwrap == "cue" else 1.0

@@ -40,6 +40,8 @@ the remaining error is then the ray interpolation only).
 
 from __future__ import annotations
 
+import functools
+import json
 from dataclasses import dataclass
 from typing import Literal
 
@@ -47,7 +49,8 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.correspondence import Correspondence
+from lightscan._core.errors import CalibrationError, InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
 from lightscan.geometry.fast_triangulate import (
@@ -62,10 +65,13 @@ from lightscan.geometry.rig_model import RigModel
 from lightscan.geometry.triangulate import _matrix_to_normalized, _undistort
 
 __all__ = [
+    "FAST_TRIANGULATION_TOLERANCE_MM",
     "GRID_CORRECTION_TOLERANCE_PX",
     "GRID_RAY_TOLERANCE_PX",
     "GRID_STEP_PX",
     "GridTriangulationTable",
+    "cached_table",
+    "triangulate_fast",
 ]
 
 #: Default grid step (camera px).
@@ -496,3 +502,108 @@ def _warm_up() -> None:
             coord = np.full((4, 8), 3.0, dt)
             table.points(coord, dtype=dt)
             table.points(coord, np.ones((4, 8), bool), dtype=dt)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The product path: cached tables per calibration
+# ---------------------------------------------------------------------------------------------------------------
+
+#: Largest distance (mm) between :func:`triangulate_fast` and ``triangulate(..., projector_distortion="exact")``
+#: promised for rigs like the default virtual rig (resolution scale >= 0.5) at working distances up to 1 m: the
+#: ray interpolation of the grid (``max_ray_error_px``, ~1e-3 camera px at full size, more when the cells span a
+#: larger angle) times the depth sensitivity ``z**2 / (f b)``, plus float64 rounding. Measured: 1.1e-3 mm on the
+#: default rig (1280x1024), 5.4e-3 mm at scale 0.5, 7e-4 mm on the benchmark view; 4x below a 3-step phase noise
+#: of ~0.04 mm. Asserted by the tests of the product path.
+FAST_TRIANGULATION_TOLERANCE_MM = 1e-2
+#: Tables kept by :func:`cached_table` (each ~0.6 MB at 1920x1200).
+TABLE_CACHE_SIZE = 8
+
+
+def _rig_key(rig: RigModel) -> str:
+    return json.dumps(rig.to_dict(), sort_keys=True)
+
+
+@functools.lru_cache(maxsize=TABLE_CACHE_SIZE)
+def _cached_table(key: str, camera_index: int, axis: str) -> GridTriangulationTable:
+    return GridTriangulationTable.build(
+        RigModel.from_dict(json.loads(key)), camera_index, axis, projector_distortion="exact"  # type: ignore[arg-type]
+    )
+
+
+def cached_table(rig: RigModel, camera_index: int = 0, axis: Literal["u", "v"] = "u") -> GridTriangulationTable:
+    """The :class:`GridTriangulationTable` (exact projector distortion, default step) of a calibration, cached.
+
+    Tables are immutable; the cache is keyed by the rig's parameters (its ``to_dict``), the
+    camera index and the axis, and keeps the last :data:`TABLE_CACHE_SIZE` tables, so a scan,
+    a reconstruction or a real-time loop builds each table once per calibration.
+
+    Raises
+    ------
+    InputError
+        For a non-RigModel, a bad camera index or axis.
+    """
+    if not isinstance(rig, RigModel):
+        raise InputError(f"rig: expected a RigModel, got {type(rig).__name__}")
+    check_choice(axis, ("u", "v"), "axis")
+    rig._check_index(camera_index)
+    return _cached_table(_rig_key(rig), int(camera_index), axis)
+
+
+def triangulate_fast(
+    corr: Correspondence, rig: RigModel, camera_index: int = 0, *, dtype: type = np.float64
+) -> PointMap:
+    """Triangulate a correspondence through the cached grid table: the product path's triangulation.
+
+    Camera ray against the projector column (``u_proj``; ``v_proj`` when only rows are decoded),
+    with the projector's lens distortion honoured exactly (2 Newton steps). With both axes decoded
+    the column is used (``triangulate(..., method="u")``); the ray-ray form with its residual
+    stays with :func:`~lightscan.geometry.triangulate.triangulate`.
+
+    Parameters
+    ----------
+    corr : Correspondence
+        Projector coordinates per pixel of camera ``camera_index``.
+    rig : RigModel
+    camera_index : int
+    dtype : float32 or float64
+        Dtype of the points (float64 by default, like :func:`triangulate`).
+
+    Returns
+    -------
+    PointMap
+        World frame, NaN where invalid, ``residual_mm`` None; within
+        :data:`FAST_TRIANGULATION_TOLERANCE_MM` of ``triangulate(corr, rig, camera_index,
+        method=axis, projector_distortion="exact")`` with the same valid mask but at pixels
+        where Newton's method or the in-front tests sit on a threshold.
+
+    Raises
+    ------
+    CalibrationError
+        When ``corr`` does not match the camera or the projector of ``rig``.
+    InputError
+        For a non-Correspondence or a bad camera index.
+
+    Examples
+    --------
+    >>> from lightscan.sim.default_rig import scaled_rig_model
+    >>> rig = scaled_rig_model(0.125)
+    >>> h, w = rig.cameras[0].size.shape
+    >>> u = np.full((h, w), rig.projector.size.width / 2)
+    >>> pm = triangulate_fast(Correspondence(u, None, np.ones((h, w), bool), rig.projector.size), rig)
+    >>> pm.points_mm.shape == (h, w, 3), bool(pm.valid.any())
+    (True, True)
+    """
+    if not isinstance(corr, Correspondence):
+        raise InputError(f"corr: expected a Correspondence, got {type(corr).__name__}")
+    if not isinstance(rig, RigModel):
+        raise InputError(f"rig: expected a RigModel, got {type(rig).__name__}")
+    height, width = corr.shape
+    rig.check_capture_size(camera_index, height, width)
+    if corr.projector_size != rig.projector.size:
+        raise CalibrationError(
+            f"corr.projector_size: the calibration's projector is {rig.projector.size}, "
+            f"the correspondence refers to {corr.projector_size}"
+        )
+    axis: Literal["u", "v"] = "u" if corr.u_proj is not None else "v"
+    coord = corr.u_proj if axis == "u" else corr.v_proj
+    return cached_table(rig, camera_index, axis).points(coord, corr.valid, dtype=dtype)

@@ -24,9 +24,9 @@ from lightscan.cloud.depth_image import depth_to_rgb, save_depth_figure, save_de
 from lightscan.cloud.fusion import depth_along_camera, fuse_pointmaps, grey_colors, pointmap_in_world
 from lightscan.cloud.io import write_ply, write_xyz
 from lightscan.decode.reorder import reorder_free_running
+from lightscan.geometry.grid_triangulate import triangulate_fast
 from lightscan.geometry.pointmap import PointMap
 from lightscan.geometry.rig_model import RigModel
-from lightscan.geometry.triangulate import triangulate
 from lightscan.patterns._base import Codec
 from lightscan.rig.sequencer import Sequencer
 from lightscan.scan.folder import ScanFolder, ScanManifest, camera_entry
@@ -35,6 +35,9 @@ from lightscan.scan.truth import coverage_stats, fused_truth_stats, truth_stats
 __all__ = [
     "ProgressCallback",
     "ScanSummary",
+    "ViewMaps",
+    "captures_to_maps",
+    "captures_to_pointmap",
     "decode_captures",
     "decode_stack",
     "reconstruct_captures",
@@ -81,6 +84,68 @@ def decode_stack(codec: Codec, stack: np.ndarray, *, free_running: bool = False)
             raise InputError(f"free_running: codec {codec.name!r} has no all-black frame to re-order by")
         stack, _ = reorder_free_running(stack, black_index)
     return codec.decode(stack)
+
+
+@dataclass(frozen=True)
+class ViewMaps:
+    """What one camera's captures give: the decoded correspondence and its point map (world frame)."""
+
+    correspondence: Correspondence
+    pointmap: PointMap
+
+
+def captures_to_maps(
+    codec: Codec, stack: np.ndarray, model: RigModel, camera_index: int = 0, *, free_running: bool = False
+) -> ViewMaps:
+    """Captures in memory -> correspondence and point map: the path ``scan``, ``reconstruct`` and the benchmark run.
+
+    The codec's default (compiled) decode, then :func:`~lightscan.geometry.grid_triangulate.triangulate_fast`
+    through the calibration's cached grid table (points within
+    :data:`~lightscan.geometry.grid_triangulate.FAST_TRIANGULATION_TOLERANCE_MM` of the exact
+    ``triangulate``; with both axes decoded, against the projector columns).
+
+    Parameters
+    ----------
+    codec : Codec
+    stack : (T, H, W) array
+        Camera ``camera_index``'s frames in the codec's order (a free-running capture is re-ordered first).
+    model : RigModel
+    camera_index : int
+    free_running : bool
+
+    Returns
+    -------
+    ViewMaps
+
+    Raises
+    ------
+    InputError, ShapeError
+        For a stack the codec cannot decode.
+    CalibrationError
+        When the captures or the codec do not fit the calibration.
+    """
+    corr = decode_stack(codec, stack, free_running=free_running)
+    return ViewMaps(corr, triangulate_fast(corr, model, camera_index))
+
+
+def captures_to_pointmap(
+    codec: Codec, stack: np.ndarray, model: RigModel, camera_index: int = 0, *, free_running: bool = False
+) -> PointMap:
+    """The point map of :func:`captures_to_maps` (world frame, float64 mm).
+
+    Examples
+    --------
+    >>> from lightscan.patterns.registry import codec_from_name
+    >>> from lightscan.sim.default_rig import make_virtual_rig, scaled_rig_model
+    >>> from lightscan.rig.sequencer import Sequencer
+    >>> rig = make_virtual_rig("plane", model=scaled_rig_model(0.125), rng=0)
+    >>> codec = codec_from_name("gray", rig.model.projector.size)
+    >>> stack = Sequencer(rig.projector, rig.cameras).run(codec.generate()).stacks[0]
+    >>> pm = captures_to_pointmap(codec, stack, rig.model)
+    >>> bool(pm.valid.mean() > 0.5)
+    True
+    """
+    return captures_to_maps(codec, stack, model, camera_index, free_running=free_running).pointmap
 
 
 def _write_outputs(
@@ -318,14 +383,12 @@ def _decode_and_triangulate(
     """Decode each camera's stack on its own and triangulate it with its camera index (world frame)."""
     n = len(stacks)
     corrs, pmaps = [], []
-    progress("decode", 0, n)
+    progress("decode and triangulate", 0, n)
     for i, stack in enumerate(stacks):
-        corrs.append(decode_stack(codec, stack, free_running=free_running))
-        progress("decode", i + 1, n)
-    progress("triangulate", 0, n)
-    for i, corr in enumerate(corrs):
-        pmaps.append(pointmap_in_world(triangulate(corr, model, i), model, i))
-        progress("triangulate", i + 1, n)
+        view = captures_to_maps(codec, stack, model, i, free_running=free_running)
+        corrs.append(view.correspondence)
+        pmaps.append(pointmap_in_world(view.pointmap, model, i))
+        progress("decode and triangulate", i + 1, n)
     return corrs, pmaps
 
 
@@ -416,12 +479,10 @@ def scan_virtual(
     stack = capture.stacks[0]
     folder.write_captures(0, stack)
     save_rig_calibration(folder.path_of("rig.json"), RigCalibration(model, source="virtual rig"), overwrite=True)
-    report("decode", 0, 1)
-    corr = the_codec.decode(stack)
-    report("decode", 1, 1)
-    report("triangulate", 0, 1)
-    pmap = triangulate(corr, model, 0)
-    report("triangulate", 1, 1)
+    report("decode and triangulate", 0, 1)
+    view = captures_to_maps(the_codec, stack, model, 0)
+    corr, pmap = view.correspondence, view.pointmap
+    report("decode and triangulate", 1, 1)
     stats = truth_stats(pmap, vrig.truth(0))
     return _finish(
         folder,
@@ -550,12 +611,10 @@ def reconstruct_stack(
     calib.model.check_capture_size(0, stack.shape[1], stack.shape[2])
     folder.write_captures(0, stack)
     save_rig_calibration(folder.path_of("rig.json"), calib, overwrite=True)
-    report("decode", 0, 1)
-    corr = decode_stack(codec, stack, free_running=free_running)
-    report("decode", 1, 1)
-    report("triangulate", 0, 1)
-    pmap = triangulate(corr, calib.model, 0)
-    report("triangulate", 1, 1)
+    report("decode and triangulate", 0, 1)
+    view = captures_to_maps(codec, stack, calib.model, 0, free_running=free_running)
+    corr, pmap = view.correspondence, view.pointmap
+    report("decode and triangulate", 1, 1)
     summary = _finish(
         folder,
         codec,

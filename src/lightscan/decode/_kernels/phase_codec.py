@@ -77,68 +77,214 @@ Neighbours = namedtuple("Neighbours", ["jump_on", "limit", "spill_on", "ratio", 
 
 @njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
 def _wrap(p):
-    """``wrap_phase``: into [0, 2 pi), NaN stays NaN."""
+    """``wrap_phase``: into [0, 2 pi), NaN stays NaN; bit for bit ``np.mod`` (exact steps) for |p| < 4 pi."""
+    if -2.0 * TWO_PI <= p < 2.0 * TWO_PI:
+        r = p + TWO_PI if p < 0.0 else p
+        r = r + TWO_PI if r < 0.0 else r
+        r = r - TWO_PI if r >= TWO_PI else r
+        return r - TWO_PI if r >= TWO_PI else r
     out = np.mod(p, TWO_PI)
     return out - TWO_PI if out >= TWO_PI else out
 
 
 @njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
-def _level(frames, lv, lvl, r, c):
-    """``(phase, background, modulation)`` of fringe ``lvl`` at pixel ``(r, c)``, as ``wrapped_phase``."""
-    formula = lv.formula[lvl]
-    idx = lv.idx
-    if formula == FORMULA_FOUR_STEP:
-        f0 = np.float64(frames[idx[lvl, 0], r, c])
-        f1 = np.float64(frames[idx[lvl, 1], r, c])
-        f2 = np.float64(frames[idx[lvl, 2], r, c])
-        f3 = np.float64(frames[idx[lvl, 3], r, c])
-        s = f1 - f3
-        co = f0 - f2
-        psi = atan2_pi(s, co)
-        mod = 0.5 * math.sqrt(s * s + co * co)
-        bg = 0.25 * (f0 + f1 + f2 + f3)
-        return _wrap(lv.start[lvl] + lv.direction[lvl] * psi), bg, mod
-    if formula == FORMULA_THREE_STEP:
-        f0 = np.float64(frames[idx[lvl, 0], r, c])
-        f1 = np.float64(frames[idx[lvl, 1], r, c])
-        f2 = np.float64(frames[idx[lvl, 2], r, c])
-        s = SQRT3 * (f1 - f2)
-        co = 2.0 * f0 - f1 - f2
-        psi = atan2_pi(s, co)
-        mod = math.sqrt(s * s + co * co) / 3.0
-        bg = (f0 + f1 + f2) / 3.0
-        return _wrap(lv.start[lvl] + lv.direction[lvl] * psi), bg, mod
-    a0 = 0.0
-    a1 = 0.0
-    a2 = 0.0
-    for k in range(lv.nsteps[lvl]):
-        f = np.float64(frames[idx[lvl, k], r, c])
-        a0 += lv.op[lvl, 0, k] * f
-        a1 += lv.op[lvl, 1, k] * f
-        a2 += lv.op[lvl, 2, k] * f
-    return _wrap(atan2_pi(a2, a1)), a0, math.sqrt(a1 * a1 + a2 * a2)
-
-
-@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
-def _with_reference(phi, reference, max_err):
-    """``unwrap_with_reference`` for one pixel: ``(absolute, ok)``."""
-    x = (reference - phi) / TWO_PI
-    k = np.rint(x)
-    ok = (x - x == 0.0) and abs(x - k) <= max_err
-    return (phi + TWO_PI * k if ok else np.nan), ok
+def _wrap_closed(start, direction, psi):
+    """``wrap_phase(start + direction * psi)`` for ``psi`` in [-pi, pi] and ``|start| <= 2 pi`` (the closed forms)."""
+    return _wrap_small(start + direction * psi)
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
-def _saturated(frames, lv, lvl, r, c, sat):
-    for k in range(lv.nsteps[lvl]):
-        if frames[lv.idx[lvl, k], r, c] >= sat:
-            return True
-    return False
+def _level_row(frames, lv, lvl, r, W, phase, mod, bg, a1, a2):
+    """Row ``r`` of fringe ``lvl``: ``phase``, ``mod`` (and ``bg``) as ``wrapped_phase`` computes them.
+
+    ``a1``, ``a2`` are scratch rows (least squares).
+    """
+    formula = lv.formula[lvl]
+    idx = lv.idx
+    start = lv.start[lvl]
+    direction = lv.direction[lvl]
+    if formula == FORMULA_FOUR_STEP:
+        r0 = frames[idx[lvl, 0], r]
+        r1 = frames[idx[lvl, 1], r]
+        r2 = frames[idx[lvl, 2], r]
+        r3 = frames[idx[lvl, 3], r]
+        for c in range(W):
+            f0 = np.float64(r0[c])
+            f1 = np.float64(r1[c])
+            f2 = np.float64(r2[c])
+            f3 = np.float64(r3[c])
+            s = f1 - f3
+            co = f0 - f2
+            phase[c] = _wrap_closed(start, direction, atan2_pi(s, co))
+            mod[c] = 0.5 * math.sqrt(s * s + co * co)
+            bg[c] = 0.25 * (f0 + f1 + f2 + f3)
+    elif formula == FORMULA_THREE_STEP:
+        r0 = frames[idx[lvl, 0], r]
+        r1 = frames[idx[lvl, 1], r]
+        r2 = frames[idx[lvl, 2], r]
+        for c in range(W):
+            f0 = np.float64(r0[c])
+            f1 = np.float64(r1[c])
+            f2 = np.float64(r2[c])
+            s = SQRT3 * (f1 - f2)
+            co = 2.0 * f0 - f1 - f2
+            phase[c] = _wrap_closed(start, direction, atan2_pi(s, co))
+            mod[c] = math.sqrt(s * s + co * co) / 3.0
+            bg[c] = (f0 + f1 + f2) / 3.0
+    else:
+        for c in range(W):
+            bg[c] = 0.0
+            a1[c] = 0.0
+            a2[c] = 0.0
+        for k in range(lv.nsteps[lvl]):
+            o0 = lv.op[lvl, 0, k]
+            o1 = lv.op[lvl, 1, k]
+            o2 = lv.op[lvl, 2, k]
+            row = frames[idx[lvl, k], r]
+            for c in range(W):
+                f = np.float64(row[c])
+                bg[c] += o0 * f
+                a1[c] += o1 * f
+                a2[c] += o2 * f
+        for c in range(W):
+            phase[c] = _wrap(atan2_pi(a2[c], a1[c]))
+            mod[c] = math.sqrt(a1[c] * a1[c] + a2[c] * a2[c])
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _level_ok_row(frames, lv, lvl, r, W, phase, mod, pm, ok):
+    """``ok &=`` finite phase, ``mod >= min_mod`` and (with ``use_sat``) no frame of the fringe saturated."""
+    mm = pm.min_mod
+    for c in range(W):
+        p = phase[c]
+        ok[c] = ok[c] & (p - p == 0.0) & (mod[c] >= mm)
+    if pm.use_sat:
+        sat = pm.sat
+        for k in range(lv.nsteps[lvl]):
+            row = frames[lv.idx[lvl, k], r]
+            for c in range(W):
+                ok[c] = ok[c] & ~(row[c] >= sat)
+
+
+INV_TWO_PI = 1.0 / TWO_PI
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _wrap_small(p):
+    """``wrap_phase`` for ``|p| < 4 pi`` (every phase difference here): the exact steps of ``np.mod``."""
+    r = p + TWO_PI if p < 0.0 else p
+    r = r + TWO_PI if r < 0.0 else r
+    r = r - TWO_PI if r >= TWO_PI else r
+    return r - TWO_PI if r >= TWO_PI else r
+
+
+@njit(cache=True, fastmath=_FASTMATH, inline="always", error_model="numpy")
+def _reference_step(phi, reference, max_err):
+    """``unwrap_with_reference`` for one pixel: ``phi + 2 pi k`` or NaN where the levels disagree.
+
+    ``k = floor(x + 1/2)`` instead of ``rint(x)``: they differ only at ``|x - k| = 1/2``, which the
+    ``max_err <= 1/2`` test rejects with either (NaN propagates: every comparison is False).
+    """
+    x = (reference - phi) * INV_TWO_PI
+    k = math.floor(x + 0.5)
+    return phi + TWO_PI * k if abs(x - k) <= max_err else np.nan
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _unwrap_row(frames, lv, uw, pm, r, W, phases, bg, work, absolute):
+    """Row ``r``'s absolute phase of the finest fringe (rad), NaN where the unwrapping rejects it.
+
+    ``work (L, W)`` is scratch. Methods as ``lightscan.decode.unwrap``: single period, cue,
+    heterodyne (the beat hierarchy built row by row: level ``l`` from level ``l - 1``'s neighbours,
+    then unwrapped top-down), Gray code with a complementary bit.
+    """
+    method = uw.method
+    start = uw.start
+    n_lv = phases.shape[0]
+    if method == _SINGLE:
+        for c in range(W):
+            absolute[c] = _wrap(phases[0, c] - start) + start
+    elif method == _CUE:
+        ratio = uw.ratio
+        me = uw.max_err
+        for c in range(W):
+            cue = _wrap(phases[1, c] - start) + start
+            absolute[c] = _reference_step(phases[0, c], cue * ratio, me)
+    elif method == _HETERODYNE:
+        me = uw.max_err
+        _beats(phases, work, W)
+        top_pitch = uw.beat_pitch[n_lv - 1]
+        sign = 1.0 if top_pitch > 0 else -1.0
+        for c in range(W):
+            absolute[c] = _wrap(sign * work[n_lv - 1, c] - start) + start
+        abs_pitch = abs(top_pitch)
+        for lvl in range(n_lv - 2, -1, -1):
+            pitch = uw.beat_pitch[lvl]
+            scale = abs_pitch / abs(pitch)
+            flip = pitch < 0
+            for c in range(W):
+                p = work[lvl, c]
+                p = _wrap_small(-p) if flip else p
+                absolute[c] = _reference_step(p, absolute[c] * scale, me)
+            abs_pitch = abs(pitch)
+    else:  # _GRAY
+        code = np.zeros(W, np.int64)
+        bit = np.zeros(W, np.int64)
+        finite = np.ones(W, np.bool_)
+        for b in range(uw.gray_idx.shape[0]):
+            row = frames[uw.gray_idx[b], r]
+            for c in range(W):
+                f = row[c]
+                if pm.float_frames:
+                    finite[c] = finite[c] & (f - f == 0)
+                bit[c] ^= 1 if f > bg[c] else 0
+                code[c] = (code[c] << 1) | bit[c]
+        gmax = uw.gray_max
+        for c in range(W):
+            phi = phases[0, c]
+            k = code[c] >> 1
+            k2 = (code[c] + 1) >> 1
+            order = k2 if phi < HALF_PI else (k if phi < 3.0 * HALF_PI else k2 - 1)
+            d = k2 - k
+            good = finite[c] & (code[c] <= gmax) & ((d == 0) | (d == 1))
+            absolute[c] = phi + TWO_PI * order if good else np.nan
+
+
+@njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+def _beats(phases, work, W):
+    """``work[l]`` = the first beat phase of hierarchy level ``l`` (``heterodyne_unwrap``'s ``level_phases[l][0]``).
+
+    Level ``l`` element ``j`` is ``wrap(level(l-1)[j] - level(l-1)[j+1])``; the triangle is
+    computed in place in ``work`` row by row (the rows of level ``l`` overwrite level ``l-1``'s
+    from the front, the first beat of each level is kept in ``work[l]`` at the end).
+    """
+    n_lv = phases.shape[0]
+    for c in range(W):
+        work[0, c] = phases[0, c]
+    if n_lv == 2:
+        for c in range(W):
+            work[1, c] = _wrap_small(phases[0, c] - phases[1, c])
+        return
+    # general depth: a (L, W) triangle in a temporary
+    tri = np.empty((n_lv, W), np.float64)
+    for lvl in range(n_lv):
+        for c in range(W):
+            tri[lvl, c] = phases[lvl, c]
+    for lvl in range(1, n_lv):
+        for j in range(n_lv - lvl):
+            for c in range(W):
+                tri[j, c] = _wrap_small(tri[j, c] - tri[j + 1, c])
+        for c in range(W):
+            work[lvl, c] = tri[0, c]
 
 
 @njit(parallel=True, cache=True, fastmath=_FASTMATH, error_model="numpy")
 def phase_axis_kernel(frames, lv, uw, pm, noise, nblocks, coord_out, ok_out, mod_out, sigma_out):
     """Decode one axis: ``coord_out`` (px; the wrapped phase in rad for ``spatial``), its mask, B and sigma.
+
+    Per row, every stage is a contiguous loop over the columns: each fringe's phase and
+    modulation into row buffers, their masks, the unwrapping, the coordinate and its range,
+    the uncertainty.
 
     Parameters
     ----------
@@ -160,80 +306,54 @@ def phase_axis_kernel(frames, lv, uw, pm, noise, nblocks, coord_out, ok_out, mod
     H = frames.shape[1]
     W = frames.shape[2]
     n_lv = lv.nsteps.shape[0]
-    method = uw.method
-    to_px = pm.pitch / TWO_PI
+    spatial = uw.method == _SPATIAL
+    to_px = pm.pitch * INV_TWO_PI
+    origin = pm.origin
+    pitch = pm.pitch
+    lo = pm.lo
+    hi = pm.hi
     for blk in prange(nblocks):
-        first = np.empty(n_lv, np.float64)
-        vals = np.empty(n_lv, np.float64)
+        phases = np.empty((n_lv, W), np.float64)
+        mods = np.empty((n_lv, W), np.float64)
+        work = np.empty((n_lv, W), np.float64)
+        bg = np.empty(W, np.float64)
+        bg2 = np.empty(W, np.float64)
+        a1 = np.empty(W, np.float64)
+        a2 = np.empty(W, np.float64)
+        absolute = np.empty(W, np.float64)
+        ok = np.empty(W, np.bool_)
         for r in range(blk * H // nblocks, (blk + 1) * H // nblocks):
-            for c in range(W):
-                phi, bg, mod = _level(frames, lv, 0, r, c)
-                ok = (phi - phi == 0.0) and mod >= pm.min_mod
-                if pm.use_sat and _saturated(frames, lv, 0, r, c, pm.sat):
-                    ok = False
-                vals[0] = phi
-                for lvl in range(1, n_lv):
-                    p2, _b2, m2 = _level(frames, lv, lvl, r, c)
-                    vals[lvl] = p2
-                    ok = ok and (p2 - p2 == 0.0) and m2 >= pm.min_mod
-                    if pm.use_sat and _saturated(frames, lv, lvl, r, c, pm.sat):
-                        ok = False
-                if method == _SPATIAL:
-                    out = phi
-                else:
-                    if method == _SINGLE:
-                        absolute = _wrap(phi - uw.start) + uw.start
-                    elif method == _CUE:
-                        cue_abs = _wrap(vals[1] - uw.start) + uw.start
-                        absolute, agree = _with_reference(phi, cue_abs * uw.ratio, uw.max_err)
-                        ok = ok and agree
-                    elif method == _HETERODYNE:
-                        first[0] = vals[0]
-                        for lvl in range(1, n_lv):
-                            for j in range(n_lv - lvl):
-                                vals[j] = _wrap(vals[j] - vals[j + 1])
-                            first[lvl] = vals[0]
-                        top_pitch = uw.beat_pitch[n_lv - 1]
-                        top = first[n_lv - 1] if top_pitch > 0 else -first[n_lv - 1]
-                        absolute = _wrap(top - uw.start) + uw.start
-                        agree = absolute - absolute == 0.0
-                        abs_pitch = abs(top_pitch)
-                        for lvl in range(n_lv - 2, -1, -1):
-                            pitch = uw.beat_pitch[lvl]
-                            p = first[lvl] if pitch >= 0 else _wrap(-first[lvl])
-                            absolute, lvl_ok = _with_reference(p, absolute * (abs_pitch / abs(pitch)), uw.max_err)
-                            abs_pitch = abs(pitch)
-                            agree = agree and lvl_ok
-                        ok = ok and agree
-                    else:  # _GRAY
-                        code = 0
-                        bit = 0
-                        for b in range(uw.gray_idx.shape[0]):
-                            f = frames[uw.gray_idx[b], r, c]
-                            if pm.float_frames and not (f - f == 0):
-                                ok = False
-                            bit ^= 1 if f > bg else 0
-                            code = (code << 1) | bit
-                        ok = ok and code <= uw.gray_max
-                        k = code >> 1
-                        k2 = (code + 1) >> 1
-                        order = k2 if phi < HALF_PI else (k if phi < 3.0 * HALF_PI else k2 - 1)
-                        d = k2 - k
-                        ok = ok and (d == 0 or d == 1)
-                        absolute = phi + TWO_PI * order
-                    out = pm.origin + pm.pitch * absolute / TWO_PI
-                    ok = ok and out >= pm.lo and out <= pm.hi
-                coord_out[r, c] = out
-                ok_out[r, c] = ok
-                mod_out[r, c] = np.float32(mod)
-                if noise.isotropic:
-                    factor = math.sqrt(noise.c11)
-                else:
-                    s = math.sin(phi)
-                    co = math.cos(phi)
+            ok[:] = True
+            for lvl in range(n_lv):
+                _level_row(frames, lv, lvl, r, W, phases[lvl], mods[lvl], bg if lvl == 0 else bg2, a1, a2)
+                _level_ok_row(frames, lv, lvl, r, W, phases[lvl], mods[lvl], pm, ok)
+            if spatial:
+                for c in range(W):
+                    coord_out[r, c] = phases[0, c]
+                    ok_out[r, c] = ok[c]
+            else:
+                _unwrap_row(frames, lv, uw, pm, r, W, phases, bg, work, absolute)
+                for c in range(W):
+                    u = origin + pitch * absolute[c] * INV_TWO_PI
+                    coord_out[r, c] = u
+                    ok_out[r, c] = ok[c] & (u >= lo) & (u <= hi)
+            if noise.isotropic:
+                factor = math.sqrt(noise.c11)
+                for c in range(W):
+                    m = mods[0, c]
+                    mod_out[r, c] = np.float32(m)
+                    var = noise.var0 + max(bg[c], 0.0) * noise.inv_gain
+                    sigma_out[r, c] = np.float32(to_px * (factor * math.sqrt(var) / m))
+            else:
+                for c in range(W):
+                    m = mods[0, c]
+                    mod_out[r, c] = np.float32(m)
+                    p = phases[0, c]
+                    s = math.sin(p)
+                    co = math.cos(p)
                     factor = math.sqrt(max(co * co * noise.c22 + s * s * noise.c11 - 2.0 * s * co * noise.c12, 0.0))
-                var = noise.var0 + max(bg, 0.0) * noise.inv_gain
-                sigma_out[r, c] = np.float32(to_px * (factor * math.sqrt(var) / mod))
+                    var = noise.var0 + max(bg[c], 0.0) * noise.inv_gain
+                    sigma_out[r, c] = np.float32(to_px * (factor * math.sqrt(var) / m))
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
