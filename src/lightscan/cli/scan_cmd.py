@@ -21,6 +21,7 @@ class SceneName(StrEnum):
     steps = "steps"
     dumbbell = "dumbbell"
     mesh = "mesh"
+    textured = "textured"
 
 
 class CodecName(StrEnum):
@@ -184,7 +185,10 @@ OverwriteOpt = Annotated[bool, typer.Option(help="Allow writing into an existing
 
 def scan(
     out: Annotated[Path, typer.Option(help="Scan folder to create.")] = Path("scans/scan"),
-    scene: Annotated[SceneName, typer.Option(help="Virtual scene to scan.")] = SceneName.sphere,
+    scene: Annotated[
+        SceneName,
+        typer.Option(help="Virtual scene to scan (textured: the sphere scene with colour patches)."),
+    ] = SceneName.sphere,
     mesh: Annotated[Path | None, typer.Option(help="Triangle mesh (PLY/OBJ/STL) for --scene mesh.")] = None,
     codec: CodecOpt = CodecName.gray,
     axes: AxesOpt = Axes.u,
@@ -212,6 +216,19 @@ def scan(
             "--rig-scale", min=0.05, help="Resolution scale of the virtual rig (0.25: 320x256 camera, a quick scan)."
         ),
     ] = 1.0,
+    camera_channels: Annotated[
+        int,
+        typer.Option(
+            "--camera-channels",
+            min=1,
+            max=3,
+            help="Virtual camera: 1 monochrome (grey captures and point colours) or 3 RGB (colour captures, "
+            "decoded from their grey levels; each point gets its colour in the white frame).",
+        ),
+    ] = 1,
+    colour: Annotated[
+        bool, typer.Option("--colour", help="Short for --camera-channels 3 (an RGB virtual camera).")
+    ] = False,
     overwrite: OverwriteOpt = False,
     projector: Annotated[
         str | None,
@@ -263,18 +280,22 @@ def scan(
 ) -> None:
     """Scan a scene on the built-in virtual rig (no hardware needed), or with a real projector and camera.
 
-    The folder holds the captures (PNG), the decoded maps (NPZ), the point cloud
-    (binary PLY and ASCII XYZ), a colour-mapped depth picture and a manifest (on the
-    virtual rig with the error against its ground truth).
+    The folder holds the captures (PNG, grey or RGB), the decoded maps (NPZ), the point
+    cloud (binary PLY with a colour per point, and ASCII XYZ), a colour-mapped depth
+    picture and a manifest (on the virtual rig with the error against its ground truth).
     """
     from lightscan.scan.workflow import scan_virtual
 
     if scene is SceneName.mesh and mesh is None:
         raise typer.BadParameter("--scene mesh needs --mesh PATH", param_hint="--mesh")
     hardware = projector is not None or camera is not None
-    if hardware and (cameras != 1 or rig_scale != 1.0):
+    if camera_channels == 2:
+        raise typer.BadParameter("expected 1 (monochrome) or 3 (RGB), got 2", param_hint="--camera-channels")
+    channels = 3 if colour else camera_channels
+    if hardware and (cameras != 1 or rig_scale != 1.0 or channels != 1):
         raise typer.BadParameter(
-            "--cameras and --rig-scale are options of the virtual rig; a real scan uses one --camera",
+            "--cameras, --rig-scale, --camera-channels and --colour are options of the virtual rig; "
+            "a real scan uses one --camera",
             param_hint="--cameras",
         )
     if hardware and (projector is None or camera is None or calibration is None):
@@ -326,6 +347,7 @@ def scan(
                     progress=report,
                     n_cameras=cameras,
                     rig_scale=rig_scale,
+                    camera_channels=channels,
                 )
     except LightscanError as exc:
         fail(exc)

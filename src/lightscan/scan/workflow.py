@@ -15,13 +15,15 @@ from typing import Any, Literal
 import numpy as np
 
 from lightscan import __version__
+from lightscan._core.colour import rgb_to_grey
 from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import CalibrationError, InputError
 from lightscan._core.images import read_image_stack
 from lightscan._core.types import ImageSize
 from lightscan.calibrate.rig_file import RigCalibration, load_rig_calibration, save_rig_calibration
+from lightscan.cloud.colour import point_colours
 from lightscan.cloud.depth_image import depth_to_rgb, save_depth_figure, save_depth_png
-from lightscan.cloud.fusion import depth_along_camera, fuse_pointmaps, grey_colors, pointmap_in_world
+from lightscan.cloud.fusion import depth_along_camera, fuse_pointmaps, pointmap_in_world
 from lightscan.cloud.io import write_ply, write_xyz
 from lightscan.decode.reorder import reorder_free_running
 from lightscan.geometry.grid_triangulate import triangulate_fast
@@ -73,9 +75,15 @@ class ScanSummary:
 
 
 def decode_stack(codec: Codec, stack: np.ndarray, *, free_running: bool = False) -> Correspondence:
-    """Decode one camera's capture stack, re-ordering a free-running capture first."""
+    """Decode one camera's capture stack, re-ordering a free-running capture first.
+
+    A colour stack ``(T, H, W, 3)`` (RGB) is decoded from its grey levels
+    (:func:`lightscan._core.colour.rgb_to_grey`); its colour serves the point colours.
+    """
+    if stack.ndim == 4 and stack.shape[3] == 3:
+        stack = rgb_to_grey(stack)
     if stack.ndim != 3:
-        raise InputError(f"captures: expected a (T, H, W) stack of grey frames, got shape {stack.shape}")
+        raise InputError(f"captures: expected a (T, H, W) grey or (T, H, W, 3) RGB stack, got shape {stack.shape}")
     if stack.shape[0] != codec.n_frames:
         raise InputError(f"captures: codec {codec.name!r} expects {codec.n_frames} frames, got {stack.shape[0]}")
     if free_running:
@@ -174,12 +182,7 @@ def _write_outputs(
     progress("export", 1, 4)
 
     points = pmap.points()
-    colors = None
-    if texture is not None:
-        grey = np.asarray(texture)[pmap.valid]
-        scale = 255.0 / max(float(np.iinfo(texture.dtype).max) if texture.dtype.kind in "ui" else 1.0, 1e-12)
-        g = np.clip(grey.astype(np.float64) * scale, 0, 255).astype(np.uint8)
-        colors = np.repeat(g[:, None], 3, axis=1)
+    colors = None if texture is None else point_colours(texture, pmap.valid)
     comments = (f"lightscan {__version__}", f"frame {pmap.frame}", "units mm")
     write_ply(folder.path_of("cloud.ply"), points, colors=colors, overwrite=True, comments=comments)
     outputs["cloud_ply"] = "cloud.ply"
@@ -222,8 +225,7 @@ def _finish(
     progress: ProgressCallback,
     extra_outputs: dict[str, str] | None = None,
 ) -> ScanSummary:
-    texture = stack[0] if getattr(codec, "white_index", None) is None else stack[codec.white_index]  # type: ignore[attr-defined]
-    outputs = _write_outputs(folder, corr, pmap, texture=texture, progress=progress)
+    outputs = _write_outputs(folder, corr, pmap, texture=_texture_of(codec, stack), progress=progress)
     outputs["captures"] = "cam0/captures"
     outputs["calibration"] = "rig.json"
     outputs.update(extra_outputs or {})
@@ -243,7 +245,7 @@ def _manifest(
     captures: str | None = None,
 ) -> ScanManifest:
     size = ImageSize(int(stack.shape[2]), int(stack.shape[1]))
-    entry = camera_entry(0, n_frames=int(stack.shape[0]), size=size, dtype=str(stack.dtype))
+    entry = camera_entry(0, n_frames=int(stack.shape[0]), size=size, channels=_channels(stack), dtype=str(stack.dtype))
     if captures is not None:
         entry["captures"] = captures
     return ScanManifest(
@@ -262,7 +264,17 @@ def _manifest(
 
 
 def _texture_of(codec: Codec, stack: np.ndarray) -> np.ndarray:
+    """The frame the point colours come from: the white frame, else the first (``(H, W)`` or RGB ``(H, W, 3)``).
+
+    The camera's own picture of the surface under white light, white-balanced as the
+    camera balances it; a grey capture gives grey colours.
+    """
     return stack[0] if getattr(codec, "white_index", None) is None else stack[codec.white_index]  # type: ignore[attr-defined]
+
+
+def _channels(stack: np.ndarray) -> int:
+    """1 for a grey ``(T, H, W)`` stack, 3 for an RGB ``(T, H, W, 3)`` one."""
+    return 3 if stack.ndim == 4 else 1
 
 
 def _finish_multi(
@@ -327,11 +339,20 @@ def _finish_multi(
         outputs[f"{prefix}depth_figure"] = f"{where}depth_figure.png"
         step += 1
         progress("export", step, total_steps)
-        colors_all.append(grey_colors(_texture_of(codec, stack), pmap.valid))
+        colors_all.append(point_colours(_texture_of(codec, stack), pmap.valid))
         stats_i = {**_point_stats(pmap), **camera_stats[i]}
         per_camera.append(stats_i)
         size = ImageSize(int(stack.shape[2]), int(stack.shape[1]))
-        entries.append(camera_entry(i, n_frames=int(stack.shape[0]), size=size, dtype=str(stack.dtype), stats=stats_i))
+        entries.append(
+            camera_entry(
+                i,
+                n_frames=int(stack.shape[0]),
+                size=size,
+                channels=_channels(stack),
+                dtype=str(stack.dtype),
+                stats=stats_i,
+            )
+        )
 
     points, colors = fuse_pointmaps(pmaps, colors_all)
     comments = (f"lightscan {__version__}", "frame world (camera 0)", f"fused from {n} cameras", "units mm")
@@ -395,7 +416,7 @@ def _decode_and_triangulate(
 def scan_virtual(
     out: str | Path,
     *,
-    scene: Literal["plane", "sphere", "steps", "dumbbell", "mesh"] = "plane",
+    scene: Literal["plane", "sphere", "steps", "dumbbell", "mesh", "textured"] = "plane",
     codec: str = "gray",
     codec_params: dict[str, Any] | None = None,
     mesh_path: str | Path | None = None,
@@ -405,6 +426,7 @@ def scan_virtual(
     progress: ProgressCallback | None = None,
     n_cameras: int | None = None,
     rig_scale: float = 1.0,
+    camera_channels: int = 1,
 ) -> ScanSummary:
     """Scan a scene on the virtual rig and write a complete scan folder.
 
@@ -422,7 +444,9 @@ def scan_virtual(
     out : path
         The scan folder to create (refused before any work if it exists and is
         not empty, unless ``overwrite``).
-    scene : {"plane", "sphere", "steps", "dumbbell", "mesh"}
+    scene : {"plane", "sphere", "steps", "dumbbell", "mesh", "textured"}
+        ``"textured"``: the sphere scene with colour patches (see
+        :func:`~lightscan.sim.scene.make_scene`).
     codec : str
         Registered codec name (see :func:`lightscan.patterns.registry.codec_from_name`).
     codec_params : dict, optional
@@ -439,6 +463,12 @@ def scan_virtual(
     rig_scale : float
         Resolution scale of the default rig (:func:`~lightscan.sim.default_rig.scaled_rig_model`;
         e.g. 0.25 for a quick 320x256 scan); not allowed with ``rig``.
+    camera_channels : {1, 3}
+        1: monochrome virtual cameras (grey captures, grey point colours); 3: RGB cameras
+        (:class:`~lightscan.sim.colour.CameraColour` defaults, white balanced for the
+        projector's white): RGB captures (``cam<i>/captures`` as RGB PNG, the manifest's
+        ``channels`` 3), decoded from their grey levels, and each point coloured with its
+        pixel in the white frame. Not allowed with ``rig`` (it has its own cameras).
 
     Raises
     ------
@@ -449,7 +479,9 @@ def scan_virtual(
         does not have.
     """
     from lightscan.patterns.registry import codec_from_name
+    from lightscan.sim.colour import CameraColour
     from lightscan.sim.default_rig import make_virtual_rig, scaled_rig_model
+    from lightscan.sim.renderer import RenderSettings
 
     report = progress or _no_progress
     n_cams = _check_n_cameras(n_cameras, rig)
@@ -457,15 +489,20 @@ def scan_virtual(
         raise InputError(f"rig_scale: expected 1.0 with a ready rig (it has its own resolution), got {rig_scale!r}")
     if isinstance(rig_scale, bool) or not isinstance(rig_scale, (int, float)) or not rig_scale > 0:
         raise InputError(f"rig_scale: expected a number > 0, got {rig_scale!r}")
+    if camera_channels not in (1, 3) or isinstance(camera_channels, bool):
+        raise InputError(f"camera_channels: expected 1 (mono) or 3 (RGB), got {camera_channels!r}")
+    if rig is not None and camera_channels != 1:
+        raise InputError("camera_channels: expected 1 with a ready rig (its cameras are what they are), got 3")
+    settings = RenderSettings(colour=CameraColour()) if camera_channels == 3 else None
     folder = ScanFolder.create(out, overwrite=overwrite)
     report("set up rig", 0, 1)
     if rig is not None:
         vrig = rig
     elif n_cams == 1 and rig_scale == 1.0:
-        vrig = make_virtual_rig(scene, rng=rng, mesh_path=mesh_path)
+        vrig = make_virtual_rig(scene, rng=rng, mesh_path=mesh_path, settings=settings)
     else:
         rig_model = scaled_rig_model(float(rig_scale), n_cameras=n_cams)  # type: ignore[arg-type]
-        vrig = make_virtual_rig(scene, model=rig_model, rng=rng, mesh_path=mesh_path)
+        vrig = make_virtual_rig(scene, model=rig_model, rng=rng, mesh_path=mesh_path, settings=settings)
     report("set up rig", 1, 1)
     model: RigModel = vrig.model
     the_codec = codec_from_name(codec, model.projector.size, **(codec_params or {}))
@@ -675,8 +712,10 @@ def reconstruct_stacks(
     report = progress or _no_progress
     _check_codec_fits(codec, calib.model)
     for i, stack in enumerate(stacks):
-        if stack.ndim != 3:
-            raise InputError(f"stacks[{i}]: expected a (T, H, W) stack of grey frames, got shape {stack.shape}")
+        if stack.ndim not in (3, 4) or (stack.ndim == 4 and stack.shape[3] != 3):
+            raise InputError(
+                f"stacks[{i}]: expected a (T, H, W) grey or (T, H, W, 3) RGB stack, got shape {stack.shape}"
+            )
         calib.model.check_capture_size(i, stack.shape[1], stack.shape[2])
     for i, stack in enumerate(stacks):
         folder.write_captures(i, stack)
@@ -753,7 +792,11 @@ def reconstruct_scan(
         rel = Path(entry["captures"])
         where = rel if rel.is_absolute() else source_folder.path / rel
         stack, _ = read_image_stack(
-            where, pattern="frame_*.png", expected_count=the_codec.n_frames, codec_name=the_codec.name
+            where,
+            pattern="frame_*.png",
+            expected_count=the_codec.n_frames,
+            codec_name=the_codec.name,
+            colour=entry.get("channels", 1) == 3,
         )
         calib.model.check_capture_size(i, stack.shape[1], stack.shape[2])
         stacks.append(stack)
