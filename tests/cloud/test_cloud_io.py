@@ -291,3 +291,35 @@ def test_text_writer_matches_numpy_savetxt_across_chunks(tmp_path: Path, cloud, 
     reference = io.BytesIO()
     np.savetxt(reference, points, fmt="%.5f", delimiter=" ")
     assert (tmp_path / "c.xyz").read_bytes() == reference.getvalue()
+
+
+# --------------------------------------------------------------------------- per-point colour
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_rgb_colours_round_trip_in_binary_and_ascii_ply(tmp_path: Path, binary: bool) -> None:
+    rng = np.random.default_rng(11)
+    points = rng.normal(size=(50, 3)) * 100
+    colours = rng.integers(0, 256, size=(50, 3), dtype=np.uint8)
+    path = write_ply(tmp_path / "c.ply", points, colors=colours, binary=binary)
+    back = read_ply(path)
+    assert back.colors is not None
+    np.testing.assert_array_equal(back.colors, colours)
+    import open3d as o3d
+
+    cloud = o3d.io.read_point_cloud(str(path))
+    np.testing.assert_allclose(np.asarray(cloud.colors) * 255, colours, atol=1e-6)
+
+
+def test_point_colours_of_grey_rgb_and_16_bit_frames() -> None:
+    from lightscan.cloud.colour import point_colours
+
+    valid = np.array([[True, False], [True, True]])
+    rgb = np.arange(12, dtype=np.uint8).reshape(2, 2, 3)
+    np.testing.assert_array_equal(point_colours(rgb, valid), rgb[valid])
+    grey = np.array([[10, 20], [30, 40]], np.uint8)
+    np.testing.assert_array_equal(point_colours(grey, valid), [[10] * 3, [30] * 3, [40] * 3])
+    deep = np.full((2, 2, 3), 65535, np.uint16)
+    assert np.all(point_colours(deep, valid) == 255)
+    with pytest.raises(ShapeError):
+        point_colours(np.zeros((3, 2), np.uint8), valid)

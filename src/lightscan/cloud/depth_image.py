@@ -1,4 +1,4 @@
-"""Depth pictures: a depth map drawn with a colour map (seed 000 §3.5.1.4, Figure 10).
+"""Depth pictures: a depth map drawn with a colour map.
 
 :func:`depth_to_rgb` turns a depth map into an RGB image (invalid pixels black),
 :func:`save_depth_png` writes such an image losslessly, and :func:`save_depth_figure`
@@ -201,7 +201,7 @@ def save_depth_figure(
     dpi: int = 100,
     overwrite: bool = False,
 ) -> Path:
-    """Write a PNG figure of a depth map with a colour bar, like seed 000 Figure 10.
+    """Write a PNG figure of a depth map with a colour bar, and the valid-pixel count.
 
     The picture is :func:`depth_to_rgb` (invalid pixels black) on axes in camera
     pixels (u right, v down), with a colour bar labelled ``depth (mm)`` and the

@@ -8,8 +8,8 @@ open in MeshLab, CloudCompare and Open3D.
 
 :func:`read_ply` reads those files and generic vertex PLYs in ``ascii`` or
 ``binary_little_endian`` format; elements after ``vertex`` (faces of a mesh, ...) are
-ignored. XYZ files are one ``x y z`` line per point in mm, the export format of the
-reference system (seed 000 §3.5.1.4).
+ignored. XYZ files are one ``x y z`` line per point in mm (no colour: the common
+plain-text exchange format).
 """
 
 from __future__ import annotations

@@ -16,12 +16,12 @@ strategy                        when to use it
                                 display + camera latency (:mod:`lightscan.rig.latency`),
                                 flush the frames buffered meanwhile, grab the next one.
 :class:`FreeRunningSync`        a camera (and possibly a projector) running on its own clock
-                                (seed 000, section 3.5.1.1): record the stream continuously,
+                                (a free-running capture): record the stream continuously,
                                 cut it into one segment per pattern, re-order the cycle from
                                 the all-black frame, and refuse a stream where a pattern was
                                 dropped or doubled instead of returning it mis-ordered.
-:class:`HardwareTriggerSync`    the projector's sync output triggers the camera (seed 000,
-                                section 3.3): the grab blocks for the triggered frame (with a
+:class:`HardwareTriggerSync`    the projector's sync output triggers the camera (the
+                                reference setup): the grab blocks for the triggered frame (with a
                                 timeout); unexpected extra frames (spurious triggers) are an
                                 error.
 =============================== ==============================================================
