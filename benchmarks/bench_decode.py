@@ -31,6 +31,12 @@ the codecs' own frames through a simple camera model of the default rig, uint8):
   the old unfused path (``unwrap_two_level`` -> u map -> per-pixel ``TriangulationTable``,
   float64 points) and the NumPy path (``unwrap_two_level_numpy`` + ``triangulate``) are kept
   as comparisons, and the fused points are checked against ``triangulate`` (exact) in mm.
+- **product path**: captures in memory -> point map through
+  ``lightscan.scan.workflow.captures_to_pointmap`` (the codec's default compiled decode, then
+  the calibration's cached grid table; what ``lightscan scan`` and ``reconstruct`` run), for
+  Gray (22 frames), heterodyne 4-step x 3 frequencies on u and on u+v, and 3-step + 3-step cue,
+  beside the same kernels called directly with prepared arguments and reused outputs, and the
+  memory floor; the note gives product / kernel.
 - **floor** (``benchmarks/floor.py``): for each task, the time to read its inputs plus the
   time to write its outputs into preallocated arrays, each the fastest of a parallel
   64-bit-word loop and NumPy's own (``max`` / ``fill``), best of N. ``x floor`` is time /
@@ -98,7 +104,7 @@ class Row:
 
 @dataclass(frozen=True)
 class Target:
-    """One figure of issue 6's "What it must show"."""
+    """One target figure of the suite, measured."""
 
     text: str
     value: str
@@ -260,7 +266,7 @@ def _phase(res: BenchResult, view, rng, repeat: int, peers: bool, skip_slow: boo
         res.rows.append(
             Row(
                 g,
-                "decode.phase.wrapped_phase 4-step (issue 3)",
+                "decode.phase.wrapped_phase 4-step (NumPy reference)",
                 t,
                 None,
                 "OpenCV SinusoidalPattern.computePhaseMap (PSP 3-step)",
@@ -467,6 +473,80 @@ def _pointmap(res: BenchResult, view, rng, repeat: int) -> None:
     res.rows.append(Row(g, "lightscan NumPy (unwrap + triangulate)", t, floor64))
 
 
+def _product_cases(rng_view) -> list[tuple[str, object]]:
+    from lightscan.patterns.registry import codec_from_name
+
+    return [
+        ("Gray 22 frames", GrayCodeCodec(GrayCodeParams(PROJECTOR, axes="u"))),
+        ("heterodyne 4-step x 3, u", codec_from_name("heterodyne", PROJECTOR, n_steps=4, axes="u")),
+        ("heterodyne 4-step x 3, u+v", codec_from_name("heterodyne", PROJECTOR, n_steps=4, axes="uv")),
+        ("3-step + 3-step cue, u", codec_from_name("phase_cue", PROJECTOR, n_steps=3, pitch_px=PITCH_CUE_FINE_PX)),
+    ]
+
+
+def _kernel_path(codec, caps: np.ndarray, rig) -> Callable[[], None]:
+    """The same work as the product path with every argument prepared: decode kernels + grid kernel, outputs reused."""
+    from lightscan.decode._kernels import phase_codec as _pc
+    from lightscan.geometry.grid_triangulate import _grid_points_kernel, cached_table, n_blocks
+
+    h, w = caps.shape[1:]
+    table = cached_table(rig, 0, "u")
+    targs = table.kernel_args()
+    nb = n_blocks(h)
+    points = np.empty((h, w, 3))
+    pvalid = np.empty((h, w), bool)
+    if isinstance(codec, GrayCodeCodec):
+        coords = np.empty((1, h, w))
+        valid = np.empty((h, w), bool)
+        contrast = np.empty((h, w), np.float32)
+        unc = np.empty((h, w), np.float32)
+
+        def run() -> None:
+            K.decode_gray_into(codec, caps, coords, valid, contrast, unc)
+            _grid_points_kernel(coords[0], valid, True, *targs, nb, points, pvalid)
+
+        return run
+    plan = codec.decode_plan(caps.dtype)
+    buf = K.PhaseDecodeBuffers.allocate(len(plan.axes), (h, w))
+    bundles = [K._axis_bundles(a, plan.masks, plan.noise, False) for a in plan.axes]
+
+    def run_phase() -> None:
+        for a, (lv, uw, pm, noise, nbs) in enumerate(bundles):
+            ok = buf.valid if a == 0 else buf.ok
+            _pc.phase_axis_kernel(caps, lv, uw, pm, noise, nb, buf.coords[a], ok, buf.modulation, buf.sigma)
+            _pc.neighbour_masks_kernel(buf.coords[a], ok, buf.modulation, nbs, nb, buf.ok_tmp, buf.local_max)
+            if a == 0:
+                np.multiply(buf.modulation, np.float32(2.0), out=buf.contrast)
+                buf.uncertainty[...] = buf.sigma
+            else:
+                np.logical_and(buf.valid, ok, out=buf.valid)
+                np.maximum(buf.uncertainty, buf.sigma, out=buf.uncertainty)
+        _pc.invalidate_kernel(buf.coords, buf.valid, buf.uncertainty, nb)
+        _grid_points_kernel(buf.coords[0], buf.valid, True, *targs, nb, points, pvalid)
+
+    return run_phase
+
+
+def _product(res: BenchResult, view, rng, repeat: int) -> None:
+    """Captures in memory -> point map through ``captures_to_pointmap`` (what ``scan`` / ``reconstruct`` run)."""
+    from lightscan.scan.workflow import captures_to_pointmap
+
+    h, w = view.shape
+    for label, codec in _product_cases(rng):
+        g = f"product path: {label} -> points"
+        caps = capture_binary(view, codec.generate(), rng)  # type: ignore[attr-defined]
+        kernel = _kernel_path(codec, caps, view.rig)
+        floor = memory_floor([caps], [np.empty((h, w, 3)), np.empty((h, w), bool)], repeat)
+        t_prod = best_of(lambda codec=codec, caps=caps: captures_to_pointmap(codec, caps, view.rig), repeat)
+        t_kern = best_of(kernel, repeat)
+        res.rows.append(Row(g, "memory floor (read the frames, write f64 points + mask)", floor, floor))
+        res.rows.append(Row(g, "kernels called directly (prepared arguments, outputs reused)", t_kern, floor))
+        res.rows.append(
+            Row(g, "captures_to_pointmap (decode + cached grid table, allocated)", t_prod, floor,
+                note=f"{t_prod / t_kern:.2f}x the kernel path; {int(caps.shape[0])} frames")
+        )  # fmt: skip
+
+
 def _truth_points(view) -> np.ndarray:
     """The synthetic surface's points (world = camera frame) from the view's projector map, by triangulation."""
     corr = Correspondence(view.u_map, None, view.lit, view.rig.projector.size)
@@ -561,6 +641,14 @@ def _targets(res: BenchResult) -> None:
     res.targets.append(
         Target("captures -> point map, 3-step + cue: >= 100 point maps/s", f"{1 / t:.0f} /s", 1 / t >= 100)
     )
+    for label, _codec in _product_cases(None):
+        g = f"product path: {label} -> points"
+        tp = res.time(g, "captures_to_pointmap (decode + cached grid table, allocated)")
+        tk = res.time(g, "kernels called directly (prepared arguments, outputs reused)")
+        if tp is not None and tk is not None:
+            res.targets.append(
+                Target(f"product path within 1.5x the kernel path: {label}", f"{tp / tk:.2f}x", tp / tk <= 1.5)
+            )
 
 
 def run_suite(
@@ -592,6 +680,8 @@ def run_suite(
     _heterodyne(res, camera_size, rng, repeat, peers)
     say("point map")
     _pointmap(res, view, rng, repeat)
+    say("product path")
+    _product(res, view, rng, repeat)
     say("memory")
     _memory(res, view, rng)
     _targets(res)
@@ -634,7 +724,7 @@ def render(res: BenchResult, console=None) -> None:
         table.add_row(r.group if r.group != last else "", r.name, ms, xf, vs, r.note)
         last = r.group
     console.print(table)
-    tt = Table(title="issue 6 targets", title_justify="left")
+    tt = Table(title="targets", title_justify="left")
     tt.add_column("target")
     tt.add_column("measured", justify="right")
     tt.add_column("met")

@@ -57,7 +57,7 @@ def register(app: typer.Typer) -> None:
         ] = False,
     ) -> None:
         """Time lightscan's decoding and triangulation kernels against the NumPy reference, OpenCV, fringes and
-        the memory-bandwidth floor, on synthetic captures; print the table and issue 6's targets."""
+        the memory-bandwidth floor, on synthetic captures; print the table and the targets."""
         camera_size = parse_size(size)
         try:
             suite = load_suite()

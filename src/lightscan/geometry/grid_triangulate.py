@@ -511,7 +511,8 @@ def _warm_up() -> None:
 #: Largest distance (mm) between :func:`triangulate_fast` and ``triangulate(..., projector_distortion="exact")``
 #: promised for rigs like the default virtual rig (resolution scale >= 0.5) at working distances up to 1 m: the
 #: ray interpolation of the grid (``max_ray_error_px``, ~1e-3 camera px at full size, more when the cells span a
-#: larger angle) times the depth sensitivity ``z**2 / (f b)``, plus float64 rounding. Measured: 1.1e-3 mm on the
+#: larger angle) times the depth sensitivity ``z**2 / (f b)``, plus the tabulated projector-distortion correction
+#: (``max_correction_error_px``, ~1e-4 projector px: ~2e-5 mm) and float64 rounding. Measured: 1.1e-3 mm on the
 #: default rig (1280x1024), 5.4e-3 mm at scale 0.5, 7e-4 mm on the benchmark view; 4x below a 3-step phase noise
 #: of ~0.04 mm. Asserted by the tests of the product path.
 FAST_TRIANGULATION_TOLERANCE_MM = 1e-2
@@ -526,12 +527,19 @@ def _rig_key(rig: RigModel) -> str:
 @functools.lru_cache(maxsize=TABLE_CACHE_SIZE)
 def _cached_table(key: str, camera_index: int, axis: str) -> GridTriangulationTable:
     return GridTriangulationTable.build(
-        RigModel.from_dict(json.loads(key)), camera_index, axis, projector_distortion="exact"  # type: ignore[arg-type]
+        RigModel.from_dict(json.loads(key)),
+        camera_index,
+        axis,
+        projector_distortion="table",  # type: ignore[arg-type]
     )
 
 
 def cached_table(rig: RigModel, camera_index: int = 0, axis: Literal["u", "v"] = "u") -> GridTriangulationTable:
-    """The :class:`GridTriangulationTable` (exact projector distortion, default step) of a calibration, cached.
+    """The :class:`GridTriangulationTable` (``projector_distortion="table"``, default step) of a calibration, cached.
+
+    The tabulated projector-distortion correction (within ``max_correction_error_px``, 6e-5 px on the
+    default rig) rather than the 2 Newton steps of ``"exact"``, which cost 12x the triangulation
+    (243 ms against 20 ms at 1920x1200) for a difference far below the tolerance.
 
     Tables are immutable; the cache is keyed by the rig's parameters (its ``to_dict``), the
     camera index and the axis, and keeps the last :data:`TABLE_CACHE_SIZE` tables, so a scan,
@@ -555,7 +563,7 @@ def triangulate_fast(
     """Triangulate a correspondence through the cached grid table: the product path's triangulation.
 
     Camera ray against the projector column (``u_proj``; ``v_proj`` when only rows are decoded),
-    with the projector's lens distortion honoured exactly (2 Newton steps). With both axes decoded
+    with the projector's lens distortion from the table's fitted correction. With both axes decoded
     the column is used (``triangulate(..., method="u")``); the ray-ray form with its residual
     stays with :func:`~lightscan.geometry.triangulate.triangulate`.
 
