@@ -365,7 +365,7 @@ def test_two_level_errors():
 
 def test_warm_up_reports_times():
     times = warm_up((np.uint8, np.uint16))
-    assert set(times) == {"gray", "gray_stream", "phase", "unwrap", "triangulate", "points", "total"}
+    assert set(times) == {"gray", "gray_stream", "phase", "unwrap", "phase_codecs", "triangulate", "points", "total"}
     assert all(t >= 0 for t in times.values())
     with pytest.raises(InputError):
         warm_up((np.int8,))

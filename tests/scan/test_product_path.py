@@ -53,5 +53,5 @@ def test_triangulate_fast_checks_the_calibration(rig) -> None:
     codec = codec_from_name("phase_cue", rig.model.projector.size)
     stack = Sequencer(rig.projector, rig.cameras).run(codec.generate()).stacks[0]
     corr = codec.decode(stack)
-    with pytest.raises(ValueError, match="camera|size|calibration"):
+    with pytest.raises(ValueError, match=r"camera|size|calibration"):
         triangulate_fast(corr, scaled_rig_model(0.25), 0)

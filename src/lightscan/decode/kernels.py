@@ -17,7 +17,20 @@ kernel                            reference                              agreeme
                                   ``triangulate(..., "exact")``          points within the grid
                                                                          table's error (+ 1e-3 mm for
                                                                          float32 arithmetic)
+:func:`decode_phase_plan`         the phase codecs'                      same masks but at threshold ties
+(every phase codec's default      ``decode(..., backend="numpy")``       (0-6 px per 1.3 million on the
+decode)                                                                  virtual rig, < 1e-4 asserted),
+                                                                         coordinate within
+                                                                         :data:`PHASE_COORD_TOLERANCE_PER_PITCH`
+                                                                         x pitch (measured 9.5e-8 px at
+                                                                         16 px), ``uncertainty_px`` and
+                                                                         ``contrast`` within 1e-6 relative
 ================================  =====================================  ==========================
+
+Warm-up groups (:data:`WARM_UP_GROUPS`): ``"gray"`` (:func:`decode_gray_fast`, :func:`decode_gray_into`,
+:class:`StreamingGrayDecoder`), ``"phase"`` (:func:`nstep_phase`, :func:`unwrap_two_level`,
+:func:`decode_phase_plan`), ``"triangulate"`` (the per-pixel and grid table kernels, :func:`fast_atan2`),
+``"points"`` (:func:`phase_to_points`).
 
 Design (see ``lightscan/decode/_kernels``): one ``prange`` iteration per block of rows
 (both cores), rows streamed frame by frame through row buffers, all masks computed in
@@ -77,6 +90,7 @@ __all__ = [
     "phase_to_points",
     "unwrap_two_level",
     "unwrap_two_level_numpy",
+    "WARM_UP_GROUPS",
     "warm_up",
 ]
 
@@ -1212,7 +1226,18 @@ def fast_atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------------------------
 
 
-def warm_up(dtypes: tuple = (np.uint8, np.uint16)) -> dict[str, float]:
+#: Kernel groups of :func:`warm_up` and what each compiles.
+WARM_UP_GROUPS = {
+    "gray": "decode_gray_fast / decode_gray_into (batch Gray kernel) and StreamingGrayDecoder",
+    "phase": "nstep_phase, unwrap_two_level and the phase codecs' decode (phase_codec kernels)",
+    "triangulate": "TriangulationTable and GridTriangulationTable point kernels, fast_atan2",
+    "points": "phase_to_points (the fused captures -> points kernels)",
+}
+
+
+def warm_up(
+    dtypes: tuple = (np.uint8, np.uint16), *, groups: tuple[str, ...] = tuple(WARM_UP_GROUPS)
+) -> dict[str, float]:
     """Compile (or load from the cache) every kernel for the common capture dtypes.
 
     With the on-disk cache filled (after the first run after installation) this takes
@@ -1222,23 +1247,35 @@ def warm_up(dtypes: tuple = (np.uint8, np.uint16)) -> dict[str, float]:
     ----------
     dtypes : tuple of dtypes
         Capture dtypes to prepare (each among :data:`SUPPORTED_DTYPES`).
+    groups : tuple of str
+        Kernel groups to compile (keys of :data:`WARM_UP_GROUPS`; default all). The default
+        scan (Gray code, uint8 captures, then triangulation) needs
+        ``warm_up((np.uint8,), groups=("gray", "triangulate"))``.
 
     Returns
     -------
     dict of str to float
-        Seconds spent per kernel group (``"gray"``, ``"gray_stream"``, ``"phase"``,
-        ``"unwrap"``, ``"triangulate"``, ``"points"`` (:func:`phase_to_points`)) and ``"total"``.
+        Seconds spent per timing entry of the groups compiled (``"gray"``, ``"gray_stream"``;
+        ``"phase"``, ``"unwrap"``, ``"phase_codecs"``; ``"triangulate"``; ``"points"``) and ``"total"``.
+
+    Raises
+    ------
+    InputError
+        For an unsupported dtype or an unknown group.
     """
+    for g in groups:
+        check_choice(g, tuple(WARM_UP_GROUPS), "groups")
     from lightscan._core.types import ImageSize
     from lightscan.geometry.fast_triangulate import _warm_up as _warm_tri
     from lightscan.geometry.grid_triangulate import _warm_up as _warm_grid
-    from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
 
     times: dict[str, float] = {}
-    codec = GrayCodeCodec(GrayCodeParams(ImageSize(16, 4)))
-    frames = codec.generate()
+    plan, frames = _warm_gray_plan(ImageSize(16, 4))
     start_all = time.perf_counter()
-    for name in ("gray", "gray_stream", "phase", "unwrap"):
+    names = (("gray", "gray_stream") if "gray" in groups else ()) + (
+        ("phase", "unwrap", "phase_codecs") if "phase" in groups else ()
+    )
+    for name in names:
         times[name] = 0.0
     for dt in dtypes:
         dt = np.dtype(dt)
@@ -1246,37 +1283,105 @@ def warm_up(dtypes: tuple = (np.uint8, np.uint16)) -> dict[str, float]:
             raise InputError(f"dtypes: expected dtypes among {[str(d) for d in SUPPORTED_DTYPES]}, got {dt}")
         scale = 1.0 / 255.0 if dt.kind == "f" else (257 if dt == np.uint16 else 1)
         stack = (frames.astype(np.float64) * scale).astype(dt)
+        if "gray" in groups:
+            _warm_gray_group(plan, stack, times)
+        if "phase" in groups:
+            _warm_phase_group(dt, times)
+    if "triangulate" in groups:
         t = time.perf_counter()
-        decode_gray_fast(codec, stack)
-        h, w = stack.shape[1:]
-        decode_gray_into(codec, stack, np.empty((1, h, w), np.float32), np.empty((h, w), bool))
-        times["gray"] += time.perf_counter() - t
+        _warm_tri()
+        _warm_grid()
+        fast_atan2(np.zeros(1), np.ones(1))
+        times["triangulate"] = time.perf_counter() - t
+    if "points" in groups:
         t = time.perf_counter()
-        stream = StreamingGrayDecoder(codec)
-        for f in stack:
-            stream.push(f)
-        times["gray_stream"] += time.perf_counter() - t
-        fr = np.zeros((8, 4, 16), dt)
-        t = time.perf_counter()
-        nstep_phase(fr[:4])
-        nstep_phase(fr[:4], dtype=np.float64)
-        times["phase"] += time.perf_counter() - t
-        t = time.perf_counter()
-        for out_dtype in (np.float32, np.float64):
-            unwrap_two_level(
-                fr, n_steps=4, pitch_fine_px=4, pitch_second_px=16, extent_px=16, method="cue", dtype=out_dtype
-            )
-        times["unwrap"] += time.perf_counter() - t
-    t = time.perf_counter()
-    _warm_tri()
-    _warm_grid()
-    fast_atan2(np.zeros(1), np.ones(1))
-    times["triangulate"] = time.perf_counter() - t
-    t = time.perf_counter()
-    _warm_fused(dtypes)
-    times["points"] = time.perf_counter() - t
+        _warm_fused(dtypes)
+        times["points"] = time.perf_counter() - t
     times["total"] = time.perf_counter() - start_all
     return times
+
+
+def _warm_gray_group(plan, stack: np.ndarray, times: dict[str, float]) -> None:
+    """The ``"gray"`` group for one capture dtype."""
+    t = time.perf_counter()
+    decode_gray_fast(plan, stack)
+    h, w = stack.shape[1:]
+    decode_gray_into(plan, stack, np.empty((1, h, w), np.float32), np.empty((h, w), bool))
+    times["gray"] += time.perf_counter() - t
+    t = time.perf_counter()
+    stream = StreamingGrayDecoder(plan)
+    for f in stack:
+        stream.push(f)
+    times["gray_stream"] += time.perf_counter() - t
+
+
+def _warm_phase_group(dt: np.dtype, times: dict[str, float]) -> None:
+    """The ``"phase"`` group for one capture dtype: the N-step and two-level kernels and the codec kernels."""
+    fr = np.zeros((8, 4, 16), dt)
+    t = time.perf_counter()
+    nstep_phase(fr[:4])
+    nstep_phase(fr[:4], dtype=np.float64)
+    times["phase"] += time.perf_counter() - t
+    t = time.perf_counter()
+    for out_dtype in (np.float32, np.float64):
+        unwrap_two_level(
+            fr, n_steps=4, pitch_fine_px=4, pitch_second_px=16, extent_px=16, method="cue", dtype=out_dtype
+        )
+    times["unwrap"] += time.perf_counter() - t
+    t = time.perf_counter()
+    for plan in _warm_phase_plans():
+        decode_phase_plan(plan, np.zeros((plan.n_frames, 4, 16), dt))
+    times["phase_codecs"] += time.perf_counter() - t
+
+
+def _warm_phase_plans() -> list[PhaseDecodePlan]:
+    """One small plan per unwrapping method and phase formula (the codec kernels' specializations)."""
+    from lightscan._core.types import ImageSize
+    from lightscan.decode.phase import equal_shifts
+    from lightscan.decode.phase_plan import fringe_plan
+
+    def fringe(first: int, n: int, pitch: float, method="auto"):
+        return fringe_plan(tuple(range(first, first + n)), tuple(equal_shifts(n).tolist()), pitch, method)
+
+    masks = PhaseMaskPlan(5.0, 255.0, 0.25, 0.25, 5, 0.5, 2, 0.0)
+    noise = PhaseNoisePlan(1.0, 1.0, None)
+    axes = [
+        (4, PhaseAxisPlan("u", 16, (fringe(0, 4, 4.0),), "spatial", anchor_px=7.5)),
+        (3, PhaseAxisPlan("u", 16, (fringe(0, 3, 32.0),), "single_period", start_rad=-1.0)),
+        (8, PhaseAxisPlan("u", 16, (fringe(0, 4, 4.0), fringe(4, 4, 32.0, "lsq")), "cue", start_rad=-1.0)),
+        (
+            12,
+            PhaseAxisPlan(
+                "u", 16, (fringe(0, 4, 4.0), fringe(4, 4, 4.5), fringe(8, 4, 5.1)), "heterodyne",
+                beat_pitches_px=(4.0, 36.0, -300.0),
+            ),
+        ),
+        (6, PhaseAxisPlan("u", 16, (fringe(0, 4, 8.0),), "gray", gray_indices=(4, 5), gray_max_code=3)),
+    ]  # fmt: skip
+    return [PhaseDecodePlan(n, ImageSize(16, 16), (axis,), masks, noise) for n, axis in axes]
+
+
+def _warm_gray_plan(size) -> tuple[GrayPlan, np.ndarray]:
+    """A 4-bit Gray code of the columns with inverse frames, white and black last, and its frames (uint8)."""
+    n_bits = 4
+    axis = GrayAxisPlan(
+        "u",
+        bit_frames=tuple(range(0, 2 * n_bits, 2)),
+        inverse_frames=tuple(range(1, 2 * n_bits, 2)),
+        code_bits=n_bits,
+        drop_lsb=0,
+        extent_px=size.width,
+    )
+    n_frames = 2 * n_bits + 2
+    plan = GrayPlan(n_frames, n_frames - 2, n_frames - 1, "gray", (axis,), size, GrayDecodeSettings("inverse"))
+    u = np.arange(size.width)
+    code = u ^ (u >> 1)
+    frames = np.zeros((n_frames, size.height, size.width), np.uint8)
+    for k in range(n_bits):
+        frames[2 * k] = ((code >> (n_bits - 1 - k)) & 1) * 255
+        frames[2 * k + 1] = 255 - frames[2 * k]
+    frames[n_frames - 2] = 255
+    return plan, frames
 
 
 def _warm_fused(dtypes) -> None:

@@ -529,8 +529,8 @@ def _cached_table(key: str, camera_index: int, axis: str) -> GridTriangulationTa
     return GridTriangulationTable.build(
         RigModel.from_dict(json.loads(key)),
         camera_index,
-        axis,
-        projector_distortion="table",  # type: ignore[arg-type]
+        "u" if axis == "u" else "v",
+        projector_distortion="table",
     )
 
 
@@ -614,4 +614,5 @@ def triangulate_fast(
         )
     axis: Literal["u", "v"] = "u" if corr.u_proj is not None else "v"
     coord = corr.u_proj if axis == "u" else corr.v_proj
+    assert coord is not None  # a Correspondence decodes at least one axis
     return cached_table(rig, camera_index, axis).points(coord, corr.valid, dtype=dtype)
