@@ -78,7 +78,7 @@ def test_n_code_bits_is_ceil_log2(size: int, bits: int) -> None:
 # --- layout ---------------------------------------------------------------------------------------------------------
 
 
-def test_seed_000_layout_1024_columns() -> None:
+def test_default_layout_1024_columns() -> None:
     codec = _codec((1024, 768))
     labels = codec.frame_labels()
     assert codec.n_frames == len(labels) == 22
@@ -106,8 +106,8 @@ def test_uv_layout_columns_then_rows() -> None:
     )
 
 
-def test_generate_matches_seed_000_construction() -> None:
-    """Seed 000 section 3.2: B1 switches at 512; G1 = B1, Gi = xor(B(i-1), Bi)."""
+def test_generate_matches_the_bit_plane_construction() -> None:
+    """Binary planes B1..Bn of the column index, MSB first (B1 switches at 512); Gray G1 = B1, Gi = xor(B(i-1), Bi)."""
     gray = _codec((1024, 8), inverse=False).generate()
     binary = _codec((1024, 8), inverse=False, code="binary").generate()
     assert gray.dtype == np.uint8 and set(np.unique(gray)) == {0, 255}
@@ -276,11 +276,15 @@ def test_wrong_frame_count_names_both_numbers() -> None:
         codec.decode(codec.generate()[:-1])
 
 
-def test_colour_and_bad_stacks_are_refused() -> None:
+def test_rgb_stacks_are_converted_and_bad_stacks_refused() -> None:
     codec = _codec((16, 4))
     frames = codec.generate()
-    with pytest.raises(InputError, match="colour"):
-        codec.decode(np.repeat(frames[..., None], 3, axis=-1))
+    grey = codec.decode(frames)
+    rgb = codec.decode(np.repeat(frames[..., None], 3, axis=-1))  # through rgb_to_grey
+    np.testing.assert_array_equal(rgb.u_proj, grey.u_proj)
+    np.testing.assert_array_equal(rgb.valid, grey.valid)
+    with pytest.raises(ShapeError, match="channels"):
+        codec.decode(np.repeat(frames[..., None], 4, axis=-1))
     with pytest.raises(ShapeError, match="expected shape"):
         codec.decode(frames[0])
     with pytest.raises(InputError, match="dtype"):

@@ -207,8 +207,8 @@ def test_bad_captures() -> None:
     frames = codec.generate()
     with pytest.raises(ShapeError, match="12 frames"):
         codec.decode(frames[:5])
-    with pytest.raises(InputError, match="colour"):
-        codec.decode(np.repeat(frames[..., None], 3, axis=-1))
+    with pytest.raises(ShapeError, match="channels"):
+        codec.decode(np.repeat(frames[..., None], 4, axis=-1))
     with pytest.raises(InputError, match="dtype"):
         codec.decode(frames > 0)
     with pytest.raises(InputError, match="params"):

@@ -40,7 +40,12 @@ writes the cache next to the sources; :func:`warm_up` does it up front and repor
 the times).
 
 Supported capture dtypes: uint8, uint16, float32, float64 (others: :func:`decode_gray_fast`
-falls back to the NumPy reference; the other functions raise :class:`InputError`).
+given a codec falls back to its NumPy reference; the other functions raise :class:`InputError`).
+
+The Gray kernels decode from a :class:`~lightscan.decode.plan.GrayPlan` (which frame carries
+which bit of which axis, and the decode settings), made by the codec
+(``GrayCodeCodec.kernel_plan()``); given the codec itself they take its plan and its
+capture check.
 
 Phase conventions (until ``decode/phase.py`` / ``decode/unwrap.py`` are wired in):
 frame ``k`` of an N-step set is ``I_k = A + B cos(phi - delta_k)`` with
@@ -67,12 +72,14 @@ from lightscan.decode._kernels import gray as _gk
 from lightscan.decode._kernels import phase as _pk
 from lightscan.decode._kernels import phase_codec as _pc
 from lightscan.decode.binarize import contrast_mask, default_min_contrast
-from lightscan.decode.filters import spill_mask
+from lightscan.decode.filters import SPILL_WINDOW_PX, spill_mask
 from lightscan.decode.phase_plan import PhaseAxisPlan, PhaseDecodePlan, PhaseMaskPlan, PhaseNoisePlan
+from lightscan.decode.plan import GrayAxisPlan, GrayDecodeSettings, GrayPlan, GrayPlanSource
 
 __all__ = [
     "F32_WRAP_ROUNDING_RAD",
     "FAST_ATAN2_MAX_ERROR_RAD",
+    "GraySource",
     "float32_phase_error_bound",
     "SUPPORTED_DTYPES",
     "PHASE_COORD_TOLERANCE_PER_PITCH",
@@ -122,94 +129,98 @@ def _check_dtype(stack: np.ndarray, name: str) -> None:
 # Gray / binary code
 # ---------------------------------------------------------------------------------------------------------------
 
-
-@dataclass(frozen=True)
-class _GrayPlan:
-    """Frame indices and parameters of a GrayCodeCodec, in the form the kernels take."""
-
-    axes: str
-    white: int
-    black: int
-    bit_idx: np.ndarray  # (A, B) int64, MSB first, -1 padded
-    inv_idx: np.ndarray  # (A, B) int64, -1 without inverse frames
-    nbits: np.ndarray  # (A,) int64
-    sizes: np.ndarray  # (A,) int64
-    method: str
-    is_gray: bool
-    drop: int
-    m32: np.float32
-    hi32: np.float32
-    lo32: np.float32
-    spill_on: bool
-    ratio32: np.float32
-    jump_on: bool
-    limit: float
-    unc_k32: np.float32
-    n_frames: int
+#: What the Gray kernels decode from: a :class:`~lightscan.decode.plan.GrayPlan`, or a codec that makes one
+#: (a :class:`~lightscan.decode.plan.GrayPlanSource`: ``GrayCodeCodec``).
+GraySource = GrayPlan | GrayPlanSource
 
 
-def _gray_plan(codec) -> _GrayPlan:
-    from lightscan.patterns.gray import UNIFORM_STD_PER_PX, GrayCodeCodec
+def _gray_source(source: GraySource, captures: np.ndarray) -> tuple[GrayPlan, np.ndarray]:
+    """The plan and the checked capture stack: the codec's own check (colour converted), or the plan's frame count."""
+    if isinstance(source, GrayPlanSource):
+        return source.kernel_plan(), source.check_captures(captures)
+    if isinstance(source, GrayPlan):
+        stack = np.asarray(captures)
+        n = source.n_frames
+        if stack.ndim != 3:
+            raise ShapeError(
+                f"captures: expected shape ({n}, H, W) (grey frames; a codec's check_captures converts colour), "
+                f"got {stack.shape}"
+            )
+        if stack.shape[0] != n:
+            raise ShapeError(
+                f"captures: expected {n} frames ({source.describe()}), got {stack.shape[0]} (shape {stack.shape})"
+            )
+        return source, stack
+    raise InputError(f"codec: expected a GrayPlan or a Gray-code codec (GrayCodeCodec), got {type(source).__name__}")
 
-    if not isinstance(codec, GrayCodeCodec):
-        raise InputError(f"codec: expected a GrayCodeCodec, got {type(codec).__name__}")
-    p = codec.params
-    labels = codec.frame_labels()
-    axes = p.axes
-    n_max = max(p.n_bits(a) - p.drop_lsb for a in axes)
-    bit_idx = np.full((len(axes), n_max), -1, np.int64)
-    inv_idx = np.full((len(axes), n_max), -1, np.int64)
-    nbits = np.zeros(len(axes), np.int64)
-    sizes = np.zeros(len(axes), np.int64)
-    for a, axis in enumerate(axes):
-        bits = range(p.n_bits(axis) - 1, p.drop_lsb - 1, -1)
-        for k, bit in enumerate(bits):
-            bit_idx[a, k] = labels.index(f"{axis} bit {bit}")
-            if p.inverse:
-                inv_idx[a, k] = labels.index(f"{axis} bit {bit} inverse")
-        nbits[a] = len(bits)
-        sizes[a] = p.projector_size.width if axis == "u" else p.projector_size.height
-    m = float(p.bounds_margin)
-    stripe = 1 << p.drop_lsb
-    return _GrayPlan(
-        axes=axes,
-        white=codec.white_index,
-        black=codec.black_index,
+
+def _gray_plan_of(source: GraySource) -> GrayPlan:
+    if isinstance(source, GrayPlanSource):
+        return source.kernel_plan()
+    if isinstance(source, GrayPlan):
+        return source
+    raise InputError(f"codec: expected a GrayPlan or a Gray-code codec (GrayCodeCodec), got {type(source).__name__}")
+
+
+@functools.lru_cache(maxsize=64)
+def _gray_layout(plan: GrayPlan) -> _gk.Layout:
+    """The plan's frame indices as the kernels' :class:`~lightscan.decode._kernels.gray.Layout` (arrays, -1 padded)."""
+    n_axes = len(plan.axes)
+    width = max(a.n_bits for a in plan.axes)
+    bit_idx = np.full((n_axes, width), -1, np.int64)
+    inv_idx = np.full((n_axes, width), -1, np.int64)
+    for k, a in enumerate(plan.axes):
+        bit_idx[k, : a.n_bits] = a.bit_frames
+        if a.inverse_frames is not None:
+            inv_idx[k, : a.n_bits] = a.inverse_frames
+    return _gk.Layout(
+        white=int(plan.white_index),
+        black=int(plan.black_index),
         bit_idx=bit_idx,
         inv_idx=inv_idx,
-        nbits=nbits,
-        sizes=sizes,
-        method=p.method,
-        is_gray=p.code == "gray",
-        drop=int(p.drop_lsb),
-        m32=np.float32(m),
-        hi32=np.float32(0.5 + m),
-        lo32=np.float32(0.5 - m),
-        spill_on=p.min_relative_contrast is not None,
-        ratio32=np.float32(p.min_relative_contrast if p.min_relative_contrast is not None else 0.5),
-        jump_on=p.max_jump_stripes is not None,
-        limit=float(p.max_jump_stripes * stripe) if p.max_jump_stripes is not None else 1.0,
-        unc_k32=np.float32(UNIFORM_STD_PER_PX),
-        n_frames=codec.n_frames,
+        nbits=np.array([a.n_bits for a in plan.axes], np.int64),
+        sizes=np.array([a.extent_px for a in plan.axes], np.int64),
+        drops=np.array([a.drop_lsb for a in plan.axes], np.int64),
     )
 
 
-def _min_contrast32(codec, dtype: np.dtype) -> np.float32:
-    mc = codec.params.min_contrast
-    return np.float32(mc if mc is not None else default_min_contrast(dtype))
+def _gray_classify(plan: GrayPlan, dtype: np.dtype, threshold: float) -> _gk.Classify:
+    """The classification bundle for frames of ``dtype`` (``threshold``: the "global" one, else unused)."""
+    m = float(plan.settings.bounds_margin)
+    return _gk.Classify(
+        method=_METHOD_CODES[plan.settings.method],
+        is_gray=plan.code == "gray",
+        threshold=_threshold_arg(threshold, dtype),
+        margin32=np.float32(m),
+        hi32=np.float32(0.5 + m),
+        lo32=np.float32(0.5 - m),
+        check_finite=dtype.kind == "f",
+    )
 
 
-def _global_threshold(codec, white: np.ndarray, black: np.ndarray) -> float:
+def _gray_masks(plan: GrayPlan, dtype: np.dtype) -> _gk.Masks:
+    """The mask bundle for captures of ``dtype`` (the default contrast threshold depends on it)."""
+    s = plan.settings
+    mc = s.min_contrast if s.min_contrast is not None else default_min_contrast(dtype)
+    return _gk.Masks(
+        min_contrast32=np.float32(mc),
+        spill_on=s.min_relative_contrast is not None,
+        ratio32=np.float32(s.min_relative_contrast if s.min_relative_contrast is not None else 0.5),
+        jump_on=s.max_jump_px is not None,
+        jump_limit_px=float(s.max_jump_px) if s.max_jump_px is not None else 1.0,
+        uncertainty_k32=np.float32(s.uncertainty_per_px),
+    )
+
+
+def _global_threshold(plan: GrayPlan, white: np.ndarray, black: np.ndarray) -> float:
     """The "global" threshold exactly as :meth:`GrayCodeCodec.decode` computes it (NumPy, not on the hot path)."""
-    from lightscan.patterns.gray import SPILL_WINDOW_PX
-
-    p = codec.params
-    if p.global_threshold is not None:
-        return float(p.global_threshold)
-    mc = p.min_contrast if p.min_contrast is not None else default_min_contrast(white.dtype)
+    s = plan.settings
+    if s.global_threshold is not None:
+        return float(s.global_threshold)
+    mc = s.min_contrast if s.min_contrast is not None else default_min_contrast(white.dtype)
     contrast, valid = contrast_mask(white, black, mc)
-    if p.min_relative_contrast is not None:
-        valid &= ~spill_mask(contrast, valid, p.min_relative_contrast, SPILL_WINDOW_PX)
+    if s.min_relative_contrast is not None:
+        valid &= ~spill_mask(contrast, valid, s.min_relative_contrast, SPILL_WINDOW_PX)
     mid = (white.astype(np.float32) + black.astype(np.float32)) * np.float32(0.5)
     return float(mid[valid].mean(dtype=np.float64)) if valid.any() else 0.0
 
@@ -242,8 +253,17 @@ def _check_outputs(shape, n_axes, coords_out, valid_out, contrast_out, uncertain
             raise InputError(f"{name}: expected a writeable array")
 
 
+def _gray_outputs(coords_out, valid_out, contrast_out, uncertainty_out) -> _gk.Outputs:
+    return _gk.Outputs(
+        coords_out,
+        valid_out,
+        _EMPTY_F32 if contrast_out is None else contrast_out,
+        _EMPTY_F32 if uncertainty_out is None else uncertainty_out,
+    )
+
+
 def decode_gray_into(
-    codec,
+    codec: GraySource,
     captures: np.ndarray,
     coords_out: np.ndarray,
     valid_out: np.ndarray,
@@ -257,13 +277,16 @@ def decode_gray_into(
 
     Parameters
     ----------
-    codec : GrayCodeCodec
+    codec : GrayPlan or GrayCodeCodec
+        The plan of the frames (:meth:`GrayCodeCodec.kernel_plan`), or the codec, whose
+        :meth:`~lightscan.patterns.Codec.check_captures` then checks the captures (and
+        converts RGB stacks to grey).
     captures : (T, H, W) uint8, uint16, float32 or float64
         The frames in the order of ``codec.frame_labels()`` (DN).
     coords_out : (A, H, W) float32 or float64
-        Written: the stripe centre per decoded axis (``A = len(codec.params.axes)``, in
-        the order of ``axes``), projector px, NaN where invalid. float32 is exact
-        (centres are multiples of 0.5 below 2**16).
+        Written: the stripe centre per decoded axis (``A`` = the plan's axes, in their
+        order), projector px, NaN where invalid. float32 is exact (centres are multiples
+        of 0.5 below 2**16).
     valid_out : (H, W) bool
         Written: the validity mask.
     contrast_out : (H, W) float32 or None
@@ -276,48 +299,49 @@ def decode_gray_into(
     ShapeError
         For a stack of the wrong frame count or outputs of the wrong shape or dtype.
     InputError
-        For an unsupported dtype, a colour stack or a non-GrayCodeCodec.
+        For an unsupported dtype, or a ``codec`` that is neither a GrayPlan nor a Gray-code codec.
     """
-    plan = _gray_plan(codec)
-    stack = codec._check_captures(captures)
+    plan, stack = _gray_source(codec, captures)
     _check_dtype(stack, "captures")
     stack = np.ascontiguousarray(stack)
     _check_outputs(stack.shape[1:], len(plan.axes), coords_out, valid_out, contrast_out, uncertainty_out)
     threshold = 0.0
-    if plan.method == "global":
-        threshold = _global_threshold(codec, stack[plan.white], stack[plan.black])
+    if plan.settings.method == "global":
+        threshold = _global_threshold(plan, stack[plan.white_index], stack[plan.black_index])
     _gk.gray_batch_kernel(
-        stack, plan.white, plan.black, plan.bit_idx, plan.inv_idx, plan.nbits, plan.sizes,
-        _METHOD_CODES[plan.method], plan.is_gray, plan.drop, _threshold_arg(threshold, stack.dtype),
-        plan.m32, plan.hi32, plan.lo32, _min_contrast32(codec, stack.dtype), stack.dtype.kind == "f",
-        plan.spill_on, plan.ratio32, plan.jump_on, plan.limit, plan.unc_k32, _n_blocks(stack.shape[1]),
-        coords_out, valid_out,
-        _EMPTY_F32 if contrast_out is None else contrast_out,
-        _EMPTY_F32 if uncertainty_out is None else uncertainty_out,
-    )  # fmt: skip
+        stack,
+        _gray_layout(plan),
+        _gray_classify(plan, stack.dtype, threshold),
+        _gray_masks(plan, stack.dtype),
+        _n_blocks(stack.shape[1]),
+        _gray_outputs(coords_out, valid_out, contrast_out, uncertainty_out),
+    )
 
 
-def _correspondence(codec, coords, valid, contrast, uncertainty) -> Correspondence:
-    axes = codec.params.axes
+def _correspondence(plan: GrayPlan, coords, valid, contrast, uncertainty) -> Correspondence:
+    axes = plan.axis_names
     return Correspondence(
         u_proj=coords[axes.index("u")] if "u" in axes else None,
         v_proj=coords[axes.index("v")] if "v" in axes else None,
         valid=valid,
-        projector_size=codec.projector_size,
+        projector_size=plan.projector_size,
         contrast=contrast,
         uncertainty_px=uncertainty,
     )
 
 
-def decode_gray_fast(codec, captures: np.ndarray, *, quality: bool = True) -> Correspondence:
+def decode_gray_fast(codec: GraySource, captures: np.ndarray, *, quality: bool = True) -> Correspondence:
     """:meth:`GrayCodeCodec.decode`, compiled and fused: the identical Correspondence, much faster.
 
     Parameters
     ----------
-    codec : GrayCodeCodec
+    codec : GrayPlan or GrayCodeCodec
+        The plan of the frames, or the codec (its ``check_captures`` checks the captures
+        and converts RGB stacks to grey).
     captures : (T, H, W) array
-        The frames in the order of ``codec.frame_labels()``. Dtypes other than
-        uint8, uint16, float32 and float64 are decoded by the NumPy reference.
+        The frames in the order of ``codec.frame_labels()``. Given a codec, dtypes other
+        than uint8, uint16, float32 and float64 are decoded by its NumPy reference
+        (``decode(..., backend="numpy")``); given a plan, they raise :class:`InputError`.
     quality : bool, default True
         Also fill ``contrast`` and ``uncertainty_px``; ``False`` leaves them ``None``
         (less memory traffic).
@@ -325,8 +349,8 @@ def decode_gray_fast(codec, captures: np.ndarray, *, quality: bool = True) -> Co
     Returns
     -------
     Correspondence
-        Equal, array for array, to ``codec.decode(captures)`` (with ``quality=True``).
-        ``u_proj`` and ``v_proj`` are views of one (A, H, W) float64 array.
+        Equal, array for array, to ``codec.decode(captures, backend="numpy")`` (with
+        ``quality=True``). ``u_proj`` and ``v_proj`` are views of one (A, H, W) float64 array.
 
     Raises
     ------
@@ -338,21 +362,22 @@ def decode_gray_fast(codec, captures: np.ndarray, *, quality: bool = True) -> Co
     >>> from lightscan._core.types import ImageSize
     >>> from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
     >>> codec = GrayCodeCodec(GrayCodeParams(ImageSize(64, 8)))
-    >>> corr = decode_gray_fast(codec, codec.generate())
+    >>> corr = decode_gray_fast(codec.kernel_plan(), codec.generate())
     >>> bool((corr.u_proj[0] == np.arange(64)).all())
     True
     """
-    stack = codec._check_captures(captures)
-    if stack.dtype not in SUPPORTED_DTYPES:
+    plan, stack = _gray_source(codec, captures)
+    if stack.dtype not in SUPPORTED_DTYPES and isinstance(codec, GrayPlanSource):
         corr = codec.decode(stack, backend="numpy")  # the NumPy reference
         return corr if quality else _drop_quality(corr)
+    _check_dtype(stack, "captures")
     h, w = stack.shape[1:]
-    coords = np.empty((len(codec.params.axes), h, w), np.float64)
+    coords = np.empty((len(plan.axes), h, w), np.float64)
     valid = np.empty((h, w), bool)
     contrast = np.empty((h, w), np.float32) if quality else None
     uncertainty = np.empty((h, w), np.float32) if quality else None
-    decode_gray_into(codec, stack, coords, valid, contrast, uncertainty)
-    return _correspondence(codec, coords, valid, contrast, uncertainty)
+    decode_gray_into(plan, stack, coords, valid, contrast, uncertainty)
+    return _correspondence(plan, coords, valid, contrast, uncertainty)
 
 
 def _drop_quality(corr: Correspondence) -> Correspondence:
@@ -376,7 +401,8 @@ class StreamingGrayDecoder:
 
     Parameters
     ----------
-    codec : GrayCodeCodec
+    codec : GrayPlan or GrayCodeCodec
+        The plan of the frames (or the codec, for its :meth:`GrayCodeCodec.kernel_plan`).
 
     Examples
     --------
@@ -390,19 +416,22 @@ class StreamingGrayDecoder:
     True
     """
 
-    def __init__(self, codec) -> None:
-        self._codec = codec
-        self._plan = _gray_plan(codec)
-        self._needs_refs = self._plan.method in ("per_pixel", "bounds", "global")
-        self._needs_inverse = self._plan.method in ("inverse", "bounds") and codec.params.inverse
+    def __init__(self, codec: GraySource) -> None:
+        plan = _gray_plan_of(codec)
+        self._plan = plan
+        self._layout = _gray_layout(plan)
+        method = plan.settings.method
+        self._needs_refs = method in ("per_pixel", "bounds", "global")
+        self._needs_inverse = method in ("inverse", "bounds") and plan.has_inverse
         # frame index -> (axis, position in that axis's bit order)
         self._role: dict[int, tuple[int, int]] = {}
         self._inverse_of: dict[int, int] = {}
-        for a in range(len(self._plan.axes)):
-            for k in range(int(self._plan.nbits[a])):
-                self._role[int(self._plan.bit_idx[a, k])] = (a, k)
-                if self._plan.inv_idx[a, k] >= 0:
-                    self._inverse_of[int(self._plan.inv_idx[a, k])] = int(self._plan.bit_idx[a, k])
+        for a, axis in enumerate(plan.axes):
+            for k, f_idx in enumerate(axis.bit_frames):
+                self._role[f_idx] = (a, k)
+                if axis.inverse_frames is not None:
+                    self._inverse_of[axis.inverse_frames[k]] = f_idx
+        self._shape: tuple[int, int] | None = None
         self.reset()
 
     def reset(self) -> None:
@@ -413,7 +442,6 @@ class StreamingGrayDecoder:
         self._next = [0] * len(self._plan.axes)
         self._threshold: float | None = None
         self._result: Correspondence | None = None
-        self._shape: tuple[int, int] | None = getattr(self, "_shape", None)
         self._dtype: np.dtype | None = None
         if self._shape is not None:
             self._code.fill(0)
@@ -445,9 +473,10 @@ class StreamingGrayDecoder:
         ShapeError
             For a frame that is not 2-D or not the size of the first one.
         """
+        plan = self._plan
         if self._result is not None:
             raise InputError(
-                f"push: all {self._plan.n_frames} frames were pushed already; call reset() to start a new sequence"
+                f"push: all {plan.n_frames} frames were pushed already; call reset() to start a new sequence"
             )
         f = np.asarray(frame)
         if f.ndim != 2:
@@ -463,16 +492,15 @@ class StreamingGrayDecoder:
             raise InputError(f"frame: expected dtype {self._dtype} like the first frame, got {f.dtype}")
         index = self._n
         self._n += 1
-        plan = self._plan
         self._frames[index] = np.ascontiguousarray(f)  # by reference while it is folded
-        if self._needs_refs and plan.method == "global" and self._threshold is None and self._has_refs():
-            self._threshold = _global_threshold(self._codec, self._frames[plan.white], self._frames[plan.black])
+        if plan.settings.method == "global" and self._threshold is None and self._has_refs():
+            self._threshold = _global_threshold(plan, self._frames[plan.white_index], self._frames[plan.black_index])
         self._fold_ready()
         if self._n == plan.n_frames:
             self._finalize()
             return
         for i in list(self._frames):
-            if i in (plan.white, plan.black) or not self._folded(i):
+            if i in (plan.white_index, plan.black_index) or not self._folded(i):
                 if i not in self._owned:  # kept beyond this call: take a copy (the caller may reuse its buffer)
                     self._frames[i] = self._frames[i].copy()
                     self._owned.add(i)
@@ -495,13 +523,12 @@ class StreamingGrayDecoder:
     # --- internals --------------------------------------------------------------------------------------------
 
     def _allocate(self, shape: tuple[int, int]) -> None:
-        n_axes = len(self._plan.axes)
         self._shape = shape
-        self._code = np.zeros((n_axes, *shape), np.int32)
+        self._code = np.zeros((len(self._plan.axes), *shape), np.int32)
         self._ok = np.ones(shape, np.uint8)
 
     def _has_refs(self) -> bool:
-        return self._plan.white in self._frames and self._plan.black in self._frames
+        return self._plan.white_index in self._frames and self._plan.black_index in self._frames
 
     def _folded(self, index: int) -> bool:
         if index in self._role:
@@ -513,12 +540,11 @@ class StreamingGrayDecoder:
 
     def _fold_ready(self) -> None:
         plan = self._plan
-        method = plan.method
-        for a in range(len(plan.axes)):
-            while self._next[a] < plan.nbits[a]:
+        for a, axis in enumerate(plan.axes):
+            while self._next[a] < axis.n_bits:
                 k = self._next[a]
-                f_idx = int(plan.bit_idx[a, k])
-                g_idx = int(plan.inv_idx[a, k])
+                f_idx = axis.bit_frames[k]
+                g_idx = axis.inverse_frames[k] if axis.inverse_frames is not None else -1
                 if f_idx not in self._frames:
                     break
                 if self._needs_inverse and g_idx not in self._frames:
@@ -526,22 +552,20 @@ class StreamingGrayDecoder:
                 if self._needs_refs and not self._has_refs():
                     break
                 frame = self._frames[f_idx]
-                has_inv = self._needs_inverse
-                inverse = self._frames[g_idx] if has_inv else frame
-                white = self._frames[plan.white] if self._needs_refs else frame
-                black = self._frames[plan.black] if self._needs_refs else frame
-                thr = _threshold_arg(self._threshold if self._threshold is not None else 0.0, frame.dtype)
+                inverse = self._frames[g_idx] if self._needs_inverse else frame
+                white = self._frames[plan.white_index] if self._needs_refs else frame
+                black = self._frames[plan.black_index] if self._needs_refs else frame
+                threshold = self._threshold if self._threshold is not None else 0.0
                 _gk.gray_stream_bit_kernel(
-                    frame, inverse, white, black, has_inv, _METHOD_CODES[method], plan.is_gray, thr,
-                    plan.m32, plan.hi32, plan.lo32, frame.dtype.kind == "f",
+                    frame, inverse, white, black, self._needs_inverse, _gray_classify(plan, frame.dtype, threshold),
                     self._code[a], self._ok,
                 )  # fmt: skip
                 self._next[a] = k + 1
 
     def _finalize(self) -> None:
         plan = self._plan
-        white = self._frames[plan.white]
-        black = self._frames[plan.black]
+        white = self._frames[plan.white_index]
+        black = self._frames[plan.black_index]
         assert self._shape is not None  # set by the first push
         h, w = self._shape
         coords = np.empty((len(plan.axes), h, w), np.float64)
@@ -549,11 +573,10 @@ class StreamingGrayDecoder:
         contrast = np.empty((h, w), np.float32)
         uncertainty = np.empty((h, w), np.float32)
         _gk.gray_stream_finalize_kernel(
-            white, black, self._code, self._ok, plan.sizes, plan.drop, _min_contrast32(self._codec, white.dtype),
-            plan.spill_on, plan.ratio32, plan.jump_on, plan.limit, plan.unc_k32, _n_blocks(h),
-            coords, valid, contrast, uncertainty,
+            white, black, self._code, self._ok, self._layout, _gray_masks(plan, white.dtype), _n_blocks(h),
+            _gray_outputs(coords, valid, contrast, uncertainty),
         )  # fmt: skip
-        self._result = _correspondence(self._codec, coords, valid, contrast, uncertainty)
+        self._result = _correspondence(plan, coords, valid, contrast, uncertainty)
         self._frames.clear()
         self._owned.clear()
 

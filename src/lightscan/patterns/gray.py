@@ -1,4 +1,4 @@
-"""Binary and Gray-code stripe patterns (seed 000, sections 2.2.5, 3.2 and 3.5.1).
+"""Binary and Gray-code stripe patterns: projector columns and rows coded by bit planes.
 
 The code space is aligned with the projector: projector column ``c`` carries the
 code ``c`` (plain binary) or ``c ^ (c >> 1)`` (reflected Gray code), written over
@@ -9,28 +9,30 @@ decoded coordinate is the centre of that stripe.
 
 Frame order (``T = n_frames``), for each decoded axis ``u`` then ``v``:
 
-- ``references="last"`` (seed 000): ``bit n-1, [bit n-1 inverse], ..., bit d,
+- ``references="last"`` (the default): ``bit n-1, [bit n-1 inverse], ..., bit d,
   [bit d inverse], white, black``;
-- ``references="first"`` (SLStudio): ``white, black, bit n-1, [inverse], ...``.
+- ``references="first"`` (SLStudio's layout): ``white, black, bit n-1, [inverse], ...``.
 
 Bits are labelled by their weight: ``"u bit 10"`` is the bit of weight ``2**10``
-of the column code.
+of the column code. The labels are for people; the fast kernels get the same layout as
+a :class:`~lightscan.decode.plan.GrayPlan` (:meth:`GrayCodeCodec.kernel_plan`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 
 from lightscan._core.correspondence import Correspondence
-from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
 from lightscan.decode.binarize import classify, contrast_mask, default_min_contrast
-from lightscan.decode.filters import jump_mask, spill_mask
+from lightscan.decode.filters import SPILL_WINDOW_PX, jump_mask, spill_mask
+from lightscan.decode.plan import UNIFORM_STD_PER_PX, GrayAxisPlan, GrayDecodeSettings, GrayPlan, GrayPlanSource
+from lightscan.patterns._base import Codec
 from lightscan.patterns._params import params_from_dict, params_to_dict
 
 __all__ = [
@@ -45,10 +47,6 @@ AXES = ("u", "v", "uv")
 CODES = ("gray", "binary")
 REFERENCES = ("first", "last")
 CLASSIFY_CHOICES = ("auto", "global", "per_pixel", "inverse", "bounds")
-#: Standard deviation of a uniform distribution over a stripe one pixel wide (px).
-UNIFORM_STD_PER_PX = 1.0 / math.sqrt(12.0)
-#: Window (px) over which a pixel's contrast is compared with its neighbours' (spill check).
-SPILL_WINDOW_PX = 5
 
 
 def gray_encode(values: np.ndarray | int) -> np.ndarray:
@@ -88,7 +86,7 @@ class GrayCodeParams:
         Project the inverse of each bit frame right after it.
     references : {"first", "last"}
         Where the all-white then all-black frames go: after the bit frames
-        (seed 000) or before them (SLStudio).
+        (the default) or before them (SLStudio's layout).
     drop_lsb : int
         Number of least significant bits not projected (>= 0, less than the bit
         count of every decoded axis).
@@ -112,7 +110,7 @@ class GrayCodeParams:
         Default 4; ``None`` disables.
     min_relative_contrast : float or None
         Pixels whose contrast is below this fraction of the largest contrast within
-        5 px are masked: they are lit by blur spill or inter-reflection from a
+        the spill window (:data:`~lightscan.decode.filters.SPILL_WINDOW_PX`, 5 px) are masked: they are lit by blur spill or inter-reflection from a
         neighbour, not by the projector (shadow edges). Default 0.25; ``None``
         disables. Dark texture right next to 4x brighter texture is masked too.
     """
@@ -211,8 +209,11 @@ class _BitFrame:
     inverse_index: int | None
 
 
-class GrayCodeCodec:
+class GrayCodeCodec(Codec, GrayPlanSource):
     """Binary or Gray-code stripes: ``generate()`` the frames, ``decode()`` their captures.
+
+    Implements the :class:`~lightscan.patterns.Codec` contract, and gives the fast kernels
+    its layout as a :class:`~lightscan.decode.plan.GrayPlan` (:meth:`kernel_plan`).
 
     Parameters
     ----------
@@ -257,8 +258,44 @@ class GrayCodeCodec:
         self._bit_frames = tuple(bit_frames)
         self._white_index = labels.index("white")
         self._black_index = labels.index("black")
+        self._plan = self._make_plan()
 
-    # --- Codec protocol ---------------------------------------------------------------------------------------
+    def _make_plan(self) -> GrayPlan:
+        p = self._params
+        axes = []
+        for axis in p.axes:
+            frames = [bf for bf in self._bit_frames if bf.axis == axis]  # MSB first
+            inverse = tuple(bf.inverse_index for bf in frames if bf.inverse_index is not None)
+            axes.append(
+                GrayAxisPlan(
+                    axis,  # type: ignore[arg-type]
+                    bit_frames=tuple(bf.index for bf in frames),
+                    inverse_frames=inverse if p.inverse else None,
+                    code_bits=p.n_bits(axis),
+                    drop_lsb=int(p.drop_lsb),
+                    extent_px=p.projector_size.width if axis == "u" else p.projector_size.height,
+                )
+            )
+        settings = GrayDecodeSettings(
+            method=p.method,  # type: ignore[arg-type]
+            global_threshold=p.global_threshold,
+            min_contrast=p.min_contrast,
+            bounds_margin=float(p.bounds_margin),
+            min_relative_contrast=p.min_relative_contrast,
+            max_jump_px=float(p.max_jump_stripes * (1 << p.drop_lsb)) if p.max_jump_stripes is not None else None,
+            uncertainty_per_px=UNIFORM_STD_PER_PX,
+        )
+        return GrayPlan(
+            n_frames=len(self._labels),
+            white_index=self._white_index,
+            black_index=self._black_index,
+            code=p.code,
+            axes=tuple(axes),
+            projector_size=p.projector_size,
+            settings=settings,
+        )
+
+    # --- the Codec contract -----------------------------------------------------------------------------------
 
     @property
     def name(self) -> str:
@@ -267,15 +304,8 @@ class GrayCodeCodec:
 
     @property
     def params(self) -> GrayCodeParams:
+        """The :class:`GrayCodeParams`."""
         return self._params
-
-    @property
-    def projector_size(self) -> ImageSize:
-        return self._params.projector_size
-
-    @property
-    def n_frames(self) -> int:
-        return len(self._labels)
 
     @property
     def white_index(self) -> int:
@@ -291,6 +321,29 @@ class GrayCodeCodec:
         """One label per frame in projection order, e.g. ``"u bit 10"``, ``"u bit 10 inverse"``, ``"white"``."""
         return self._labels
 
+    def _layout_summary(self) -> str:
+        return f"{self._params.code} code, axes {self._params.axes}, inverse={self._params.inverse}"
+
+    def kernel_plan(self) -> GrayPlan:
+        """The frame layout and decode settings as the fast kernels take them.
+
+        Returns
+        -------
+        GrayPlan
+            Per axis the frame index of each projected bit (most significant first) and
+            of its inverse, the code-space bits, the dropped bits and the projector
+            extent; the white and black frames; the code; the resolved classification
+            ("auto" decided), thresholds and masks (the jump limit in projector px).
+
+        Examples
+        --------
+        >>> codec = GrayCodeCodec(GrayCodeParams(ImageSize(64, 8)))
+        >>> axis = codec.kernel_plan().axes[0]
+        >>> axis.bit_frames, axis.inverse_frames
+        ((0, 2, 4, 6, 8, 10), (1, 3, 5, 7, 9, 11))
+        """
+        return self._plan
+
     def _codes(self, axis: str) -> np.ndarray:
         size = self.projector_size.width if axis == "u" else self.projector_size.height
         index = np.arange(size, dtype=np.int64)
@@ -302,7 +355,7 @@ class GrayCodeCodec:
         Returns
         -------
         frames : (T, Hp, Wp) uint8
-            0 or 255, in the order of :meth:`frame_labels`.
+            0 or 255, in the order of :meth:`frame_labels` (one channel: ``frame_channels == 1``).
         """
         height, width = self.projector_size.shape
         frames = np.zeros((self.n_frames, height, width), dtype=np.uint8)
@@ -316,34 +369,15 @@ class GrayCodeCodec:
                 frames[bf.inverse_index] = 255 - pattern
         return frames
 
-    def _check_captures(self, captures: np.ndarray) -> np.ndarray:
-        stack = np.asarray(captures)
-        if stack.ndim == 4 and stack.shape[-1] in (3, 4):
-            raise InputError(
-                f"captures: expected a grey-level stack (T, H, W), got a colour stack {stack.shape}; "
-                "convert it to grey first (e.g. cv2.cvtColor per frame)"
-            )
-        if stack.ndim != 3:
-            raise ShapeError(f"captures: expected shape ({self.n_frames}, H, W), got {stack.shape}")
-        if stack.shape[0] != self.n_frames:
-            raise ShapeError(
-                f"captures: expected {self.n_frames} frames ({self.name} code, {self._params.axes}, "
-                f"inverse={self._params.inverse}), got {stack.shape[0]} (shape {stack.shape})"
-            )
-        if stack.dtype == np.bool_ or not (
-            np.issubdtype(stack.dtype, np.integer) or np.issubdtype(stack.dtype, np.floating)
-        ):
-            raise InputError(f"captures: expected an integer or floating-point dtype, got {stack.dtype}")
-        return stack
-
     def decode(self, captures: np.ndarray, *, backend: Literal["numba", "numpy"] = "numba") -> Correspondence:
         """Decode a capture stack into projector coordinates.
 
         Parameters
         ----------
-        captures : (T, H, W) array, any integer or float dtype
-            The frames in the order of :meth:`frame_labels` (DN, unchanged dtype).
-            Colour stacks are refused: convert them to grey first.
+        captures : (T, H, W) or (T, H, W, 3) array, any integer or float dtype
+            The frames in the order of :meth:`frame_labels` (DN, unchanged dtype). RGB
+            stacks are converted to grey by :func:`~lightscan._core.colour.rgb_to_grey`
+            (see :meth:`check_captures`).
         backend : {"numba", "numpy"}
             "numba" (default): the fused compiled kernel of
             :mod:`lightscan.decode.kernels`, identical results; "numpy": this readable
@@ -363,9 +397,10 @@ class GrayCodeCodec:
         Raises
         ------
         ShapeError
-            If ``captures`` does not hold ``n_frames`` frames of shape (H, W).
+            If ``captures`` does not hold ``n_frames`` frames of shape (H, W) (grey) or
+            (H, W, 3) (RGB).
         InputError
-            For a colour stack or a non-numeric dtype.
+            For a boolean or non-numeric dtype.
         """
         check_choice(backend, ("numba", "numpy"), "backend")
         if backend == "numba":
@@ -373,7 +408,7 @@ class GrayCodeCodec:
 
             return decode_gray_fast(self, captures)
         p = self._params
-        stack = self._check_captures(captures)
+        stack = self.check_captures(captures)
         is_float = np.issubdtype(stack.dtype, np.floating)
         white = stack[self._white_index]
         black = stack[self._black_index]
@@ -454,11 +489,7 @@ class GrayCodeCodec:
             uncertainty_px=uncertainty,
         )
 
-    # --- serialisation ----------------------------------------------------------------------------------------
-
-    def to_dict(self) -> dict[str, Any]:
-        """``{"name": "gray" | "binary", **params.to_dict()}``."""
-        return {"name": self.name, **self._params.to_dict()}
+    # --- serialisation (``to_dict`` is the contract's: ``{"name": "gray" | "binary", **params.to_dict()}``) ------
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> GrayCodeCodec:
@@ -479,6 +510,3 @@ class GrayCodeCodec:
             if code != name:
                 raise InputError(f"code: expected {name!r} to match name {name!r}, got {code!r}")
         return cls(GrayCodeParams.from_dict(kwargs))
-
-    def __repr__(self) -> str:
-        return f"GrayCodeCodec({self._params!r})"

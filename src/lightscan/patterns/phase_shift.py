@@ -50,10 +50,10 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from lightscan._core.correspondence import Correspondence
-from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
-from lightscan.decode.filters import jump_mask, spill_mask
+from lightscan.decode.filters import SPILL_WINDOW_PX, jump_mask, spill_mask
 from lightscan.decode.phase import (
     PHASE_METHODS,
     TWO_PI,
@@ -79,6 +79,7 @@ from lightscan.decode.unwrap import (
     spatial_unwrap,
     unwrap_with_reference,
 )
+from lightscan.patterns._base import Codec
 from lightscan.patterns._params import params_from_dict, params_to_dict
 from lightscan.patterns.gray import gray_encode, n_code_bits
 
@@ -101,8 +102,6 @@ AXES = ("u", "v", "uv")
 DEFAULT_PITCH_PX = 16.0
 #: Default lowest accepted modulation B, as a fraction of the capture dtype's full scale.
 DEFAULT_MIN_MODULATION_FRACTION = 0.02
-#: Window (px) of the spill check (as in the Gray-code codec).
-SPILL_WINDOW_PX = 5
 #: With the jump check on, a valid pixel needs this many valid 4-neighbours that agree with it:
 #: an isolated pixel among masked ones has nobody to disagree with, so it is not trusted either.
 MIN_SUPPORT = 2
@@ -536,8 +535,9 @@ class _Fringe:
     shifts: tuple[float, ...]
 
 
-class _FringeCodec:
-    """Shared machinery: frame layout, generation of fringes, decoding of one fringe, masks."""
+class _FringeCodec(Codec):
+    """Shared machinery of the phase codecs (the :class:`~lightscan.patterns.Codec` contract): frame layout,
+    generation of fringes, decoding of one fringe, masks."""
 
     NAME: ClassVar[str] = ""
     PARAMS: ClassVar[type[FringeParams]] = FringeParams
@@ -572,22 +572,19 @@ class _FringeCodec:
     def _layout_axis(self, axis: str) -> None:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    # Codec protocol ---------------------------------------------------------------------------------------------------
+    # the Codec contract -----------------------------------------------------------------------------------------------
     @property
     def name(self) -> str:
+        """The registry name (``"phase"``, ``"phase_cue"``, ``"heterodyne"``, ``"gray_phase"``)."""
         return self.NAME
 
     @property
     def params(self) -> Any:
+        """The codec's :class:`FringeParams` subclass."""
         return self._params
 
-    @property
-    def projector_size(self) -> ImageSize:
-        return self._params.projector_size
-
-    @property
-    def n_frames(self) -> int:
-        return len(self._labels_t)
+    def _layout_summary(self) -> str:
+        return f"{self.name}, axes {self._params.axes}"
 
     @property
     def white_index(self) -> int | None:
@@ -646,25 +643,6 @@ class _FringeCodec:
         return []
 
     # decoding ---------------------------------------------------------------------------------------------------------
-    def _check_captures(self, captures: np.ndarray) -> np.ndarray:
-        stack = np.asarray(captures)
-        if stack.ndim == 4 and stack.shape[-1] in (3, 4):
-            raise InputError(
-                f"captures: expected a grey-level stack (T, H, W), got a colour stack {stack.shape}; convert it to grey"
-            )
-        if stack.ndim != 3:
-            raise ShapeError(f"captures: expected shape ({self.n_frames}, H, W), got {stack.shape}")
-        if stack.shape[0] != self.n_frames:
-            raise ShapeError(
-                f"captures: expected {self.n_frames} frames ({self.name}, axes {self._params.axes}), "
-                f"got {stack.shape[0]} (shape {stack.shape})"
-            )
-        if stack.dtype == np.bool_ or not (
-            np.issubdtype(stack.dtype, np.integer) or np.issubdtype(stack.dtype, np.floating)
-        ):
-            raise InputError(f"captures: expected an integer or floating-point dtype, got {stack.dtype}")
-        return stack
-
     def _decode_fringe(self, stack: np.ndarray, fringe: _Fringe) -> tuple[WrappedPhase, np.ndarray]:
         """Wrapped phase of one fringe and its pixel mask (modulation, saturation, finite)."""
         p = self._params
@@ -728,12 +706,13 @@ class _FringeCodec:
         Raises
         ------
         ShapeError
-            If ``captures`` does not hold ``n_frames`` frames of shape (H, W).
+            If ``captures`` does not hold ``n_frames`` frames of shape (H, W) or (H, W, 3)
+            (RGB, converted by :meth:`check_captures`).
         InputError
-            For a colour stack, a non-numeric dtype or an unknown backend.
+            For a non-numeric dtype or an unknown backend.
         """
         check_choice(backend, ("numba", "numpy"), "backend")
-        stack = self._check_captures(captures)
+        stack = self.check_captures(captures)
         if backend == "numba" and self._params.phase_correction_gamma is None:
             from lightscan.decode.kernels import SUPPORTED_DTYPES, decode_phase_plan
 
@@ -829,18 +808,14 @@ class _FringeCodec:
 
     def wrapped(self, captures: np.ndarray, axis: str, key: str | None = None) -> WrappedPhase:
         """The :class:`~lightscan.decode.phase.WrappedPhase` of one fringe (default: the finest) of ``axis``."""
-        stack = self._check_captures(captures)
+        stack = self.check_captures(captures)
         check_choice(axis, tuple(self._params.axes), "axis")
         keys = [k for (a, k) in self._fringes if a == axis]
         key = self._FINE if key is None else key
         check_choice(key, keys, "key")
         return self._decode_fringe(stack, self._fringes[(axis, key)])[0]
 
-    # serialisation ----------------------------------------------------------------------------------------------------
-    def to_dict(self) -> dict[str, Any]:
-        """``{"name": ..., **params.to_dict()}``."""
-        return {"name": self.name, **self._params.to_dict()}
-
+    # serialisation (``to_dict`` is the contract's: ``{"name": ..., **params.to_dict()}``) ------------------------------
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Any:
         """Inverse of :meth:`to_dict`.
@@ -857,9 +832,6 @@ class _FringeCodec:
         if name != cls.NAME:
             raise InputError(f"name: expected {cls.NAME!r}, got {name!r}")
         return cls(cls.PARAMS.from_dict(kwargs))
-
-    def __repr__(self) -> str:
-        return f"{type(self).__name__}({self._params!r})"
 
 
 def _single_period_start(params: FringeParams, axis: str, pitch: float) -> float:

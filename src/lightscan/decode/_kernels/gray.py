@@ -5,18 +5,28 @@ iteration per block, so both cores share the image). Inside a block the rows go
 through a rolling pipeline of ring buffers ``RING`` rows deep, so every intermediate
 lives in cache and no full-size temporary is made:
 
-- stage A (row ``i``): contrast and the contrast mask, the horizontal 5-pixel maximum
-  of the masked contrast (first half of the separable 5x5 dilation of
-  :func:`lightscan.decode.filters.spill_mask`), classification of every bit frame, the
-  code, its range check and the stripe centre per axis;
-- stage B (row ``i - 2``): vertical maximum -> spill mask -> ``valid0``;
-- jump stages (rows ``i - 3`` and, with two axes, ``i - 4``): the jump mask of the
-  first, then the second axis (sequential like :meth:`GrayCodeCodec.decode`, which
-  masks with the first axis's result before testing the second); the last one writes
-  the outputs: coordinates (NaN where invalid), valid, contrast, uncertainty.
+- stage A (row ``i``): contrast and the contrast mask, the horizontal maximum over the
+  spill window (:data:`~lightscan.decode.filters.SPILL_WINDOW_PX`, first half of the
+  separable square dilation of :func:`lightscan.decode.filters.spill_mask`) of the masked
+  contrast, classification of every bit frame, the code, its range check and the stripe
+  centre per axis;
+- stage B (row ``i - SPILL_HALF``): vertical maximum -> spill mask -> ``valid0``;
+- jump stages (rows ``i - SPILL_HALF - 1`` and, with two axes, ``i - SPILL_HALF - 2``):
+  the jump mask of the first, then the second axis (sequential like
+  :meth:`GrayCodeCodec.decode`, which masks with the first axis's result before testing
+  the second); the last one writes the outputs: coordinates (NaN where invalid), valid,
+  contrast, uncertainty.
 
-Blocks recompute ``2 + A`` rows of stage A on each side (``A`` decoded axes), so
-blocks are independent.
+Blocks recompute ``SPILL_HALF + A`` rows of stage A on each side (``A`` decoded axes),
+so blocks are independent.
+
+Parameters travel in a few named bundles (numba named tuples): :class:`Layout` (which
+frame carries what), :class:`Classify` (the bit classification), :class:`Masks` (contrast,
+spill and jump masks, uncertainty), :class:`Outputs` (the arrays written) and, inside a
+block, :class:`Ring` (the pipeline's ring buffers). Every function unpacks the fields it
+uses before its pixel loops: a field read is a reference-count update, which must stay
+out of the loops; and inside a ``prange`` body bundles are only passed on to functions
+(numba 0.68 loses writes made through a bundle's field directly in a ``prange`` body).
 
 How it stays fast (every inner loop is a plain loop over the columns of one row, which
 LLVM vectorizes; branches on the method are per row, never per pixel; pixels are read
@@ -49,10 +59,13 @@ identical bit for bit (the integer jump test assumes projector sizes below 2**30
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange, types
 from numba.extending import overload
+
+from lightscan.decode.filters import SPILL_WINDOW_PX
 
 __all__ = [
     "BOUNDS",
@@ -60,6 +73,10 @@ __all__ = [
     "HALO",
     "INVERSE",
     "PER_PIXEL",
+    "Classify",
+    "Layout",
+    "Masks",
+    "Outputs",
     "gray_batch_kernel",
     "gray_stream_bit_kernel",
     "gray_stream_finalize_kernel",
@@ -70,12 +87,78 @@ PER_PIXEL = 1
 GLOBAL = 2
 BOUNDS = 3
 
-RING = 8  # power of two >= 6 (rows alive in the pipeline)
+SPILL_HALF = SPILL_WINDOW_PX // 2  # rows / columns of the spill window on each side of its centre
+MAX_AXES = 2
+#: Most rows of stage A a block computes beyond each of its ends (two axes).
+HALO = SPILL_HALF + MAX_AXES
+#: Ring rows: a power of two above the rows alive in the pipeline (the spill window plus the jump stages).
+RING = 1 << (2 * SPILL_HALF + MAX_AXES).bit_length()
 MASK = RING - 1
-HALO = 4  # most rows of stage A a block computes beyond each of its ends (two axes)
-SPILL_HALF = 2  # half the spill window (5 px)
 GROUP = 8  # bit frames per 8-bit accumulator
 _INT32_MAX = 2147483647
+assert SPILL_WINDOW_PX % 2 == 1 and RING > 2 * SPILL_HALF + MAX_AXES
+
+
+# --- parameter bundles ----------------------------------------------------------------------------------------
+
+
+class Layout(NamedTuple):
+    """Which frame of the stack carries what (``A`` decoded axes, at most ``B`` bits each)."""
+
+    white: int  # index of the all-white frame
+    black: int  # index of the all-black frame
+    bit_idx: np.ndarray  # (A, B) int64: frame of each projected bit, MSB first, -1 padded
+    inv_idx: np.ndarray  # (A, B) int64: frame of its inverse, -1 without inverse frames
+    nbits: np.ndarray  # (A,) int64: projected bits per axis
+    sizes: np.ndarray  # (A,) int64: projector extent per axis (px)
+    drops: np.ndarray  # (A,) int64: dropped least significant bits per axis
+
+
+class Classify(NamedTuple):
+    """How a bit frame's pixels become bits."""
+
+    method: int  # INVERSE, PER_PIXEL, GLOBAL or BOUNDS
+    is_gray: bool  # reflected Gray code (else plain binary)
+    threshold: float  # GLOBAL threshold (DN), float32 for float32 frames, else float64
+    margin32: np.float32  # BOUNDS with inverse frames: the uncertain band is |x - inv| <= margin * contrast
+    hi32: np.float32  # BOUNDS without inverse frames: one above black + hi * contrast (0.5 + margin)
+    lo32: np.float32  # ... zero below black + lo * contrast (0.5 - margin)
+    check_finite: bool  # float frames: pixels not finite in a bit frame are invalid
+
+
+class Masks(NamedTuple):
+    """The pixel masks and the uncertainty."""
+
+    min_contrast32: np.float32  # smallest accepted white - black (DN)
+    spill_on: bool  # spill mask on
+    ratio32: np.float32  # its smallest accepted contrast / max(contrast in the spill window)
+    jump_on: bool  # jump mask on
+    jump_limit_px: float  # its largest accepted change of a coordinate between 4-neighbours (px)
+    uncertainty_k32: np.float32  # uncertainty per px of stripe width
+
+
+class Outputs(NamedTuple):
+    """The arrays written; a (0, 0) ``contrast`` or ``uncertainty`` is not written."""
+
+    coords: np.ndarray  # (A, H, W) float32 or float64: stripe centres (px), NaN where invalid
+    valid: np.ndarray  # (H, W) bool
+    contrast: np.ndarray  # (H, W) float32: white - black (DN)
+    uncertainty: np.ndarray  # (H, W) float32: stripe width * uncertainty_k32 (px), NaN where invalid
+
+
+class Ring(NamedTuple):
+    """One block's ring buffers (``RING`` rows each) and row scratch."""
+
+    con: np.ndarray  # (RING, W) float32: contrast
+    ok: np.ndarray  # (RING, W) uint8: per-pixel ok
+    hm: np.ndarray  # (RING, W) float32: horizontal max of the masked contrast over the spill window
+    s2: np.ndarray  # (A, RING, W) int32: start + end of the stripe (twice its centre) per axis
+    wd: np.ndarray  # (RING, W) int32: stripe width, max over the axes
+    v0: np.ndarray  # (RING, W) uint8: mask after the spill stage
+    v1: np.ndarray  # (RING, W) uint8: mask after the first jump stage
+    vf: np.ndarray  # (W,) uint8: the final mask row
+    mrow: np.ndarray  # (W,) float32 scratch
+    vrow: np.ndarray  # (W,) float32 scratch
 
 
 # --- type-dispatched scalar helpers (resolved at compile time) -----------------------------------------------
@@ -125,17 +208,11 @@ def _nan_impl(like):
 
 
 @njit(cache=True, error_model="numpy")
-def _classify(x, inv, w, b, method, has_inverse, thr, m32, hi32, lo32):
-    """``(bit, uncertain)`` of one pixel, exactly as :func:`lightscan.decode.binarize.classify`."""
-    if method == INVERSE:
-        return x > inv, False
-    if method == GLOBAL:
-        return x > thr, False
+def _classify_bounds(x, inv, w, b, has_inverse, m32, hi32, lo32):
+    """``(bit, uncertain)`` of one pixel by the "bounds" classification, exactly as
+    :func:`lightscan.decode.binarize.classify` (the other methods are folded a row at a time)."""
     w32 = np.float32(w)
     b32 = np.float32(b)
-    if method == PER_PIXEL:
-        t32 = (w32 + b32) * np.float32(0.5)
-        return np.float64(x) > np.float64(t32), False
     con = w32 - b32
     if has_inverse:
         value = np.float32(x) - np.float32(inv)
@@ -155,11 +232,15 @@ def _classify(x, inv, w, b, method, has_inverse, thr, m32, hi32, lo32):
 
 
 @njit(cache=True, error_model="numpy")
-def _contrast_row(wsrc, wi, bsrc, bi, i, con, ok, s, mrow, min_c32, W):
-    """Contrast ``white - black`` (float32) of row ``i``, its mask, and the masked contrast ``where(ok, con, 0)``.
+def _contrast_row(wsrc, wi, bsrc, bi, i, s, ring, min_c32, W):
+    """Contrast ``white - black`` (float32) of row ``i`` into ring slot ``s``, its mask, and the masked
+    contrast ``where(ok, con, 0)`` into ``ring.mrow``.
 
     ``wsrc[wi, i]`` / ``bsrc[bi, i]`` are the white / black rows (3-D indexing: no row views in hot loops).
     """
+    con = ring.con
+    ok = ring.ok
+    mrow = ring.mrow
     for c in range(W):
         cv = np.float32(wsrc[wi, i, c]) - np.float32(bsrc[bi, i, c])
         okc = cv >= min_c32
@@ -170,10 +251,14 @@ def _contrast_row(wsrc, wi, bsrc, bi, i, con, ok, s, mrow, min_c32, W):
 
 @njit(cache=True, error_model="numpy")
 def _hmax_row(mrow, hm, s, W):
-    """Horizontal max over 5 px (clipped) of the masked contrast into ``hm[s]``."""
-    # indices written as c + offset with c >= 0 (a negative offset would make numba's wraparound check a gather)
+    """Horizontal max over the spill window (clipped) of the masked contrast into ``hm[s]``."""
+    # indices written as c + offset with c >= 0 (a negative offset would make numba's wraparound check a gather);
+    # the window loop has a compile-time trip count and is unrolled
     for c in range(W - 2 * SPILL_HALF):
-        hm[s, c + 2] = max(max(max(mrow[c], mrow[c + 1]), max(mrow[c + 2], mrow[c + 3])), mrow[c + 4])
+        m = mrow[c]
+        for k in range(1, 2 * SPILL_HALF + 1):
+            m = max(m, mrow[c + k])
+        hm[s, c + SPILL_HALF] = m
     for c in range(min(SPILL_HALF, W)):
         _hmax_edge(mrow, hm, s, c, W)
     for c in range(max(SPILL_HALF, W - SPILL_HALF), W):
@@ -197,13 +282,16 @@ def _thr_fill(stack, white_i, black_i, i, thr3, W):
         thr3[0, 0, c] = (np.float32(stack[white_i, i, c]) + np.float32(stack[black_i, i, c])) * np.float32(0.5)
 
 
-# The folds: bits of frames ``f1, f2, ...`` (row ``i``) against ``ys[y1, iy]``, ... (the inverse frames of the
-# stack, or a threshold row) shifted into the 8-bit accumulator ``acc[q]`` (MSB first). Gray code: each new bit
-# is XORed with the previous binary bit (the accumulator's LSB), so the accumulator holds the binary code.
+# The folds: bits of frames ``fs = (f1, f2, ...)`` (row ``i``) against ``ys[y1, iy]``, ... (``yk`` from ``yk_s``;
+# the inverse frames of the stack, or a threshold row) shifted into the 8-bit accumulator ``acc[q]`` (MSB first).
+# Gray code: each new bit is XORed with the previous binary bit (the accumulator's LSB), so the accumulator holds
+# the binary code.
 
 
 @njit(cache=True, error_model="numpy")
-def _fold4(stack, i, ys, iy, f1, y1, f2, y2, f3, y3, f4, y4, acc, q, is_gray, W):
+def _fold4(stack, i, ys, iy, fs, yk_s, acc, q, is_gray, W):
+    f1, f2, f3, f4 = fs
+    y1, y2, y3, y4 = yk_s
     one = np.uint8(1)
     if is_gray:
         for c in range(W):
@@ -225,7 +313,9 @@ def _fold4(stack, i, ys, iy, f1, y1, f2, y2, f3, y3, f4, y4, acc, q, is_gray, W)
 
 
 @njit(cache=True, error_model="numpy")
-def _fold2(stack, i, ys, iy, f1, y1, f2, y2, acc, q, is_gray, W):
+def _fold2(stack, i, ys, iy, fs, yk_s, acc, q, is_gray, W):
+    f1, f2 = fs
+    y1, y2 = yk_s
     one = np.uint8(1)
     if is_gray:
         for c in range(W):
@@ -255,13 +345,17 @@ def _fold1(stack, i, ys, iy, f1, y1, acc, q, is_gray, W):
 
 
 @njit(cache=True, error_model="numpy")
-def _fold1_bounds(stack, i, f, g, white_i, black_i, m32, hi32, lo32, acc, q, ok, s, is_gray, W):
+def _fold1_bounds(stack, i, f, g, white_i, black_i, cls, acc, q, ok, s, W):
     """One frame by the "bounds" classification: the bit into ``acc[q]``, uncertain pixels out of ``ok[s]``."""
+    is_gray = cls.is_gray
+    m32 = cls.margin32
+    hi32 = cls.hi32
+    lo32 = cls.lo32
     has_inv = g >= 0
     gg = g if has_inv else f
     for c in range(W):
-        bit, unc = _classify(stack[f, i, c], stack[gg, i, c], stack[white_i, i, c], stack[black_i, i, c], BOUNDS,
-                             has_inv, 0.0, m32, hi32, lo32)  # fmt: skip
+        bit, unc = _classify_bounds(stack[f, i, c], stack[gg, i, c], stack[white_i, i, c], stack[black_i, i, c],
+                                    has_inv, m32, hi32, lo32)  # fmt: skip
         a = acc[q, c]
         b = np.uint8(bit)
         if is_gray:
@@ -282,15 +376,22 @@ def _finite_and(stack, i, f, g, ok, s, W):
 
 
 @njit(cache=True, error_model="numpy")
-def _fold_axis(stack, i, fidx, gidx, nb, method, ys, is_gray, check_finite, white_i, black_i, m32, hi32, lo32,
-               acc, ok, s, W):  # fmt: skip
-    """Every bit frame of one axis (row ``i``) into the accumulators ``acc[0 .. (nb + 7) // 8 - 1]``.
+def _fold_axis(stack, i, a, layout, cls, ys, acc, ok, s, W):
+    """Every bit frame of axis ``a`` (row ``i``) into the accumulators ``acc[0 .. (nb + 7) // 8 - 1]``.
 
     ``ys`` is the stack ("inverse") or a (1, 1, W) threshold row ("per_pixel", "global"); unused for "bounds".
     Group ``q`` holds bits ``8 q .. 8 q + 7``; it starts from the previous group's LSB (the running binary bit of
     the Gray decoding). The shifts push that bit out of a full group; in a short last group of ``g`` bits it
     stays at bit ``g``, where merging (``prev << g | acc``) puts the same bit: no mask needed.
     """
+    fidx = layout.bit_idx[a]
+    gidx = layout.inv_idx[a]
+    nb = layout.nbits[a]
+    white_i = layout.white
+    black_i = layout.black
+    method = cls.method
+    is_gray = cls.is_gray
+    check_finite = cls.check_finite
     from_stack = method == INVERSE
     iy = i if from_stack else 0
     for q in range((nb + GROUP - 1) // GROUP):
@@ -305,8 +406,7 @@ def _fold_axis(stack, i, fidx, gidx, nb, method, ys, is_gray, check_finite, whit
         while k < k_end:
             r = k_end - k
             if method == BOUNDS:
-                _fold1_bounds(stack, i, fidx[k], gidx[k], white_i, black_i, m32, hi32, lo32, acc, q, ok, s,
-                              is_gray, W)  # fmt: skip
+                _fold1_bounds(stack, i, fidx[k], gidx[k], white_i, black_i, cls, acc, q, ok, s, W)
                 n = 1
             else:
                 f1 = fidx[k]
@@ -318,12 +418,12 @@ def _fold_axis(stack, i, fidx, gidx, nb, method, ys, is_gray, check_finite, whit
                     y2 = (gidx[k + 1] if gidx[k + 1] >= 0 else f2) if from_stack else 0
                     y3 = (gidx[k + 2] if gidx[k + 2] >= 0 else f3) if from_stack else 0
                     y4 = (gidx[k + 3] if gidx[k + 3] >= 0 else f4) if from_stack else 0
-                    _fold4(stack, i, ys, iy, f1, y1, f2, y2, f3, y3, f4, y4, acc, q, is_gray, W)
+                    _fold4(stack, i, ys, iy, (f1, f2, f3, f4), (y1, y2, y3, y4), acc, q, is_gray, W)
                     n = 4
                 elif r >= 2:
                     f2 = fidx[k + 1]
                     y2 = (gidx[k + 1] if gidx[k + 1] >= 0 else f2) if from_stack else 0
-                    _fold2(stack, i, ys, iy, f1, y1, f2, y2, acc, q, is_gray, W)
+                    _fold2(stack, i, ys, iy, (f1, f2), (y1, y2), acc, q, is_gray, W)
                     n = 2
                 else:
                     _fold1(stack, i, ys, iy, f1, y1, acc, q, is_gray, W)
@@ -351,9 +451,13 @@ def _width(b, dmul, extra32, top32):
 
 
 @njit(cache=True, error_model="numpy")
-def _finish_acc(acc, ngroups, g_last, size, drop, s2, a, s, ok, wd, want_wd, first, W):
+def _finish_acc(acc, ngroups, g_last, size, drop, ring, a, s, want_wd, W):
     """Range check, ``start + end`` (twice the stripe centre, int32) and (``want_wd``) the stripe width, the
-    maximum over the axes, from one or two accumulators."""
+    maximum over the axes, of axis ``a`` from one or two accumulators into ring slot ``s``."""
+    s2 = ring.s2
+    ok = ring.ok
+    wd = ring.wd
+    first = a == 0
     gmul = np.int32(1 << g_last)  # shifts as int32 multiplications: numba shifts in int64 (4 lanes, not 8)
     size32 = np.int32(size)
     top32 = np.int32(size - 1)
@@ -412,72 +516,92 @@ def _finish_axis(code, size, drop, s2_row, ok_row, wd_row, want_wd, first, W):
 
 
 @njit(cache=True, error_model="numpy")
-def _row_from_stack(
-    stack, i, W, white_i, black_i, bit_idx, inv_idx, nbits, sizes, method, is_gray, drop, m32, hi32, lo32,
-    min_c32, check_finite, spill_on, want_wd, s, con, ok, hm, s2, wd, acc, code, thr_pp, thr_g, mrow,
-):  # fmt: skip
-    """Stage A from the capture stack (row ``i`` into ring slot ``s``)."""
-    _contrast_row(stack, white_i, stack, black_i, i, con, ok, s, mrow, min_c32, W)
-    if spill_on:
-        _hmax_row(mrow, hm, s, W)
+def _block_scratch(layout, W):
+    """One block's stage-A scratch: ``(acc, code, thr_pp)``: the bit accumulators (``GROUP`` bits each), one
+    row of codes and the per-pixel threshold row."""
+    n_groups = (max(layout.nbits.max(), 1) + GROUP - 1) // GROUP
+    return np.empty((n_groups, W), np.uint8), np.empty(W, np.int32), np.empty((1, 1, W), np.float32)
+
+
+@njit(cache=True, error_model="numpy")
+def _row_from_stack(stack, i, s, layout, cls, masks, want_wd, ring, scratch, thr_g, W):
+    """Stage A from the capture stack (row ``i`` into ring slot ``s``); ``thr_g`` is the (1, 1, W) global
+    threshold row."""
+    acc, code, thr_pp = scratch
+    white_i = layout.white
+    black_i = layout.black
+    nbits = layout.nbits
+    sizes = layout.sizes
+    drops = layout.drops
+    method = cls.method
+    _contrast_row(stack, white_i, stack, black_i, i, s, ring, masks.min_contrast32, W)
+    if masks.spill_on:
+        _hmax_row(ring.mrow, ring.hm, s, W)
     if method == PER_PIXEL:
         _thr_fill(stack, white_i, black_i, i, thr_pp, W)
+    ok = ring.ok
     A = nbits.shape[0]
     for a in range(A):
         nb = nbits[a]
         if method == PER_PIXEL:
-            _fold_axis(stack, i, bit_idx[a], inv_idx[a], nb, method, thr_pp, is_gray, check_finite, white_i,
-                       black_i, m32, hi32, lo32, acc, ok, s, W)  # fmt: skip
+            _fold_axis(stack, i, a, layout, cls, thr_pp, acc, ok, s, W)
         elif method == GLOBAL:
-            _fold_axis(stack, i, bit_idx[a], inv_idx[a], nb, method, thr_g, is_gray, check_finite, white_i,
-                       black_i, m32, hi32, lo32, acc, ok, s, W)  # fmt: skip
+            _fold_axis(stack, i, a, layout, cls, thr_g, acc, ok, s, W)
         else:
-            _fold_axis(stack, i, bit_idx[a], inv_idx[a], nb, method, stack, is_gray, check_finite, white_i,
-                       black_i, m32, hi32, lo32, acc, ok, s, W)  # fmt: skip
+            _fold_axis(stack, i, a, layout, cls, stack, acc, ok, s, W)
         ngroups = (nb + GROUP - 1) // GROUP
         g_last = nb - GROUP * (ngroups - 1)
         if ngroups <= 2:
-            _finish_acc(acc, ngroups, g_last, sizes[a], drop, s2, a, s, ok, wd, want_wd, a == 0, W)
+            _finish_acc(acc, ngroups, g_last, sizes[a], drops[a], ring, a, s, want_wd, W)
         else:
             _acc_to_code(acc, ngroups, g_last, code, W)
-            _finish_axis(code, sizes[a], drop, s2[a, s], ok[s], wd[s], want_wd, a == 0, W)
+            _finish_axis(code, sizes[a], drops[a], ring.s2[a, s], ok[s], ring.wd[s], want_wd, a == 0, W)
 
 
 @njit(cache=True, error_model="numpy")
-def _row_from_state(white3, black3, code_acc, ok_acc, i, W, sizes, drop, min_c32, spill_on, want_wd,
-                    s, con, ok, hm, s2, wd, mrow):  # fmt: skip
+def _row_from_state(white3, black3, code_acc, ok_acc, i, s, layout, masks, want_wd, ring, W):
     """Stage A of the streaming decoder: the (binary) codes are accumulated already."""
-    _contrast_row(white3, 0, black3, 0, i, con, ok, s, mrow, min_c32, W)
-    if spill_on:
-        _hmax_row(mrow, hm, s, W)
+    _contrast_row(white3, 0, black3, 0, i, s, ring, masks.min_contrast32, W)
+    if masks.spill_on:
+        _hmax_row(ring.mrow, ring.hm, s, W)
+    ok = ring.ok
+    s2 = ring.s2
+    wd = ring.wd
+    sizes = layout.sizes
+    drops = layout.drops
     for c in range(W):
         ok[s, c] = ok[s, c] & ok_acc[i, c]
     A = code_acc.shape[0]
     for a in range(A):
-        _finish_axis(code_acc[a, i], sizes[a], drop, s2[a, s], ok[s], wd[s], want_wd, a == 0, W)
+        _finish_axis(code_acc[a, i], sizes[a], drops[a], s2[a, s], ok[s], wd[s], want_wd, a == 0, W)
 
 
 # --- stage B: spill mask ----------------------------------------------------------------------------------------
 
 
 @njit(cache=True, error_model="numpy")
-def _stage_b(j, H, W, con, ok, hm, v0, spill_on, ratio32, vrow):
-    """``valid0`` of row ``j``: per-pixel ok and not spill-lit (``con < ratio * max5x5(masked con)``)."""
+def _stage_b(j, H, W, ring, masks):
+    """``valid0`` of row ``j``: per-pixel ok and not spill-lit (``con < ratio * max over the square spill window
+    of the masked con``)."""
+    con = ring.con
+    ok = ring.ok
+    hm = ring.hm
+    v0 = ring.v0
+    vrow = ring.vrow
+    ratio32 = masks.ratio32
     s = j & MASK
-    if not spill_on:
+    if not masks.spill_on:
         for c in range(W):
             v0[s, c] = ok[s, c]
         return
     lo = max(0, j - SPILL_HALF)
     hi = min(H, j + SPILL_HALF + 1)
     if hi - lo == 2 * SPILL_HALF + 1:
-        s0 = lo & MASK
-        s1 = (lo + 1) & MASK
-        s2 = (lo + 2) & MASK
-        s3 = (lo + 3) & MASK
-        s4 = (lo + 4) & MASK
+        # the window's rows are ring slots (lo + k) & MASK; the k loop has a compile-time trip count (unrolled)
         for c in range(W):
-            m = max(max(max(hm[s0, c], hm[s1, c]), max(hm[s2, c], hm[s3, c])), hm[s4, c])
+            m = hm[lo & MASK, c]
+            for k in range(1, 2 * SPILL_HALF + 1):
+                m = max(m, hm[(lo + k) & MASK, c])
             v0[s, c] = ok[s, c] & np.uint8(not (con[s, c] < ratio32 * m))
         return
     s0 = lo & MASK
@@ -543,9 +667,16 @@ def _stage_jump(k, H, W, vin, vout, s2, axis, active, t2):
 
 
 @njit(cache=True, error_model="numpy")
-def _stage_final(m, H, W, A, vin, s2, active, t2, vf, con, wd, coord_out, valid_out, contrast_out, unc_out,
-                 unc_k32):  # fmt: skip
+def _stage_final(m, H, W, A, vin, ring, active, t2, out, unc_k32):
     """The jump mask of the last axis on row ``m`` (as :func:`_stage_jump`) fused with writing the output rows."""
+    s2 = ring.s2
+    vf = ring.vf
+    con = ring.con
+    wd = ring.wd
+    coord_out = out.coords
+    valid_out = out.valid
+    contrast_out = out.contrast
+    unc_out = out.uncertainty
     s, su, sd = _neighbour_slots(m, H)
     nan = _nan(coord_out)
     if not active:
@@ -588,19 +719,14 @@ def _block_rows(blk, nblocks, H, A):
     """Row ranges of one block: outputs ``[r0, r1)``, stage A ``[a_lo, a_hi)``, ``valid0`` ``[b_lo, b_hi)``."""
     r0 = blk * H // nblocks
     r1 = (blk + 1) * H // nblocks
-    halo = 2 + A
+    halo = SPILL_HALF + A
     return r0, r1, max(0, r0 - halo), min(H, r1 + halo), max(0, r0 - A), min(H, r1 + A), halo
 
 
 @njit(cache=True, error_model="numpy")
 def _pipeline_buffers(A, W):
-    """One block's ring buffers of the pipeline (``RING`` rows each) and its row scratch.
-
-    ``(con, ok, hm, s2, wd, v0, v1, vf, mrow, vrow)``: contrast, per-pixel ok, the horizontal
-    max of the masked contrast, the stripe sums per axis, the stripe widths, the masks after
-    the spill and the first jump stage, the final mask row, and two float rows of scratch.
-    """
-    return (
+    """One block's :class:`Ring`: the ring buffers of the pipeline (``RING`` rows each) and its row scratch."""
+    return Ring(
         np.empty((RING, W), np.float32),
         np.empty((RING, W), np.uint8),
         np.empty((RING, W), np.float32),
@@ -615,87 +741,72 @@ def _pipeline_buffers(A, W):
 
 
 @njit(cache=True, error_model="numpy")
-def _stages_after_a(
-    i, H, W, A, r0, r1, b_lo, b_hi, halo, con, ok, hm, v0, v1, vf, s2, wd, vrow, spill_on, ratio32, jump_on, t2,
-    coord_out, valid_out, contrast_out, unc_out, unc_k32,
-):  # fmt: skip
-    """The pipeline behind stage A once row ``i`` is in: spill (row ``i - 2``), jumps, outputs (row ``i - halo``)."""
-    j = i - 2
+def _stages_after_a(i, H, W, A, rows, ring, masks, t2, out):
+    """The pipeline behind stage A once row ``i`` is in: spill (row ``i - SPILL_HALF``), jumps, outputs (row
+    ``i - halo``); ``rows`` is the block's :func:`_block_rows`."""
+    r0, r1, _, _, b_lo, b_hi, halo = rows
+    jump_on = masks.jump_on
+    j = i - SPILL_HALF
     if b_lo <= j < b_hi:
-        _stage_b(j, H, W, con, ok, hm, v0, spill_on, ratio32, vrow)
-    k = i - 3
+        _stage_b(j, H, W, ring, masks)
+    k = j - 1
     m = i - halo
     if A == 1:
         if r0 <= m < r1:
-            _stage_final(m, H, W, A, v0, s2, jump_on, t2, vf, con, wd, coord_out, valid_out, contrast_out,
-                         unc_out, unc_k32)  # fmt: skip
+            _stage_final(m, H, W, A, ring.v0, ring, jump_on, t2, out, masks.uncertainty_k32)
     else:
         if r0 - 1 <= k < r1 + 1 and 0 <= k < H:
-            _stage_jump(k, H, W, v0, v1, s2, 0, jump_on, t2)
+            _stage_jump(k, H, W, ring.v0, ring.v1, ring.s2, 0, jump_on, t2)
         if r0 <= m < r1:
-            _stage_final(m, H, W, A, v1, s2, jump_on, t2, vf, con, wd, coord_out, valid_out, contrast_out,
-                         unc_out, unc_k32)  # fmt: skip
+            _stage_final(m, H, W, A, ring.v1, ring, jump_on, t2, out, masks.uncertainty_k32)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def gray_batch_kernel(
-    stack, white_i, black_i, bit_idx, inv_idx, nbits, sizes, method, is_gray, drop, thr, m32, hi32, lo32, min_c32,
-    check_finite, spill_on, ratio32, jump_on, limit, unc_k32, nblocks, coord_out, valid_out, contrast_out, unc_out,
-):  # fmt: skip
-    """Decode a (T, H, W) stack into ``coord_out (A, H, W)``, ``valid_out (H, W)`` and optional maps.
+def gray_batch_kernel(stack, layout, cls, masks, nblocks, out):
+    """Decode a (T, H, W) stack into ``out`` (:class:`Outputs`) in ``nblocks`` blocks of rows.
 
-    ``A`` is 1 or 2. ``contrast_out`` / ``unc_out`` of shape (0, 0) are not written.
+    ``layout`` (:class:`Layout`) has 1 or 2 axes; ``cls`` is a :class:`Classify`, ``masks`` a :class:`Masks`.
     """
     H = stack.shape[1]
     W = stack.shape[2]
-    A = nbits.shape[0]
-    t2 = _jump_limit2(limit)
-    want_wd = unc_out.shape[0] > 0
-    n_groups = (max(nbits.max(), 1) + GROUP - 1) // GROUP
+    A = layout.nbits.shape[0]
+    t2 = _jump_limit2(masks.jump_limit_px)
+    want_wd = out.uncertainty.shape[0] > 0
+    thr = cls.threshold
     for blk in prange(nblocks):
-        r0, r1, a_lo, a_hi, b_lo, b_hi, halo = _block_rows(blk, nblocks, H, A)
-        con, ok, hm, s2, wd, v0, v1, vf, mrow, vrow = _pipeline_buffers(A, W)
-        acc = np.empty((n_groups, W), np.uint8)
-        code = np.empty(W, np.int32)
-        thr_pp = np.empty((1, 1, W), np.float32)
+        rows = _block_rows(blk, nblocks, H, A)
+        a_lo, a_hi, halo = rows[2], rows[3], rows[6]
+        ring = _pipeline_buffers(A, W)
+        scratch = _block_scratch(layout, W)
         thr_g = np.full((1, 1, W), thr)
-        for i in range(a_lo, r1 + halo):
+        for i in range(a_lo, rows[1] + halo):
             if i < a_hi:
-                _row_from_stack(
-                    stack, i, W, white_i, black_i, bit_idx, inv_idx, nbits, sizes, method, is_gray, drop,
-                    m32, hi32, lo32, min_c32, check_finite, spill_on, want_wd, i & MASK, con, ok, hm, s2, wd,
-                    acc, code, thr_pp, thr_g, mrow,
-                )  # fmt: skip
-            _stages_after_a(
-                i, H, W, A, r0, r1, b_lo, b_hi, halo, con, ok, hm, v0, v1, vf, s2, wd, vrow, spill_on, ratio32,
-                jump_on, t2, coord_out, valid_out, contrast_out, unc_out, unc_k32,
-            )  # fmt: skip
+                _row_from_stack(stack, i, i & MASK, layout, cls, masks, want_wd, ring, scratch, thr_g, W)
+            _stages_after_a(i, H, W, A, rows, ring, masks, t2, out)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def gray_stream_finalize_kernel(
-    white, black, code_acc, ok_acc, sizes, drop, min_c32, spill_on, ratio32, jump_on, limit, unc_k32, nblocks,
-    coord_out, valid_out, contrast_out, unc_out,
-):  # fmt: skip
-    """The streaming decoder's last step: contrast, masks and outputs from the accumulated (binary) codes."""
+def gray_stream_finalize_kernel(white, black, code_acc, ok_acc, layout, masks, nblocks, out):
+    """The streaming decoder's last step: contrast, masks and outputs from the accumulated (binary) codes.
+
+    ``code_acc (A, H, W)`` int32 and ``ok_acc (H, W)`` uint8 are the accumulators of
+    :func:`gray_stream_bit_kernel`; ``layout`` gives the axes' sizes and dropped bits.
+    """
     H = white.shape[0]
     W = white.shape[1]
     A = code_acc.shape[0]
-    t2 = _jump_limit2(limit)
-    want_wd = unc_out.shape[0] > 0
+    t2 = _jump_limit2(masks.jump_limit_px)
+    want_wd = out.uncertainty.shape[0] > 0
     white3 = white.reshape((1, H, W))
     black3 = black.reshape((1, H, W))
     for blk in prange(nblocks):
-        r0, r1, a_lo, a_hi, b_lo, b_hi, halo = _block_rows(blk, nblocks, H, A)
-        con, ok, hm, s2, wd, v0, v1, vf, mrow, vrow = _pipeline_buffers(A, W)
-        for i in range(a_lo, r1 + halo):
+        rows = _block_rows(blk, nblocks, H, A)
+        a_lo, a_hi, halo = rows[2], rows[3], rows[6]
+        ring = _pipeline_buffers(A, W)
+        for i in range(a_lo, rows[1] + halo):
             if i < a_hi:
-                _row_from_state(white3, black3, code_acc, ok_acc, i, W, sizes, drop, min_c32, spill_on, want_wd,
-                                i & MASK, con, ok, hm, s2, wd, mrow)  # fmt: skip
-            _stages_after_a(
-                i, H, W, A, r0, r1, b_lo, b_hi, halo, con, ok, hm, v0, v1, vf, s2, wd, vrow, spill_on, ratio32,
-                jump_on, t2, coord_out, valid_out, contrast_out, unc_out, unc_k32,
-            )  # fmt: skip
+                _row_from_state(white3, black3, code_acc, ok_acc, i, i & MASK, layout, masks, want_wd, ring, W)
+            _stages_after_a(i, H, W, A, rows, ring, masks, t2, out)
 
 
 # --- streaming: one bit frame into (H, W) accumulators ----------------------------------------------------------
@@ -736,9 +847,13 @@ def _fold_scalar(x_row, thr, code, W, is_gray):
 
 
 @njit(cache=True, error_model="numpy")
-def _fold_bounds(x_row, inv_row, w_row, b_row, has_inv, m32, hi32, lo32, code, ok_row, W, is_gray):
+def _fold_bounds(x_row, inv_row, w_row, b_row, has_inv, cls, code, ok_row, W):
+    is_gray = cls.is_gray
+    m32 = cls.margin32
+    hi32 = cls.hi32
+    lo32 = cls.lo32
     for c in range(W):
-        bit, unc = _classify(x_row[c], inv_row[c], w_row[c], b_row[c], BOUNDS, has_inv, 0.0, m32, hi32, lo32)
+        bit, unc = _classify_bounds(x_row[c], inv_row[c], w_row[c], b_row[c], has_inv, m32, hi32, lo32)
         b = np.int32(bit)
         if is_gray:
             b ^= code[c] & 1
@@ -748,34 +863,37 @@ def _fold_bounds(x_row, inv_row, w_row, b_row, has_inv, m32, hi32, lo32, code, o
 
 
 @njit(cache=True, error_model="numpy")
-def _fold_frame(x_row, inv_row, w_row, b_row, thr_row, has_inv, method, thr, m32, hi32, lo32, check_finite,
-                code, ok_row, W, is_gray):  # fmt: skip
+def _fold_frame(x_row, inv_row, w_row, b_row, thr_row, has_inv, cls, code, ok_row, W):
     """Fold one bit frame (row) into the running binary codes, by method."""
+    method = cls.method
+    is_gray = cls.is_gray
     if method == INVERSE:
         _fold_bits(x_row, inv_row, code, W, is_gray)
     elif method == PER_PIXEL:
         _fold_bits(x_row, thr_row, code, W, is_gray)
     elif method == GLOBAL:
-        _fold_scalar(x_row, thr, code, W, is_gray)
+        _fold_scalar(x_row, cls.threshold, code, W, is_gray)
     else:
-        _fold_bounds(x_row, inv_row, w_row, b_row, has_inv, m32, hi32, lo32, code, ok_row, W, is_gray)
-    if check_finite:
+        _fold_bounds(x_row, inv_row, w_row, b_row, has_inv, cls, code, ok_row, W)
+    if cls.check_finite:
         _finite_and_row(x_row, inv_row, has_inv, ok_row, W)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def gray_stream_bit_kernel(
-    frame, inverse, white, black, has_inverse, method, is_gray, thr, m32, hi32, lo32, check_finite, code, ok
-):  # fmt: skip
-    """Fold one bit frame into the accumulators ``code`` (running binary codes) and ``ok`` (per-pixel ok), (H, W)."""
+def gray_stream_bit_kernel(frame, inverse, white, black, has_inverse, cls, code, ok):
+    """Fold one bit frame into the accumulators ``code`` (running binary codes) and ``ok`` (per-pixel ok), (H, W).
+
+    ``inverse`` (used when ``has_inverse``), ``white`` and ``black`` are (H, W) frames (any frame where unused);
+    ``cls`` is a :class:`Classify`.
+    """
     H = frame.shape[0]
     W = frame.shape[1]
     nb = max(1, min(64, H // 8))
+    per_pixel = cls.method == PER_PIXEL
     for blk in prange(nb):
         thr_row = np.empty(W, np.float32)
         for r in range(blk * H // nb, (blk + 1) * H // nb):
-            if method == PER_PIXEL:
+            if per_pixel:
                 for c in range(W):
                     thr_row[c] = (np.float32(white[r, c]) + np.float32(black[r, c])) * np.float32(0.5)
-            _fold_frame(frame[r], inverse[r], white[r], black[r], thr_row, has_inverse, method, thr, m32, hi32, lo32,
-                        check_finite, code[r], ok[r], W, is_gray)  # fmt: skip
+            _fold_frame(frame[r], inverse[r], white[r], black[r], thr_row, has_inverse, cls, code[r], ok[r], W)

@@ -1,0 +1,274 @@
+"""The codec contract, checked on every registered codec family.
+
+Each family is built by :func:`codec_from_name` on a small projector with parameters
+under which its own frames decode exactly (the projector looking at itself): generate ->
+decode is the identity, RGB captures decode through the one documented conversion,
+``to_dict`` round-trips through JSON, and bad captures raise one-line errors that name
+what was expected.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+
+import numpy as np
+import pytest
+
+import lightscan.patterns as patterns
+from lightscan._core.colour import rgb_to_grey
+from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.types import ImageSize
+from lightscan.patterns import CODEC_FAMILIES, Codec, codec_from_dict, codec_from_name
+from lightscan.patterns._base import CONTRACT_MEMBERS
+
+SIZE = ImageSize(64, 48)
+SEED = 5150
+
+#: Parameters per family under which the codec's own uint8 frames decode to the projector pixel. Fringe codecs:
+#: the fine pitch is 8 px and ``saturation_dn=256`` (a uint8 frame at 255 is not saturated light here).
+PARAMS: dict[str, dict] = {
+    "gray": dict(axes="uv"),
+    "binary": dict(axes="uv"),
+    "phase": dict(axes="uv", n_steps=3, pitch_px=8, saturation_dn=256),
+    "phase_cue": dict(axes="uv", n_steps=3, n_periods=8, saturation_dn=256),
+    "heterodyne": dict(axes="uv", n_steps=4, pitch_px=8, saturation_dn=256),
+    "gray_phase": dict(axes="uv", n_steps=4, pitch_px=8, saturation_dn=256),
+}
+#: Binary codes decode to the stripe centre exactly.
+BINARY_CODECS = ("gray", "binary")
+#: Largest coordinate error accepted for the fringe codecs (px). The frames are rounded to uint8: an error
+#: of at most 0.5 DN per frame on a fringe amplitude B = 127.5 DN moves the N-step phase by at most
+#: (2 / (N B)) * 0.5 * max_phi sum_k |sin(phi - delta_k)| rad (first order), i.e.
+#: pitch / (2 pi) times that in px: 0.0067 px for N = 3 and 0.0071 px for N = 4 at the 8 px pitch
+#: (see :func:`_quantization_bound_px`, asserted below the tolerance in the test).
+FRINGE_TOLERANCE_PX = 0.01
+FRINGE_AMPLITUDE_DN = 127.5
+QUANTIZATION_DN = 0.5
+#: Fine pitch of the fringe codecs above (px).
+FINE_PITCH_PX = 8.0
+#: Two decodes of one stack by the compiled phase path may differ by float64 rounding of the coordinate (the
+#: spatially unwrapped ``phase`` codec: ~1e-14 px); far below any physical error.
+REPEAT_ROUNDING_PX = 1e-9
+
+FAMILIES = sorted(CODEC_FAMILIES)
+
+
+def _codec(name: str) -> Codec:
+    return codec_from_name(name, SIZE, **PARAMS[name])
+
+
+def _quantization_bound_px(pitch_px: float, n_steps: int) -> float:
+    """First-order bound of the coordinate error of an N-step fringe whose frames are rounded to integers."""
+    phi = np.linspace(0.0, 2.0 * math.pi, 20001)[:, None]
+    delta = 2.0 * math.pi * np.arange(n_steps) / n_steps
+    worst = float(np.abs(np.sin(phi - delta)).sum(axis=1).max())
+    phase_rad = 2.0 / (n_steps * FRINGE_AMPLITUDE_DN) * QUANTIZATION_DN * worst
+    return pitch_px / (2.0 * math.pi) * phase_rad
+
+
+def _assert_same_correspondence(a, b, coord_atol_px: float = 0.0) -> None:
+    np.testing.assert_array_equal(a.valid, b.valid)
+    for name in ("u_proj", "v_proj", "contrast", "uncertainty_px"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None) == (y is None), name
+        if x is None:
+            continue
+        if name.endswith("_proj") and coord_atol_px > 0:
+            np.testing.assert_allclose(x, y, rtol=0.0, atol=coord_atol_px, err_msg=name)
+        else:
+            np.testing.assert_array_equal(x, y, err_msg=name)
+
+
+def _one_line_naming(exc: pytest.ExceptionInfo, *expected: str) -> None:
+    message = str(exc.value)
+    assert "\n" not in message, message
+    assert message.startswith("captures: expected") or message.startswith("image_size: expected"), message
+    for text in expected:
+        assert text in message, (text, message)
+
+
+def test_every_family_is_covered() -> None:
+    assert set(PARAMS) == set(CODEC_FAMILIES), "give every registered codec family its exact-decode parameters"
+
+
+# --- generate -> decode ------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_generate_decode_is_the_identity(name: str) -> None:
+    codec = _codec(name)
+    frames = codec.generate()
+    assert frames.dtype == np.uint8
+    assert frames.shape == (codec.n_frames, *SIZE.shape) + (() if codec.frame_channels == 1 else (3,))
+    corr = codec.decode(frames)
+    assert corr.valid.all()
+    cols = np.broadcast_to(np.arange(SIZE.width, dtype=np.float64), SIZE.shape)
+    rows = np.broadcast_to(np.arange(SIZE.height, dtype=np.float64)[:, None], SIZE.shape)
+    assert corr.u_proj is not None and corr.v_proj is not None
+    if name in BINARY_CODECS:
+        np.testing.assert_array_equal(corr.u_proj, cols)
+        np.testing.assert_array_equal(corr.v_proj, rows)
+        return
+    bound = _quantization_bound_px(FINE_PITCH_PX, codec.params.n_steps)
+    assert bound < FRINGE_TOLERANCE_PX
+    assert np.abs(corr.u_proj - cols).max() <= bound
+    assert np.abs(corr.v_proj - rows).max() <= bound
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_rgb_captures_decode_through_the_documented_conversion(name: str) -> None:
+    codec = _codec(name)
+    frames = codec.generate()
+    assert codec.capture_channels == 1
+    rgb = np.repeat(frames[..., None], 3, axis=-1)
+    np.testing.assert_array_equal(codec.check_captures(rgb), frames)  # grey stored as RGB converts back exactly
+    atol = 0.0 if name in BINARY_CODECS else REPEAT_ROUNDING_PX
+    _assert_same_correspondence(codec.decode(rgb), codec.decode(frames), atol)
+    # a genuinely coloured stack is converted by rgb_to_grey, dtype kept
+    colour = np.random.default_rng(SEED).integers(0, 256, (*frames.shape, 3), dtype=np.uint8)
+    grey = codec.check_captures(colour)
+    assert grey.dtype == np.uint8
+    np.testing.assert_array_equal(grey, rgb_to_grey(colour))
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_grey_captures_pass_unchanged(name: str) -> None:
+    codec = _codec(name)
+    frames = codec.generate()
+    assert codec.check_captures(frames) is frames or np.shares_memory(codec.check_captures(frames), frames)
+    assert codec.check_captures(frames, image_size=SIZE).shape == frames.shape
+    np.testing.assert_array_equal(codec.check_captures(frames[..., None]), frames)  # one channel: squeezed
+    for dtype in (np.uint16, np.int32, np.float32, np.float64):
+        assert codec.check_captures(frames.astype(dtype)).dtype == dtype
+
+
+# --- parameters ---------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_to_dict_round_trips_through_json(name: str) -> None:
+    codec = _codec(name)
+    data = json.loads(json.dumps(codec.to_dict()))
+    assert data["name"] == name == codec.name
+    again = codec_from_dict(data)
+    assert type(again) is type(codec)
+    assert again.to_dict() == codec.to_dict()
+    assert again.params == codec.params
+    assert again.frame_labels() == codec.frame_labels()
+    assert (again.white_index, again.black_index) == (codec.white_index, codec.black_index)
+    np.testing.assert_array_equal(again.generate(), codec.generate())
+    assert type(codec).from_dict(data).to_dict() == codec.to_dict()
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_layout_members_agree(name: str) -> None:
+    codec = _codec(name)
+    labels = codec.frame_labels()
+    assert isinstance(labels, tuple) and len(labels) == codec.n_frames
+    assert codec.projector_size == SIZE == codec.params.projector_size
+    for index, label in ((codec.white_index, "white"), (codec.black_index, "black")):
+        assert index is None or labels[index] == label
+    assert codec.frame_channels in (1, 3) and codec.capture_channels in (1, 3)
+
+
+# --- bad captures -------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_wrong_frame_count(name: str) -> None:
+    codec = _codec(name)
+    frames = codec.generate()
+    n = codec.n_frames
+    for bad in (frames[:-1], np.concatenate([frames, frames[:1]])):
+        with pytest.raises(ShapeError) as exc:
+            codec.decode(bad)
+        _one_line_naming(exc, f"expected {n} frames", f"got {len(bad)}", str(bad.shape))
+    with pytest.raises(ShapeError) as exc:
+        codec.decode(frames[0])
+    _one_line_naming(exc, f"({n}, H, W)", str(frames[0].shape))
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_wrong_camera_size(name: str) -> None:
+    codec = _codec(name)
+    frames = codec.generate()
+    camera = ImageSize(SIZE.width + 1, SIZE.height)
+    with pytest.raises(ShapeError) as exc:
+        codec.check_captures(frames, image_size=camera)
+    _one_line_naming(exc, str(camera), f"{SIZE.width}x{SIZE.height}")
+    with pytest.raises(InputError) as exc:
+        codec.check_captures(frames, image_size=(SIZE.width, SIZE.height))  # type: ignore[arg-type]
+    _one_line_naming(exc, "ImageSize")
+
+
+@pytest.mark.parametrize("dtype", [bool, np.complex64, object])
+@pytest.mark.parametrize("name", FAMILIES)
+def test_wrong_dtype(name: str, dtype) -> None:
+    codec = _codec(name)
+    bad = codec.generate().astype(dtype)
+    with pytest.raises(InputError) as exc:
+        codec.decode(bad)
+    assert not isinstance(exc.value, ShapeError)
+    _one_line_naming(exc, "integer or floating-point dtype", str(bad.dtype))
+
+
+@pytest.mark.parametrize("channels", [2, 4])
+@pytest.mark.parametrize("name", FAMILIES)
+def test_wrong_channel_count(name: str, channels: int) -> None:
+    codec = _codec(name)
+    bad = np.repeat(codec.generate()[..., None], channels, axis=-1)
+    with pytest.raises(ShapeError) as exc:
+        codec.decode(bad)
+    _one_line_naming(exc, "1 (grey) or 3 (RGB) channels", f"got {channels} channels", str(bad.shape))
+
+
+# --- the contract itself ------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_no_abstract_member_left_unimplemented(name: str) -> None:
+    cls = type(_codec(name))
+    assert issubclass(cls, Codec)
+    assert not inspect.isabstract(cls), sorted(cls.__abstractmethods__)
+    assert cls.__abstractmethods__ == frozenset()
+
+
+def test_abstract_members_are_contract_members() -> None:
+    assert Codec.__abstractmethods__ <= set(CONTRACT_MEMBERS)
+    with pytest.raises(TypeError, match="abstract"):
+        Codec()  # type: ignore[abstract]
+
+
+#: The public names of the contract; removing one breaks every caller, so it needs a deprecation path.
+EXPECTED_CONTRACT = {
+    "name",
+    "params",
+    "projector_size",
+    "n_frames",
+    "frame_labels",
+    "white_index",
+    "black_index",
+    "frame_channels",
+    "capture_channels",
+    "generate",
+    "check_captures",
+    "decode",
+    "to_dict",
+    "from_dict",
+}
+
+
+def test_public_contract_names_stay() -> None:
+    assert set(CONTRACT_MEMBERS) == EXPECTED_CONTRACT
+    assert "Codec" in patterns.__all__ and patterns.Codec is Codec
+    for member in EXPECTED_CONTRACT:
+        assert hasattr(Codec, member), member
+    for name in FAMILIES:
+        codec = _codec(name)
+        for member in EXPECTED_CONTRACT:
+            assert hasattr(codec, member), (name, member)
+    signature = inspect.signature(Codec.check_captures)
+    assert list(signature.parameters) == ["self", "captures", "image_size"]
+    assert signature.parameters["image_size"].kind is inspect.Parameter.KEYWORD_ONLY
