@@ -189,26 +189,20 @@ def find_sequences(root: str | os.PathLike[str]) -> list[Path]:
 def detection_image(stack: np.ndarray, codec: Codec | None = None) -> np.ndarray:
     """The image the board is found in: the codec's all-white frame if it has one, else the mean frame (float32)."""
     s = np.asarray(stack)
-    white = getattr(codec, "white_index", None) if codec is not None else None
-    if isinstance(white, (int, np.integer)) and 0 <= white < len(s):
-        return s[int(white)].astype(np.float32)
+    white = codec.white_index if codec is not None else None
+    if white is not None and 0 <= white < len(s):
+        return s[white].astype(np.float32)
     return s.astype(np.float32).mean(axis=0)
 
 
 def slstudio_calibration_codec(projector_size: ImageSize) -> Codec:
     """The codec of SLStudio's calibration sequences (3-step phase, 16 periods + 1-period cue, columns then rows).
 
-    Uses :func:`lightscan.patterns.registry.slstudio_calibration_params` when it exists,
-    else the same parameters given directly to the ``phase_cue`` codec.
+    The ``phase_cue`` codec with :func:`lightscan.patterns.registry.slstudio_calibration_params`.
     """
-    try:
-        from lightscan.patterns.registry import codec_from_name, slstudio_calibration_params
+    from lightscan.patterns.registry import codec_from_name, slstudio_calibration_params
 
-        return codec_from_name("phase_cue", projector_size, **slstudio_calibration_params(projector_size))
-    except ImportError:
-        from lightscan.patterns.phase_shift import PhaseCueCodec, PhaseCueParams
-
-        return PhaseCueCodec(PhaseCueParams(projector_size, axes="uv", n_steps=3, n_periods=16))
+    return codec_from_name("phase_cue", projector_size, **slstudio_calibration_params(projector_size))
 
 
 def _check_sizes(sizes: dict[str, tuple[int, ...]]) -> ImageSize:

@@ -27,7 +27,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from lightscan._core.errors import CalibrationError, InputError
@@ -92,12 +91,6 @@ def open_camera(spec: str | int, *, grey: bool = True, **options: Any) -> Camera
         f"camera: expected an index, /dev/videoN, genicam:N, an image folder or a video file, got {spec!r} "
         "(no such device or file)"
     )
-
-
-def _grey_stack(stack: np.ndarray) -> np.ndarray:
-    if stack.ndim == 3:
-        return stack
-    return np.stack([cv2.cvtColor(np.ascontiguousarray(f), cv2.COLOR_RGB2GRAY) for f in stack])
 
 
 def scan_with_devices(
@@ -219,7 +212,7 @@ def scan_with_devices(
         else:
             strategy = sync
         frames = the_codec.generate()
-        labels = the_codec.frame_labels() if callable(getattr(the_codec, "frame_labels", None)) else None  # type: ignore[attr-defined]
+        labels = the_codec.frame_labels()
         capture = Sequencer(
             proj, [cam], sync=strategy, retries=retries, partial_dir=partial_dir, grab_timeout_s=grab_timeout_s
         ).run(frames, labels=labels, progress=lambda done, total: report("capture", done, total))
@@ -228,7 +221,7 @@ def scan_with_devices(
             close = getattr(device, "close", None)
             if callable(close):
                 close()
-    stack = _grey_stack(capture.stacks[0])
+    stack = the_codec.check_captures(capture.stacks[0], image_size=cam.size)  # RGB through rgb_to_grey
     record["capture"] = capture.metadata
     atomic_write_text(
         folder.path_of("capture.json"), json.dumps(record, indent=2, default=_json_default) + "\n", overwrite=True

@@ -15,7 +15,6 @@ from typing import Any, Literal
 import numpy as np
 
 from lightscan import __version__
-from lightscan._core.colour import rgb_to_grey
 from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import CalibrationError, InputError
 from lightscan._core.images import read_image_stack
@@ -77,20 +76,15 @@ class ScanSummary:
 def decode_stack(codec: Codec, stack: np.ndarray, *, free_running: bool = False) -> Correspondence:
     """Decode one camera's capture stack, re-ordering a free-running capture first.
 
-    A colour stack ``(T, H, W, 3)`` (RGB) is decoded from its grey levels
-    (:func:`lightscan._core.colour.rgb_to_grey`); its colour serves the point colours.
+    A colour stack ``(T, H, W, 3)`` (RGB) is decoded from its grey levels by the codec's
+    capture check (:meth:`~lightscan.patterns.Codec.check_captures`, through
+    :func:`lightscan._core.colour.rgb_to_grey`); its colour serves the point colours.
     """
-    if stack.ndim == 4 and stack.shape[3] == 3:
-        stack = rgb_to_grey(stack)
-    if stack.ndim != 3:
-        raise InputError(f"captures: expected a (T, H, W) grey or (T, H, W, 3) RGB stack, got shape {stack.shape}")
-    if stack.shape[0] != codec.n_frames:
-        raise InputError(f"captures: codec {codec.name!r} expects {codec.n_frames} frames, got {stack.shape[0]}")
+    stack = codec.check_captures(stack)
     if free_running:
-        black_index = getattr(codec, "black_index", None)
-        if black_index is None:
+        if codec.black_index is None:
             raise InputError(f"free_running: codec {codec.name!r} has no all-black frame to re-order by")
-        stack, _ = reorder_free_running(stack, black_index)
+        stack, _ = reorder_free_running(stack, codec.black_index)
     return codec.decode(stack)
 
 
@@ -269,7 +263,7 @@ def _texture_of(codec: Codec, stack: np.ndarray) -> np.ndarray:
     The camera's own picture of the surface under white light, white-balanced as the
     camera balances it; a grey capture gives grey colours.
     """
-    return stack[0] if getattr(codec, "white_index", None) is None else stack[codec.white_index]  # type: ignore[attr-defined]
+    return stack[0] if codec.white_index is None else stack[codec.white_index]
 
 
 def _channels(stack: np.ndarray) -> int:
@@ -507,7 +501,7 @@ def scan_virtual(
     model: RigModel = vrig.model
     the_codec = codec_from_name(codec, model.projector.size, **(codec_params or {}))
     frames = the_codec.generate()
-    labels = the_codec.frame_labels() if hasattr(the_codec, "frame_labels") else None
+    labels = the_codec.frame_labels()
     capture = Sequencer(vrig.projector, vrig.cameras[:n_cams]).run(
         frames, labels=labels, progress=lambda done, total: report("capture", done, total)
     )
