@@ -37,12 +37,12 @@ def rgb_to_grey(stack: np.ndarray) -> np.ndarray:
     Returns
     -------
     (...) array of ``stack.dtype``
-        The luma, in the same unit (DN). Integer inputs are rounded to the nearest
-        integer and stay in the dtype's range (OpenCV's fixed-point arithmetic differs
-        from it by at most 1 DN for uint8 and 2 DN for uint16); float inputs stay
-        float (NaN propagates). The sum is computed in
-        float64 as ``G + 0.299 (R - G) + 0.114 (B - G)`` (the same weights), so a grey
-        image stored as RGB (R = G = B) converts back exactly.
+        The luma, in the same unit (DN), computed in float64. Integer inputs are
+        rounded to the nearest integer and stay in the dtype's range (OpenCV's
+        fixed-point arithmetic differs from it by at most 1 DN for uint8 and 2 DN for
+        uint16); float inputs stay float (NaN and inf propagate). Pixels with
+        R = G = B keep that value exactly, so a grey image stored as RGB converts back
+        to itself.
 
     Raises
     ------
@@ -70,11 +70,12 @@ def rgb_to_grey(stack: np.ndarray) -> np.ndarray:
 
 
 def _luma(rgb: np.ndarray, dtype: np.dtype) -> np.ndarray:
-    wr, _, wb = LUMA_WEIGHTS_RGB
+    wr, wg, wb = LUMA_WEIGHTS_RGB
     r = rgb[..., 0].astype(np.float64)
     g = rgb[..., 1].astype(np.float64)
     b = rgb[..., 2].astype(np.float64)
-    luma = g + wr * (r - g) + wb * (b - g)
+    luma = wr * r + wg * g + wb * b
+    luma = np.where((r == g) & (g == b), g, luma)  # grey pixels exactly (the weighted sum may round)
     if np.issubdtype(dtype, np.integer):
         info = np.iinfo(dtype)
         return np.clip(np.rint(luma), info.min, info.max)
