@@ -1,4 +1,4 @@
-"""Pieces shared by codecs: the Correspondence result, binarization, phase, unwrapping, masks, gamma."""
+"""Pieces shared by codecs: the Correspondence result, binarization, phase, unwrapping, masks, gamma, kernel plans."""
 
 from lightscan._core.correspondence import Correspondence
 from lightscan.decode.binarize import (
@@ -11,7 +11,7 @@ from lightscan.decode.binarize import (
     contrast_mask,
     default_min_contrast,
 )
-from lightscan.decode.filters import jump_mask, spill_mask
+from lightscan.decode.filters import SPILL_WINDOW_PX, jump_mask, spill_mask
 from lightscan.decode.gamma import (
     ProjectorResponse,
     correct_gamma_phase,
@@ -33,6 +33,7 @@ from lightscan.decode.phase import (
     wrap_phase,
     wrapped_phase,
 )
+from lightscan.decode.plan import GrayAxisPlan, GrayDecodeSettings, GrayPlan, GrayPlanSource
 from lightscan.decode.reorder import frame_brightness, reorder_free_running
 from lightscan.decode.unwrap import (
     DEFAULT_MAX_ERROR_PERIODS,
@@ -50,8 +51,13 @@ __all__ = [
     "CLASSIFY_METHODS",
     "DEFAULT_MAX_ERROR_PERIODS",
     "PHASE_METHODS",
+    "SPILL_WINDOW_PX",
     "BeatLevel",
     "Correspondence",
+    "GrayAxisPlan",
+    "GrayDecodeSettings",
+    "GrayPlan",
+    "GrayPlanSource",
     "IntensityNoise",
     "ProjectorResponse",
     "WrappedPhase",

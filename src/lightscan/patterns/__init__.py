@@ -1,6 +1,6 @@
 """Structured-light codecs: each generates its frames and decodes their captures."""
 
-from lightscan.patterns._base import Codec
+from lightscan.patterns._base import Codec, CodecParams
 from lightscan.patterns.gray import (
     GrayCodeCodec,
     GrayCodeParams,
@@ -33,6 +33,7 @@ __all__ = [
     "CODEC_FAMILIES",
     "Codec",
     "CodecFamily",
+    "CodecParams",
     "FringeParams",
     "GrayPhaseCodec",
     "GrayPhaseParams",
