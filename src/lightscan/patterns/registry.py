@@ -182,7 +182,7 @@ def codec_from_dict(data: dict[str, Any]) -> Codec:
 def slstudio_gray_params(projector_size: ImageSize) -> dict[str, Any]:
     """Keyword parameters of SLStudio's Gray-code layout, for ``codec_from_name("gray", size, **params)``.
 
-    SLStudio (e.g. ``shared/data/slstudio/skull_gray``) projects frame 0 all-on,
+    SLStudio (e.g. its ``skull_gray`` example sequence) projects frame 0 all-on,
     frame 1 all-off, then the Gray-code bit planes of the projector column, most
     significant first, in a ``ceil(log2(width))``-bit code space whose least
     significant bit is not projected (each code covers 2 columns), without
@@ -219,7 +219,7 @@ def slstudio_gray_params(projector_size: ImageSize) -> dict[str, Any]:
 def slstudio_calibration_params(projector_size: ImageSize) -> dict[str, Any]:
     """Keyword parameters of SLStudio's calibration sequence, for ``codec_from_name("phase_cue", size, **params)``.
 
-    SLStudio's calibration codec (e.g. ``shared/data/slstudio/calibration/calseq*``)
+    SLStudio's calibration codec (e.g. its ``calibration/calseq*`` example sequences)
     projects 12 frames: a 3-step phase shift with 16 periods across the width, a
     3-step phase shift with one period across the width (the cue), then the same for
     the rows; intensity ``0.5 (1 + cos(2 pi x / pitch - shift))`` with shifts 0,
