@@ -110,9 +110,10 @@ class GrayCodeParams:
         Default 4; ``None`` disables.
     min_relative_contrast : float or None
         Pixels whose contrast is below this fraction of the largest contrast within
-        the spill window (:data:`~lightscan.decode.filters.SPILL_WINDOW_PX`, 5 px) are masked: they are lit by blur spill or inter-reflection from a
-        neighbour, not by the projector (shadow edges). Default 0.25; ``None``
-        disables. Dark texture right next to 4x brighter texture is masked too.
+        the spill window (:data:`~lightscan.decode.filters.SPILL_WINDOW_PX`, 5 px) are
+        masked: they are lit by blur spill or inter-reflection from a neighbour, not
+        by the projector (shadow edges). Default 0.25; ``None`` disables. Dark texture
+        right next to 4x brighter texture is masked too.
     """
 
     projector_size: ImageSize
