@@ -258,12 +258,20 @@ def _manifest(
 
 
 def _texture_of(codec: Codec, stack: np.ndarray) -> np.ndarray:
-    """The frame the point colours come from: the white frame, else the first (``(H, W)`` or RGB ``(H, W, 3)``).
+    """The frame the point colours come from (``(H, W)`` or RGB ``(H, W, 3)``, the capture's dtype).
 
-    The camera's own picture of the surface under white light, white-balanced as the
-    camera balances it; a grey capture gives grey colours.
+    The white frame when the codec has one: the camera's own picture of the surface under
+    white light, white-balanced as the camera balances it. Otherwise the mean of all frames:
+    every codec's frames light each projector pixel evenly on average (a bit and its
+    inverse, the N steps of a fringe), so the mean is an evenly lit picture at about half
+    the white level -- never a stripe or fringe pattern. A grey capture gives grey colours.
     """
-    return stack[0] if codec.white_index is None else stack[codec.white_index]
+    if codec.white_index is not None:
+        return stack[codec.white_index]
+    mean = stack.mean(axis=0, dtype=np.float64)
+    if np.issubdtype(stack.dtype, np.integer):
+        return np.rint(mean).astype(stack.dtype)
+    return mean.astype(stack.dtype)
 
 
 def _channels(stack: np.ndarray) -> int:
