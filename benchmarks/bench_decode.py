@@ -491,7 +491,7 @@ def _kernel_path(codec, caps: np.ndarray, rig) -> Callable[[], None]:
 
     h, w = caps.shape[1:]
     table = cached_table(rig, 0, "u")
-    targs = table.kernel_args()
+    tab = table.kernel_table()
     nb = n_blocks(h)
     points = np.empty((h, w, 3))
     pvalid = np.empty((h, w), bool)
@@ -503,7 +503,7 @@ def _kernel_path(codec, caps: np.ndarray, rig) -> Callable[[], None]:
 
         def run() -> None:
             K.decode_gray_into(codec, caps, coords, valid, contrast, unc)
-            _grid_points_kernel(coords[0], valid, True, *targs, nb, points, pvalid)
+            _grid_points_kernel(coords[0], valid, True, *tab, nb, points, pvalid)
 
         return run
     plan = codec.decode_plan(caps.dtype)
@@ -522,7 +522,7 @@ def _kernel_path(codec, caps: np.ndarray, rig) -> Callable[[], None]:
                 np.logical_and(buf.valid, ok, out=buf.valid)
                 np.maximum(buf.uncertainty, buf.sigma, out=buf.uncertainty)
         _pc.invalidate_kernel(buf.coords, buf.valid, buf.uncertainty, nb)
-        _grid_points_kernel(buf.coords[0], buf.valid, True, *targs, nb, points, pvalid)
+        _grid_points_kernel(buf.coords[0], buf.valid, True, *tab, nb, points, pvalid)
 
     return run_phase
 

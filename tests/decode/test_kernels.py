@@ -363,6 +363,26 @@ def test_two_level_errors():
         unwrap_two_level(frames, n_steps=4, pitch_fine_px=10, pitch_second_px=1000, extent_px=100, method="gray")
 
 
+def test_two_level_plan_form_equals_keyword_form():
+    from lightscan.decode.kernels import two_level_plan
+
+    rng = np.random.default_rng(SEED + 9)
+    u = np.add.outer(np.arange(CAM_H) * 0.8, np.arange(CAM_W) * 4.3)
+    frames = np.concatenate([_fringes(u, 20.0, 4, rng), _fringes(u, 21.0, 4, rng)])
+    kw = dict(n_steps=4, pitch_fine_px=20.0, pitch_second_px=21.0, extent_px=400.0, method="heterodyne")
+    plan = two_level_plan(**kw)
+    for dt in (np.float32, np.float64):
+        a = unwrap_two_level(frames, dtype=dt, **kw)
+        b = unwrap_two_level(frames, plan, dtype=dt)
+        np.testing.assert_array_equal(a.valid, b.valid)
+        np.testing.assert_array_equal(a.coord_px, b.coord_px)
+        np.testing.assert_array_equal(a.modulation, b.modulation)
+    with pytest.raises(InputError, match="not both"):
+        unwrap_two_level(frames, plan, n_steps=4)
+    with pytest.raises(InputError, match="plan"):
+        unwrap_two_level(frames)
+
+
 def test_warm_up_reports_times():
     times = warm_up((np.uint8, np.uint16))
     assert set(times) == {"gray", "gray_stream", "phase", "unwrap", "phase_codecs", "triangulate", "points", "total"}

@@ -12,7 +12,8 @@ kernel                            reference                              agreeme
                                                                          :data:`FAST_ATAN2_MAX_ERROR_RAD`
                                                                          (+ float32 rounding)
 :func:`unwrap_two_level`          :func:`unwrap_two_level_numpy`         same mask, coordinate within
-                                                                         the atan2 error x pitch / 2 pi
+(from a codec's two-fringe plan                                          the atan2 error x pitch / 2 pi
+or :func:`two_level_plan`)                                               (float64 arithmetic)
 :func:`phase_to_points`           :func:`unwrap_two_level` +             same mask up to threshold ties,
                                   ``triangulate(..., "exact")``          points within the grid
                                                                          table's error (+ 1e-3 mm for
@@ -26,6 +27,11 @@ decode)                                                                  virtual
                                                                          16 px), ``uncertainty_px`` and
                                                                          ``contrast`` within 1e-6 relative
 ================================  =====================================  ==========================
+
+The product path (``scan.workflow.captures_to_maps``) triangulates through
+``geometry.grid_triangulate.triangulate_fast``: camera ray against the projector column only,
+also when u and v are decoded (``triangulate(..., method="u")``; the ray-ray ``"uv"`` form and
+its ``residual_mm`` stay with ``geometry.triangulate.triangulate``).
 
 Warm-up groups (:data:`WARM_UP_GROUPS`): ``"gray"`` (:func:`decode_gray_fast`, :func:`decode_gray_into`,
 :class:`StreamingGrayDecoder`), ``"phase"`` (:func:`nstep_phase`, :func:`unwrap_two_level`,
@@ -73,7 +79,7 @@ from lightscan.decode._kernels import phase as _pk
 from lightscan.decode._kernels import phase_codec as _pc
 from lightscan.decode.binarize import contrast_mask, default_min_contrast
 from lightscan.decode.filters import SPILL_WINDOW_PX, spill_mask
-from lightscan.decode.phase_plan import PhaseAxisPlan, PhaseDecodePlan, PhaseMaskPlan, PhaseNoisePlan
+from lightscan.decode.phase_plan import FringePlan, PhaseAxisPlan, PhaseDecodePlan, PhaseMaskPlan, PhaseNoisePlan
 from lightscan.decode.plan import GrayAxisPlan, GrayDecodeSettings, GrayPlan, GrayPlanSource
 
 __all__ = [
@@ -86,6 +92,7 @@ __all__ = [
     "PhaseDecodeBuffers",
     "PhaseMaps",
     "StreamingGrayDecoder",
+    "TwoLevelSource",
     "UnwrappedMaps",
     "decode_gray_fast",
     "decode_gray_into",
@@ -95,6 +102,7 @@ __all__ = [
     "nstep_phase",
     "nstep_phase_numpy",
     "phase_to_points",
+    "two_level_plan",
     "unwrap_two_level",
     "unwrap_two_level_numpy",
     "WARM_UP_GROUPS",
@@ -709,11 +717,9 @@ def nstep_phase(
     shape = stack.shape[1:]
     phase = _out_array(phase_out, shape, dtype, "phase_out")
     modulation = _out_array(modulation_out, shape, dtype, "modulation_out")
-    if phase.dtype == np.float32 and modulation.dtype == np.float32:
-        c1, c2 = coef1.astype(np.float32), coef2.astype(np.float32)
-        _pk.nstep_kernel32(stack, c1, c2, _n_blocks(shape[0]), phase, modulation)
-    else:
-        _pk.nstep_kernel(stack, coef1, coef2, _n_blocks(shape[0]), phase, modulation)
+    cdt = np.float32 if phase.dtype == np.float32 and modulation.dtype == np.float32 else np.float64
+    fr = _pk.fringes(coef1, coef2, coef1, coef2, cdt)
+    _pk.nstep_kernel(stack, fr, _n_blocks(shape[0]), _pk.PhaseOutputs(phase, modulation))
     return PhaseMaps(phase, modulation)
 
 
@@ -770,18 +776,19 @@ def nstep_phase_numpy(frames: np.ndarray, shifts: np.ndarray | None = None) -> P
 
 
 Method2 = Literal["heterodyne", "cue"]
+#: What the two-level kernels decode from: a phase codec's plan (one axis of two fringes unwrapped by
+#: ``"cue"`` or ``"heterodyne"``) or the plan of that one axis.
+TwoLevelSource = PhaseDecodePlan | PhaseAxisPlan
 
 
-def _two_level_setup(
-    frames, n_steps, pitch_fine_px, pitch_second_px, method, extent_px, min_modulation_dn, max_error_periods
-):
-    check_choice(method, ("heterodyne", "cue"), "method")
+def _check_n_steps(n_steps) -> int:
     if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 3:
         raise InputError(f"n_steps: expected an integer >= 3, got {n_steps!r}")
-    stack = _check_frames(frames, 2 * int(n_steps))
-    pf = check_positive(pitch_fine_px, "pitch_fine_px")
-    p2 = check_positive(pitch_second_px, "pitch_second_px")
-    extent = check_positive(extent_px, "extent_px")
+    return int(n_steps)
+
+
+def _coarse_pitch(method: str, pf: float, p2: float, extent: float) -> float:
+    """The coarse pitch (px) of a fine + second pair: the beat's for ``"heterodyne"``, checked to cover ``extent``."""
     if method == "heterodyne":
         if not p2 > pf:
             raise InputError(
@@ -795,53 +802,207 @@ def _two_level_setup(
             f"pitch_second_px: the coarse pitch ({'beat ' if method == 'heterodyne' else ''}{pc:.6g} px) must cover "
             f"extent_px = {extent:g} px to be unambiguous, got pitch_second_px = {p2}"
         )
-    mm = default_min_contrast(stack.dtype) / 2.0 if min_modulation_dn is None else float(min_modulation_dn)
+    return pc
+
+
+def _mask_thresholds(dtype: np.dtype, min_modulation_dn, max_error_periods) -> tuple[float, float]:
+    mm = default_min_contrast(dtype) / 2.0 if min_modulation_dn is None else float(min_modulation_dn)
     if not math.isfinite(mm):
         raise InputError(f"min_modulation_dn: expected a finite number (DN) or None, got {min_modulation_dn!r}")
     me = float(max_error_periods)
     if not 0.0 < me <= 0.5:
         raise InputError(f"max_error_periods: expected a number in (0, 0.5], got {max_error_periods!r}")
-    return stack, pf, pc, extent, mm, me
+    return mm, me
 
 
-def unwrap_two_level(
-    frames: np.ndarray,
+def two_level_plan(
     *,
     n_steps: int,
     pitch_fine_px: float,
     pitch_second_px: float,
     extent_px: float,
     method: Method2 = "heterodyne",
+    axis: Literal["u", "v"] = "u",
+) -> PhaseAxisPlan:
+    """The :class:`~lightscan.decode.phase_plan.PhaseAxisPlan` of two N-step fringe sets in one stack.
+
+    Frames ``0 .. N - 1`` are the fine set (pitch ``pitch_fine_px``), frames ``N .. 2 N - 1`` the
+    second set (``pitch_second_px``), each with the shifts ``2 pi k / N``; ``"cue"``: the second set
+    is a one-period cue; ``"heterodyne"``: the two beat (beat pitch ``p1 p2 / (p2 - p1)``). Either
+    coarse pitch must cover ``extent_px``. This is the plan :func:`unwrap_two_level` and
+    :func:`phase_to_points` build from their keyword form.
+
+    Raises
+    ------
+    InputError
+        For a bad ``n_steps``, ``method``, pitch or extent, or pitches that do not cover ``extent_px``.
+
+    Examples
+    --------
+    >>> plan = two_level_plan(n_steps=3, pitch_fine_px=16, pitch_second_px=400, extent_px=400, method="cue")
+    >>> plan.unwrap, plan.pitch_px, [f.indices for f in plan.fringes]
+    ('cue', 16.0, [(0, 1, 2), (3, 4, 5)])
+    """
+    check_choice(method, ("heterodyne", "cue"), "method")
+    check_choice(axis, ("u", "v"), "axis")
+    n = _check_n_steps(n_steps)
+    pf = check_positive(pitch_fine_px, "pitch_fine_px")
+    p2 = check_positive(pitch_second_px, "pitch_second_px")
+    extent = check_positive(extent_px, "extent_px")
+    pc = _coarse_pitch(method, pf, p2, extent)
+    shifts = tuple((2.0 * np.pi * np.arange(n) / n).tolist())  # the convention of the module notes
+    fringes = (
+        FringePlan(tuple(range(n)), shifts, pf, "lsq"),
+        FringePlan(tuple(range(n, 2 * n)), shifts, p2, "lsq"),
+    )
+    beats = (pf, pc) if method == "heterodyne" else ()
+    return PhaseAxisPlan(axis, math.ceil(extent), fringes, method, 0.0, beats)
+
+
+@dataclass(frozen=True)
+class _TwoLevel:
+    """A two-level axis as the kernels take it: the fringe rows, the constants' inputs, the frame count."""
+
+    cos_f: np.ndarray
+    sin_f: np.ndarray
+    cos_c: np.ndarray
+    sin_c: np.ndarray
+    first_f: int
+    first_c: int
+    pitch_f: float
+    pitch_c: float
+    heterodyne: bool
+    start: float
+    origin: float
+    extent: float
+    n_frames: int
+    min_modulation_dn: float | None
+    max_error_periods: float
+    axis: str
+
+    def bundles(self, frames_dtype: np.dtype, compute_dtype, min_modulation_dn, max_error_periods):
+        """``(Fringes, UnwrapConsts)`` in ``compute_dtype`` (the keywords override the plan's thresholds)."""
+        mm, me = _mask_thresholds(
+            frames_dtype,
+            self.min_modulation_dn if min_modulation_dn is None else min_modulation_dn,
+            self.max_error_periods if max_error_periods is None else max_error_periods,
+        )
+        fr = _pk.fringes(self.cos_f, self.sin_f, self.cos_c, self.sin_c, compute_dtype, self.first_f, self.first_c)
+        k = _pk.unwrap_constants(
+            compute_dtype, self.pitch_f, self.pitch_c, self.heterodyne, mm, me, self.extent, self.start, self.origin
+        )
+        return fr, k
+
+
+def _contiguous_first(indices: tuple[int, ...], name: str) -> int:
+    if list(indices) != list(range(indices[0], indices[0] + len(indices))):
+        raise InputError(
+            f"plan: the two-level kernels read each fringe from consecutive frames, {name} uses {list(indices)}; "
+            "decode it with decode_phase_plan"
+        )
+    return int(indices[0])
+
+
+def _two_level(source, axis, legacy: dict) -> _TwoLevel:
+    """The plan (given, or built from the keyword form ``legacy``) of a two-level decode, checked for the kernels."""
+    given = {k: v for k, v in legacy.items() if v is not None}
+    if source is None:
+        missing = [k for k in ("n_steps", "pitch_fine_px", "pitch_second_px", "extent_px") if k not in given]
+        if missing:
+            raise InputError(f"plan: expected a PhaseDecodePlan / PhaseAxisPlan, or the keywords {missing}")
+        source = two_level_plan(**{"method": "heterodyne", **given})
+    elif given:
+        raise InputError(f"plan: give a plan or the keywords {sorted(given)}, not both")
+    masks = None
+    n_frames = None
+    if isinstance(source, PhaseDecodePlan):
+        names = [a.axis for a in source.axes]
+        if axis is None and len(names) != 1:
+            raise InputError(f"axis: the plan decodes the axes {names}; name the one to unwrap")
+        a = source.axes[names.index(axis)] if axis is not None and axis in names else source.axes[0]
+        if axis is not None and axis not in names:
+            raise InputError(f"axis: expected one of the plan's axes {names}, got {axis!r}")
+        masks, n_frames, source = source.masks, source.n_frames, a
+    if not isinstance(source, PhaseAxisPlan):
+        raise InputError(f"plan: expected a PhaseDecodePlan or a PhaseAxisPlan, got {type(source).__name__}")
+    if source.unwrap not in ("cue", "heterodyne") or len(source.fringes) != 2:
+        raise InputError(
+            f"plan: the two-level kernels unwrap one fringe by a cue or a two-fringe heterodyne beat, got "
+            f"{source.unwrap!r} with {len(source.fringes)} fringe(s); decode it with decode_phase_plan"
+        )
+    fine, second = source.fringes
+    pc = second.pitch_px if source.unwrap == "cue" else float(source.beat_pitches_px[1])
+    if not pc > 0:
+        raise InputError(f"plan: expected a positive beat pitch (fine fringe first), got {pc} px")
+    if pc < source.extent_px * (1 - 1e-9):
+        raise InputError(
+            f"plan: the coarse pitch ({pc:.6g} px) must cover extent_px = {source.extent_px} px to be unambiguous"
+        )
+    cf, sf = _shift_operator(len(fine.indices), fine.shifts_rad)
+    cc, sc = _shift_operator(len(second.indices), second.shifts_rad)
+    used = max(max(fine.indices), max(second.indices)) + 1
+    return _TwoLevel(
+        cf, sf, cc, sc,
+        _contiguous_first(fine.indices, "the fine fringe"),
+        _contiguous_first(second.indices, "the second fringe"),
+        float(fine.pitch_px), float(pc), source.unwrap == "heterodyne", float(source.start_rad),
+        float(masks.origin_px) if masks is not None else 0.0,
+        float(given.get("extent_px", source.extent_px)),  # the keyword form's extent may be fractional
+        n_frames if n_frames is not None else used,
+        masks.min_modulation_dn if masks is not None else None,
+        masks.max_error_periods if masks is not None else 0.25,
+        source.axis,
+    )  # fmt: skip
+
+
+def _two_level_frames(frames, tl: _TwoLevel, legacy_n_steps) -> np.ndarray:
+    n = 2 * int(legacy_n_steps) if legacy_n_steps is not None else tl.n_frames
+    return _check_frames(frames, n)
+
+
+def unwrap_two_level(
+    frames: np.ndarray,
+    plan: TwoLevelSource | None = None,
+    *,
+    axis: Literal["u", "v"] | None = None,
     min_modulation_dn: float | None = None,
-    max_error_periods: float = 0.25,
+    max_error_periods: float | None = None,
     dtype: type = np.float32,
     coord_out: np.ndarray | None = None,
     modulation_out: np.ndarray | None = None,
     valid_out: np.ndarray | None = None,
+    n_steps: int | None = None,
+    pitch_fine_px: float | None = None,
+    pitch_second_px: float | None = None,
+    extent_px: float | None = None,
+    method: Method2 | None = None,
 ) -> UnwrappedMaps:
     """Projector coordinate from two N-step fringe sets: phase, modulation and unwrapping in one pass.
 
+    The fast per-pixel path of a two-fringe phase axis (a fine fringe unwrapped by a one-period
+    cue or by a heterodyne beat), decoded from the same plan as the codec's
+    :func:`decode_phase_plan`. It computes the per-pixel masks only (both modulations, the
+    agreement of the levels, the projector range); the codec decode's saturation, jump, spill
+    and support masks and ``uncertainty_px`` are :func:`decode_phase_plan`'s — use that for a
+    scan, this for a real-time coordinate map.
+
     Parameters
     ----------
-    frames : (2 N, H, W) uint8, uint16, float32 or float64
-        First the N frames of the fine fringes (pitch ``pitch_fine_px``), then the N
-        frames of the second set, each with shifts ``2 pi k / N`` (see the module notes).
-    n_steps : int
-        N >= 3.
-    pitch_fine_px, pitch_second_px : float
-        Fringe pitches (projector px per period).
-    extent_px : float
-        Projector width (columns) or height (rows) decoded.
-    method : {"heterodyne", "cue"}
-        ``"heterodyne"`` (seed 002): the coarse phase is the beat ``phi_fine - phi_second``
-        of pitch ``p1 p2 / (p2 - p1)``; ``"cue"``: the second set is a phase cue whose
-        pitch covers the projector (one period). Either coarse pitch must be >= ``extent_px``.
+    frames : (T, H, W) uint8, uint16, float32 or float64
+        The plan's frames (``T = plan.n_frames``; for a :class:`PhaseAxisPlan` at least its
+        frames). Keyword form: first the N frames of the fine fringes, then the N of the second set.
+    plan : PhaseDecodePlan or PhaseAxisPlan or None
+        A codec's plan (``codec.decode_plan(dtype)``; its ``masks`` give the modulation and
+        agreement thresholds and the phase origin) or one axis's plan (:func:`two_level_plan`);
+        the axis must be ``"cue"`` or a two-fringe ``"heterodyne"``, each fringe on consecutive frames.
+    axis : {"u", "v"} or None
+        The axis of a several-axis :class:`PhaseDecodePlan` to unwrap.
     min_modulation_dn : float or None
-        Smallest accepted modulation of each set (DN); ``None``: 2 % of the dtype's full
-        scale (half of the Gray default contrast).
-    max_error_periods : float in (0, 0.5]
-        Largest accepted disagreement between the coarse and the unwrapped coordinate,
-        in fine periods (the consistency check).
+        Smallest accepted modulation of each set (DN); ``None``: the plan's, else 2 % of the
+        dtype's full scale (half of the Gray default contrast).
+    max_error_periods : float in (0, 0.5] or None
+        Largest accepted disagreement between the coarse and the unwrapped coordinate, in fine
+        periods (the consistency check); ``None``: the plan's, else 0.25.
     dtype : float32 or float64
         Output dtype of the coordinate and the modulation when not given. The arithmetic
         follows: float64 outputs are computed in float64 (the mask equals
@@ -850,6 +1011,9 @@ def unwrap_two_level(
         the same but within float32 rounding of a threshold).
     coord_out, modulation_out, valid_out : arrays or None
         Preallocated outputs.
+    n_steps, pitch_fine_px, pitch_second_px, extent_px, method
+        The keyword form instead of ``plan`` (:func:`two_level_plan`'s parameters; ``method``
+        ``"heterodyne"`` by default).
 
     Returns
     -------
@@ -858,12 +1022,18 @@ def unwrap_two_level(
     Raises
     ------
     ShapeError, InputError
-        For bad frames, pitches that do not cover ``extent_px`` or bad outputs.
+        For bad frames, a plan the two-level kernel cannot decode, both a plan and the keyword
+        form, pitches that do not cover the extent or bad outputs.
     """
-    stack, pf, pc, extent, mm, me = _two_level_setup(
-        frames, n_steps, pitch_fine_px, pitch_second_px, method, extent_px, min_modulation_dn, max_error_periods
+    legacy = dict(
+        n_steps=n_steps,
+        pitch_fine_px=pitch_fine_px,
+        pitch_second_px=pitch_second_px,
+        extent_px=extent_px,
+        method=method,
     )
-    coef1, coef2 = _shift_coefficients(int(n_steps), None)
+    tl = _two_level(plan, axis, legacy)
+    stack = _two_level_frames(frames, tl, n_steps)
     shape = stack.shape[1:]
     coord = _out_array(coord_out, shape, dtype, "coord_out")
     modulation = _out_array(modulation_out, shape, dtype, "modulation_out")
@@ -873,16 +1043,9 @@ def unwrap_two_level(
         raise ShapeError(f"valid_out: expected a bool array of shape {shape}, got {getattr(valid_out, 'shape', None)}")
     else:
         valid = valid_out
-    if coord.dtype == np.float32 and modulation.dtype == np.float32:
-        _pk.two_level_kernel32(
-            stack, coef1, coef2, coef1, coef2, pf, pc, method == "heterodyne", mm * mm if mm > 0 else -1.0, me,
-            extent, _n_blocks(shape[0]), coord, modulation, valid,
-        )  # fmt: skip
-    else:
-        _pk.two_level_kernel(
-            stack, coef1, coef2, coef1, coef2, pf, pc, method == "heterodyne", mm, me, extent, _n_blocks(shape[0]),
-            coord, modulation, valid,
-        )  # fmt: skip
+    cdt = np.float32 if coord.dtype == np.float32 and modulation.dtype == np.float32 else np.float64
+    fr, k = tl.bundles(stack.dtype, cdt, min_modulation_dn, max_error_periods)
+    _pk.two_level_kernel(stack, fr, k, _n_blocks(shape[0]), _pk.UnwrapOutputs(coord, modulation, valid))
     return UnwrappedMaps(coord, modulation, valid)
 
 
@@ -903,10 +1066,16 @@ def unwrap_two_level_numpy(
     ``u = u_f + floor((u_c - u_f) / p_f + 1/2) p_f``; valid where both modulations reach
     ``min_modulation_dn``, ``|u_c - u| <= max_error_periods p_f`` and u is on the projector.
     """
-    stack, pf, pc, extent, mm, me = _two_level_setup(
-        frames, n_steps, pitch_fine_px, pitch_second_px, method, extent_px, min_modulation_dn, max_error_periods
-    )
+    plan = two_level_plan(
+        n_steps=n_steps, pitch_fine_px=pitch_fine_px, pitch_second_px=pitch_second_px, extent_px=extent_px,
+        method=method,
+    )  # fmt: skip
     n = int(n_steps)
+    stack = _check_frames(frames, 2 * n)
+    mm, me = _mask_thresholds(stack.dtype, min_modulation_dn, max_error_periods)
+    pf = plan.pitch_px
+    pc = plan.beat_pitches_px[1] if method == "heterodyne" else plan.fringes[1].pitch_px
+    extent = float(extent_px)
     fine = nstep_phase_numpy(stack[:n])
     second = nstep_phase_numpy(stack[n:])
     phc = second.phase
@@ -931,34 +1100,42 @@ def unwrap_two_level_numpy(
 def phase_to_points(
     frames: np.ndarray,
     table,
+    plan: TwoLevelSource | None = None,
     *,
-    n_steps: int,
-    pitch_fine_px: float,
-    pitch_second_px: float,
-    method: Method2 = "cue",
+    axis: Literal["u", "v"] | None = None,
     min_modulation_dn: float | None = None,
-    max_error_periods: float = 0.25,
+    max_error_periods: float | None = None,
     dtype: type = np.float32,
     compute_dtype: type = np.float32,
     out=None,
+    n_steps: int | None = None,
+    pitch_fine_px: float | None = None,
+    pitch_second_px: float | None = None,
+    method: Method2 | None = None,
 ):
     """Captures straight to a point map: N-step phase, two-level unwrapping and triangulation fused in one pass.
 
-    The real-time path of a phase scan: per block of rows (both cores) the two phases,
-    the unwrapped projector coordinate and its mask (exactly as :func:`unwrap_two_level`)
-    and the depth along each pixel's ray (from a coarse-grid
-    :class:`~lightscan.geometry.grid_triangulate.GridTriangulationTable`) are computed
-    and ``(x, y, z)`` is written once; no coordinate map is materialized.
+    The real-time path of a two-fringe phase scan (a separate fast path, not the codec decode):
+    per block of rows (both cores) the two phases, the unwrapped projector coordinate and its
+    per-pixel mask (as :func:`unwrap_two_level`: both modulations, the agreement of the levels,
+    the projector range) and the depth along each pixel's ray (from a coarse-grid
+    :class:`~lightscan.geometry.grid_triangulate.GridTriangulationTable`) are computed and
+    ``(x, y, z)`` is written once; no coordinate map is materialized. It skips what the codec
+    decode (:func:`decode_phase_plan`, then ``triangulate_fast``: the product path of a scan)
+    adds: the saturation, jump, spill and support masks and ``uncertainty_px``. Use it for a
+    live preview or a measurement loop on clean captures; use the codec decode for a scan.
 
     Parameters
     ----------
-    frames : (2 N, H, W) uint8, uint16, float32 or float64
-        N fine frames then N frames of the second set (see :func:`unwrap_two_level`), of
-        the table's camera size.
+    frames : (T, H, W) uint8, uint16, float32 or float64
+        The plan's frames, of the table's camera size (keyword form: N fine frames then N frames
+        of the second set, see :func:`unwrap_two_level`).
     table : GridTriangulationTable
-        Built for this camera and the decoded axis (its projector extent is ``extent_px``).
-    n_steps, pitch_fine_px, pitch_second_px, method, min_modulation_dn, max_error_periods
-        As :func:`unwrap_two_level` (``method`` defaults to ``"cue"`` here).
+        Built for this camera and the decoded axis (its projector extent is the axis's).
+    plan : PhaseDecodePlan or PhaseAxisPlan or None
+        As :func:`unwrap_two_level` (the axis must be the table's).
+    axis, min_modulation_dn, max_error_periods
+        As :func:`unwrap_two_level`.
     dtype : float32 or float64
         Dtype of the points when ``out`` is None. float32 (the default) halves the output
         (27.6 MB instead of 55 MB at 1920x1200) and rounds to ~6e-8 relative (3e-5 mm at 500 mm).
@@ -972,6 +1149,8 @@ def phase_to_points(
         :func:`unwrap_two_level` and :func:`unwrap_two_level_numpy` themselves.
     out : PointMap or None
         A point map of the camera's size (C-contiguous float32/float64 points) to overwrite.
+    n_steps, pitch_fine_px, pitch_second_px, method
+        The keyword form instead of ``plan`` (``method`` ``"cue"`` by default here; the extent is the table's).
 
     Returns
     -------
@@ -982,7 +1161,7 @@ def phase_to_points(
     Raises
     ------
     ShapeError, InputError
-        For bad frames, pitches, ``dtype`` or ``out``, or a table that is not a GridTriangulationTable.
+        For bad frames, pitches, plan, ``dtype`` or ``out``, or a table that is not a GridTriangulationTable.
     CalibrationError
         When the frames are not the size of the table's camera.
 
@@ -1005,9 +1184,18 @@ def phase_to_points(
 
     if not isinstance(table, GridTriangulationTable):
         raise InputError(f"table: expected a GridTriangulationTable, got {type(table).__name__}")
-    stack, pf, pc, extent, mm, me = _two_level_setup(
-        frames, n_steps, pitch_fine_px, pitch_second_px, method, table.extent_px, min_modulation_dn, max_error_periods
+    legacy: dict[str, object] = dict(
+        n_steps=n_steps, pitch_fine_px=pitch_fine_px, pitch_second_px=pitch_second_px, method=method
     )
+    if plan is None:
+        legacy.update(method="cue" if method is None else method, axis=table.axis, extent_px=table.extent_px)
+    tl = _two_level(plan, axis, legacy)
+    if tl.axis != table.axis or tl.extent != table.extent_px:
+        raise InputError(
+            f"table: built for axis {table.axis!r} of extent {table.extent_px} px, the plan decodes "
+            f"{tl.axis!r} of {tl.extent:g} px"
+        )
+    stack = _two_level_frames(frames, tl, n_steps)
     h, w = table.camera_size.shape
     if stack.shape[1:] != (h, w):
         raise CalibrationError(
@@ -1016,13 +1204,9 @@ def phase_to_points(
     cdt = np.dtype(compute_dtype)
     if cdt not in (np.float32, np.float64):
         raise InputError(f"compute_dtype: expected float32 or float64, got {cdt}")
-    coef1, coef2 = _shift_coefficients(int(n_steps), None)
     points, valid = table.check_out(out, dtype)
-    kernel = _fk.phase_points_kernel32 if cdt == np.float32 else _fk.phase_points_kernel
-    kernel(  # type: ignore[call-arg]
-        stack, coef1, coef2, coef1, coef2, pf, pc, method == "heterodyne", mm * mm if mm > 0 else -1.0, me, extent,
-        *table.kernel_args(), n_blocks(h), points, valid,
-    )  # fmt: skip
+    fr, k = tl.bundles(stack.dtype, cdt, min_modulation_dn, max_error_periods)
+    _fk.phase_points_kernel(stack, fr, k, *table.kernel_table(cdt), n_blocks(h), _fk.PointsOutputs(points, valid))
     return out if out is not None else PointMap(points, valid, "world", None)
 
 

@@ -52,6 +52,7 @@ triangulation and ``projector_distortion="ignore"``; use :func:`triangulate` for
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -69,6 +70,8 @@ from lightscan.geometry.triangulate import _matrix_to_normalized, _undistort
 __all__ = [
     "CORRECTION_DEGREE",
     "TABLE_TOLERANCE_MM",
+    "DepthConsts",
+    "Projection",
     "RigGeometry",
     "TriangulationTable",
     "check_coord_map",
@@ -86,14 +89,28 @@ _FIT_NODES = 12
 _FIT_MARGIN = 0.04
 _NEWTON_ACCEPT_PX = 1e-6
 
+#: The depth ``z`` along a camera ray ``z (x, y, 1)`` from the projector coordinate ``c`` of one axis:
+#: ``z = (beta - c tz) / (c az - alpha)`` with ``alpha = alpha_x x + alpha_y y + alpha_0`` (``K_p[axis] . R``),
+#: ``az = az_x x + az_y y + az_0`` (the third row of ``R``), ``beta = K_p[axis] . t`` (px mm) and ``tz = t_z``
+#: (mm), ``(R, t)`` = ``proj_from_cam``. A numba named tuple of 8 floats (float32 or float64).
+DepthConsts = namedtuple("DepthConsts", ["alpha_x", "alpha_y", "alpha_0", "az_x", "az_y", "az_0", "beta", "tz"])
+#: The projector as Newton's method sees it: ``rot (3, 3)``, ``tr (3,)`` (mm) = ``proj_from_cam``, ``kp (3, 3)``
+#: its matrix, ``dist (5,)`` its OpenCV distortion, ``axis`` 0 (columns) or 1 (rows); all float64.
+Projection = namedtuple("Projection", ["rot", "tr", "kp", "dist", "axis"])
+
 
 @njit(cache=True, error_model="numpy")
-def _newton_depth(z, x, y, target, axis, rot, tr, kp, dist):
-    """Depth along the camera ray ``z (x, y, 1)`` whose distorted projector coordinate ``axis`` is ``target``.
+def _newton_depth(z, x, y, target, proj):
+    """Depth along the camera ray ``z (x, y, 1)`` whose distorted projector coordinate ``proj.axis`` is ``target``.
 
-    A fixed number of Newton steps (no data-dependent exit, so the pixel loop vectorizes);
+    ``proj``: a :class:`Projection`. A fixed number of Newton steps (no data-dependent exit, so the pixel loop vectorizes);
     returns NaN unless the residual before the last step is within ``_NEWTON_ACCEPT_PX``.
     """
+    rot = proj.rot
+    tr = proj.tr
+    kp = proj.kp
+    dist = proj.dist
+    axis = proj.axis
     ax = rot[0, 0] * x + rot[0, 1] * y + rot[0, 2]
     ay = rot[1, 0] * x + rot[1, 1] * y + rot[1, 2]
     az = rot[2, 0] * x + rot[2, 1] * y + rot[2, 2]
@@ -140,9 +157,8 @@ def _ray_xy(tabulated, xy, r, c, fx_c, s_c, cx_c, fy_c, cy_c):
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def _points_kernel(
-    coord, mask, use_mask, xy, affine, consts, corr, corr_c, corr_inv_hw, newton, rot, tr, kp, dist, axis, rw, tw,
-    nblocks, points, valid,
-):  # fmt: skip
+    coord, mask, use_mask, xy, affine, dc, corr, corr_c, corr_inv_hw, newton, proj, rw, tw, nblocks, points, valid
+):
     H = coord.shape[0]
     W = coord.shape[1]
     tabulated = xy.shape[0] > 0
@@ -152,14 +168,14 @@ def _points_kernel(
     cx_c = affine[2]
     fy_c = affine[3]
     cy_c = affine[4]
-    al_x = consts[0]
-    al_y = consts[1]
-    al_0 = consts[2]
-    az_x = consts[3]
-    az_y = consts[4]
-    az_0 = consts[5]
-    beta = consts[6]
-    tz = consts[7]
+    al_x = dc.alpha_x
+    al_y = dc.alpha_y
+    al_0 = dc.alpha_0
+    az_x = dc.az_x
+    az_y = dc.az_y
+    az_0 = dc.az_0
+    beta = dc.beta
+    tz = dc.tz
     for blk in prange(nblocks):
         xr = np.empty(W, np.float64)
         yr = np.empty(W, np.float64)
@@ -180,7 +196,7 @@ def _points_kernel(
                     uu = u + acc
                 z = (beta - uu * tz) / (uu * az - al)
                 if newton:
-                    z = _newton_depth(z, x, y, u, axis, rot, tr, kp, dist)
+                    z = _newton_depth(z, x, y, u, proj)
                 ok = (z > 0.0) & (z < np.inf) & (z * az + tz > 0.0)
                 if use_mask:
                     ok = ok & mask[r, c]
@@ -322,7 +338,7 @@ class TriangulationTable:
     _corr_c: float
     _corr_inv_hw: float
     _affine: np.ndarray
-    _consts: np.ndarray
+    _consts: DepthConsts
     _rot: np.ndarray
     _tr: np.ndarray
     _kp: np.ndarray
@@ -449,8 +465,8 @@ class TriangulationTable:
                 raise ShapeError(f"out: expected a PointMap of {w}x{h} with C-contiguous float64 points")
         _points_kernel(
             coord, mask, use_mask, self.rays_xy, self._affine, self._consts, self.correction, self._corr_c,
-            self._corr_inv_hw, self._distorted and self.projector_distortion == "exact", self._rot, self._tr,
-            self._kp, self._dist, 0 if self.axis == "u" else 1, self._rw, self._tw,
+            self._corr_inv_hw, self._distorted and self.projector_distortion == "exact",
+            Projection(self._rot, self._tr, self._kp, self._dist, 0 if self.axis == "u" else 1), self._rw, self._tw,
             max(1, min(4 * numba.get_num_threads(), h // 16)), points, valid_out,
         )  # fmt: skip
         if out is not None:
@@ -511,16 +527,16 @@ def check_coord_map(
 class RigGeometry:
     """The projector-side constants every triangulation table precomputes for one camera.
 
-    ``consts`` holds, for the projector coordinate ``c`` of ``axis`` and a camera ray
-    ``(x, y, 1)``: ``alpha = K_p[axis] · R`` (3 values), the third row of ``R`` (3
-    values), ``K_p[axis] · t`` and ``t_z``, with ``R, t`` = ``proj_from_cam``.
+    ``consts`` (:class:`DepthConsts`, float64) holds, for the projector coordinate ``c`` of
+    ``axis`` and a camera ray ``(x, y, 1)``: ``alpha = K_p[axis] · R`` (3 values), the third row
+    of ``R`` (3 values), ``K_p[axis] · t`` and ``t_z``, with ``R, t`` = ``proj_from_cam``.
     """
 
     iaxis: int
     rot: np.ndarray
     tr: np.ndarray
     kp: np.ndarray
-    consts: np.ndarray
+    consts: DepthConsts
     corr_c: float
     half: float
     dist: np.ndarray
@@ -555,7 +571,9 @@ def rig_geometry(rig: RigModel, camera_index: int, axis: str) -> RigGeometry:
     iaxis = 0 if axis == "u" else 1
     row = kp[iaxis]
     alpha = row @ rot  # alpha = row . (R (x, y, 1)) = alpha[0] x + alpha[1] y + alpha[2]
-    consts = np.array([alpha[0], alpha[1], alpha[2], rot[2, 0], rot[2, 1], rot[2, 2], row @ tr, tr[2]])
+    consts = DepthConsts(
+        *(float(v) for v in (alpha[0], alpha[1], alpha[2], rot[2, 0], rot[2, 1], rot[2, 2], row @ tr, tr[2]))
+    )
     extent = projector.size.width if axis == "u" else projector.size.height
     return RigGeometry(
         iaxis=iaxis,

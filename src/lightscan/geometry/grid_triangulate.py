@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import functools
 import json
+from collections import namedtuple
 from dataclasses import dataclass
 from typing import Literal
 
@@ -55,6 +56,8 @@ from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
 from lightscan.geometry.fast_triangulate import (
     CORRECTION_DEGREE,
+    DepthConsts,
+    Projection,
     _fit_correction,
     _newton_depth,
     check_coord_map,
@@ -69,7 +72,11 @@ __all__ = [
     "GRID_CORRECTION_TOLERANCE_PX",
     "GRID_RAY_TOLERANCE_PX",
     "GRID_STEP_PX",
+    "Correction",
+    "GridKernelTable",
+    "GridNodes",
     "GridTriangulationTable",
+    "WorldPose",
     "cached_table",
     "triangulate_fast",
 ]
@@ -119,58 +126,85 @@ def expand_grid_rows(grid, iy, col_cell, col_frac, top, diff):
             diff[q, c] = b - a
 
 
+#: The coarse grid of a table: ``nodes (Q, Gy, Gx)`` float64 (ray x, ray y, then the correction's coefficients,
+#: constant term first), per camera column ``col_cell`` (int64) / ``col_frac`` (float64) and per row
+#: ``row_cell`` / ``row_frac``: the grid cell and the fraction in it.
+GridNodes = namedtuple("GridNodes", ["nodes", "col_cell", "col_frac", "row_cell", "row_frac"])
+#: The tabulated projector-distortion correction ``u = u_d + c(s)``, ``s = (u_d - centre) * inv_half``: ``on``
+#: (the projector is distorted), ``centre`` (px), ``inv_half`` (1 / px), in the arithmetic's float type.
+Correction = namedtuple("Correction", ["on", "centre", "inv_half"])
+#: ``world_from_cam``: ``rot (3, 3)``, ``tr (3,)`` (mm), in the arithmetic's float type.
+WorldPose = namedtuple("WorldPose", ["rot", "tr"])
+#: Everything the grid kernels take from a table (:meth:`GridTriangulationTable.kernel_table`): ``grid``
+#: (:class:`GridNodes`), ``depth`` (:class:`~lightscan.geometry.fast_triangulate.DepthConsts`), ``correction``
+#: (:class:`Correction`), ``world`` (:class:`WorldPose`) in the arithmetic's float type (float32 or float64),
+#: ``newton`` (refine by Newton's method: ``projector_distortion="exact"`` and a distorted projector) and
+#: ``projection`` (:class:`~lightscan.geometry.fast_triangulate.Projection`, float64, for Newton). The kernels take
+#: its members one by one (``*table.kernel_table(dtype)``).
+GridKernelTable = namedtuple("GridKernelTable", ["grid", "depth", "correction", "world", "newton", "projection"])
+
+
 @njit(cache=True, error_model="numpy", inline="always")
-def depth_row(ur, fy, top, diff, corrected, consts, corr_c, corr_inv_hw, zr, valid_row):
+def depth_row(ur, fy, top, diff, depth, corr, zr, valid_row):
     """Depth ``zr[c]`` (camera frame, NaN where invalid) of the projector coordinates ``ur`` of one row.
 
+    ``depth``: :class:`~lightscan.geometry.fast_triangulate.DepthConsts`, ``corr``: :class:`Correction`.
     ``valid_row[c]``: the point lies in front of the camera and the projector (a NaN
     coordinate gives a NaN depth: invalid). Branch-free, so the loop vectorizes; it
     touches few arrays (each extra one costs the vectorizer a runtime alias check).
     """
     W = ur.shape[0]
-    tz = consts[7]
+    tz = depth.tz
     for c in range(W):
         u = ur[c]
         x = top[0, c] + fy * diff[0, c]
         y = top[1, c] + fy * diff[1, c]
-        az = consts[3] * x + consts[4] * y + consts[5]
-        al = consts[0] * x + consts[1] * y + consts[2]
+        az = depth.az_x * x + depth.az_y * y + depth.az_0
+        al = depth.alpha_x * x + depth.alpha_y * y + depth.alpha_0
         uu = u
-        if corrected:
-            t = (u - corr_c) * corr_inv_hw
+        if corr.on:
+            t = (u - corr.centre) * corr.inv_half
             acc = top[2 + CORRECTION_DEGREE, c] + fy * diff[2 + CORRECTION_DEGREE, c]
             for p in range(CORRECTION_DEGREE - 1, -1, -1):
                 acc = acc * t + (top[2 + p, c] + fy * diff[2 + p, c])
             uu = u + acc
-        z = (consts[6] - uu * tz) / (uu * az - al)
+        z = (depth.beta - uu * tz) / (uu * az - al)
         ok = (z > 0.0) & (z < np.inf) & (z * az + tz > 0.0)
         zr[c] = z if ok else np.nan
         valid_row[c] = ok
 
 
 @njit(cache=True, error_model="numpy")
-def newton_row(ur, fy, top, diff, consts, rot, tr, kp, dist, axis, zr, valid_row):
-    """``projector_distortion="exact"``: refine the valid depths of a row by Newton's method (see fast_triangulate)."""
-    tz = consts[7]
+def newton_row(ur, fy, top, diff, proj, zr, valid_row):
+    """``projector_distortion="exact"``: refine the valid depths of a row by Newton's method (see fast_triangulate).
+
+    In float64 whatever the row buffers' type: the ray is re-interpolated in float64 from
+    ``top``, ``diff`` and the row fraction ``fy`` (float64); ``proj``: a
+    :class:`~lightscan.geometry.fast_triangulate.Projection`.
+    """
+    rot = proj.rot
+    tz = proj.tr[2]
     for c in range(ur.shape[0]):
         if valid_row[c]:
-            x = top[0, c] + fy * diff[0, c]
-            y = top[1, c] + fy * diff[1, c]
-            az = consts[3] * x + consts[4] * y + consts[5]
-            z = _newton_depth(zr[c], x, y, ur[c], axis, rot, tr, kp, dist)
+            x = np.float64(top[0, c]) + fy * np.float64(diff[0, c])
+            y = np.float64(top[1, c]) + fy * np.float64(diff[1, c])
+            az = rot[2, 0] * x + rot[2, 1] * y + rot[2, 2]
+            z = _newton_depth(np.float64(zr[c]), x, y, np.float64(ur[c]), proj)
             ok = (z > 0.0) & (z < np.inf) & (z * az + tz > 0.0)
             zr[c] = z if ok else np.nan
             valid_row[c] = ok
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def write_points_row(points, r, fy, top, diff, zr, rw, tw, xyz):
-    """``points[r, c] = R_w z (x, y, 1) + t_w`` (the interleaved output, unconditional stores).
+def write_points_row(points, r, fy, top, diff, zr, world, xyz):
+    """``points[r, c] = R_w z (x, y, 1) + t_w`` (the interleaved output, unconditional stores; ``world``: :class:`WorldPose`).
 
-    Computed into the planar row buffer ``xyz (3, W)`` of the points' dtype (a vectorized loop),
-    then interleaved by three strided copies (the stride-3 stores do not vectorize).
+    Computed into the planar row buffer ``xyz (3, W)`` (a vectorized loop), then interleaved by
+    three strided copies (the stride-3 stores do not vectorize).
     """
     W = zr.shape[0]
+    rw = world.rot
+    tw = world.tr
     for c in range(W):
         z = zr[c]
         px = z * (top[0, c] + fy * diff[0, c])
@@ -185,13 +219,15 @@ def write_points_row(points, r, fy, top, diff, zr, rw, tw, xyz):
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def _grid_points_kernel(
-    coord, mask, use_mask, grid, col_cell, col_frac, row_cell, row_frac, corrected, consts, corr_c, corr_inv_hw,
-    newton, rot, tr, kp, dist, axis, rw, tw, nblocks, points, valid,
-):  # fmt: skip
+def _grid_points_kernel(coord, mask, use_mask, g, depth, corr, world, newton, proj, nblocks, points, valid):
+    """A coordinate map (``mask`` where ``use_mask``) -> ``points``, ``valid``.
+
+    ``g, depth, corr, world, newton, proj``: the members of a float64 :class:`GridKernelTable`,
+    given one by one (numba's parfor lowering rebuilds only named tuples that are arguments).
+    """
     H = coord.shape[0]
     W = coord.shape[1]
-    nq = grid.shape[0]
+    nq = g.nodes.shape[0]
     for blk in prange(nblocks):
         top = np.empty((nq, W), np.float64)
         diff = np.empty((nq, W), np.float64)
@@ -200,11 +236,11 @@ def _grid_points_kernel(
         xyz = np.empty((3, W), points.dtype)
         cur = -1
         for r in range(blk * H // nblocks, (blk + 1) * H // nblocks):
-            iy = row_cell[r]
+            iy = g.row_cell[r]
             if iy != cur:
-                expand_grid_rows(grid, iy, col_cell, col_frac, top, diff)
+                expand_grid_rows(g.nodes, iy, g.col_cell, g.col_frac, top, diff)
                 cur = iy
-            fy = row_frac[r]
+            fy = g.row_frac[r]
             if use_mask:
                 for c in range(W):
                     ur[c] = np.float64(coord[r, c]) if mask[r, c] else np.nan
@@ -212,10 +248,10 @@ def _grid_points_kernel(
                 for c in range(W):
                     ur[c] = np.float64(coord[r, c])
             vr = valid[r]
-            depth_row(ur, fy, top, diff, corrected, consts, corr_c, corr_inv_hw, zr, vr)
+            depth_row(ur, fy, top, diff, depth, corr, zr, vr)
             if newton:
-                newton_row(ur, fy, top, diff, consts, rot, tr, kp, dist, axis, zr, vr)
-            write_points_row(points, r, fy, top, diff, zr, rw, tw, xyz)
+                newton_row(ur, fy, top, diff, proj, zr, vr)
+            write_points_row(points, r, fy, top, diff, zr, world, xyz)
 
 
 def _bilinear(grid_q: np.ndarray, rows: np.ndarray, cols: np.ndarray, row_nodes, col_nodes) -> np.ndarray:
@@ -276,7 +312,7 @@ class GridTriangulationTable:
     _row_frac: np.ndarray
     _corr_c: float
     _corr_inv_hw: float
-    _consts: np.ndarray
+    _consts: DepthConsts
     _rot: np.ndarray
     _tr: np.ndarray
     _kp: np.ndarray
@@ -412,13 +448,21 @@ class GridTriangulationTable:
         """Projector width (``axis="u"``) or height (``"v"``) in px."""
         return self.projector_size.width if self.axis == "u" else self.projector_size.height
 
-    def kernel_args(self) -> tuple:
-        """The table's arrays and constants in the order the compiled kernels take them (internal)."""
-        return (
-            self._grid, self._col_cell, self._col_frac, self._row_cell, self._row_frac, self._distorted,
-            self._consts, self._corr_c, self._corr_inv_hw, self._distorted and self.projector_distortion == "exact",
-            self._rot, self._tr, self._kp, self._dist, 0 if self.axis == "u" else 1, self._rw, self._tw,
-        )  # fmt: skip
+    def kernel_table(self, dtype: type | np.dtype = np.float64) -> GridKernelTable:
+        """The table as the compiled kernels take it, its constants in ``dtype``'s arithmetic (internal).
+
+        float32 rounds the depth constants, the correction's centre and scale and the world pose
+        once; the grid nodes and Newton's projection stay float64.
+        """
+        f = np.float32 if np.dtype(dtype) == np.float32 else float
+        return GridKernelTable(
+            GridNodes(self._grid, self._col_cell, self._col_frac, self._row_cell, self._row_frac),
+            DepthConsts(*(f(v) for v in self._consts)),
+            Correction(self._distorted, f(self._corr_c), f(self._corr_inv_hw)),
+            WorldPose(self._rw.astype(dtype), self._tw.astype(dtype)),
+            self._distorted and self.projector_distortion == "exact",
+            Projection(self._rot, self._tr, self._kp, self._dist, 0 if self.axis == "u" else 1),
+        )
 
     def check_out(self, out: PointMap | None, dtype) -> tuple[np.ndarray, np.ndarray]:
         """Points and valid arrays to write: ``out``'s (checked) or new ones of ``dtype`` (internal)."""
@@ -479,7 +523,7 @@ class GridTriangulationTable:
         coord, mask, use_mask = check_coord_map(coord_proj, valid, self.camera_size)
         h = self.camera_size.height
         points, valid_out = self.check_out(out, dtype)
-        _grid_points_kernel(coord, mask, use_mask, *self.kernel_args(), n_blocks(h), points, valid_out)  # type: ignore[call-arg]
+        _grid_points_kernel(coord, mask, use_mask, *self.kernel_table(), n_blocks(h), points, valid_out)
         return out if out is not None else PointMap(points, valid_out, "world", None)
 
 
