@@ -385,7 +385,12 @@ def test_two_level_plan_form_equals_keyword_form():
 
 def test_warm_up_reports_times():
     times = warm_up((np.uint8, np.uint16))
-    assert set(times) == {"gray", "gray_stream", "phase", "unwrap", "phase_codecs", "triangulate", "points", "total"}
+    assert set(times) == {
+        "gray", "gray_into", "gray_stream", "phase", "unwrap", "phase_codecs", "triangulate", "tables", "points", "total"
+    }  # fmt: skip
+    assert set(warm_up((np.uint8,), groups=("gray", "triangulate"))) == {"gray", "triangulate", "total"}
+    with pytest.raises(InputError, match="groups"):
+        warm_up((np.uint8,), groups=("everything",))
     assert all(t >= 0 for t in times.values())
     with pytest.raises(InputError):
         warm_up((np.int8,))

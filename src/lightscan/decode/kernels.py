@@ -33,10 +33,11 @@ The product path (``scan.workflow.captures_to_maps``) triangulates through
 also when u and v are decoded (``triangulate(..., method="u")``; the ray-ray ``"uv"`` form and
 its ``residual_mm`` stay with ``geometry.triangulate.triangulate``).
 
-Warm-up groups (:data:`WARM_UP_GROUPS`): ``"gray"`` (:func:`decode_gray_fast`, :func:`decode_gray_into`,
-:class:`StreamingGrayDecoder`), ``"phase"`` (:func:`nstep_phase`, :func:`unwrap_two_level`,
-:func:`decode_phase_plan`), ``"triangulate"`` (the per-pixel and grid table kernels, :func:`fast_atan2`),
-``"points"`` (:func:`phase_to_points`).
+Warm-up groups (:data:`WARM_UP_GROUPS`): ``"gray"`` (:func:`decode_gray_fast`), ``"gray_into"``
+(:func:`decode_gray_into`), ``"gray_stream"`` (:class:`StreamingGrayDecoder`), ``"phase"``
+(:func:`nstep_phase`, :func:`unwrap_two_level`, :func:`decode_phase_plan`), ``"triangulate"`` (the
+product path's grid-table kernel), ``"tables"`` (the other table kernels, :func:`fast_atan2`),
+``"points"`` (:func:`phase_to_points`). ``"gray"`` + ``"triangulate"`` is the default scan.
 
 Design (see ``lightscan/decode/_kernels``): one ``prange`` iteration per block of rows
 (both cores), rows streamed frame by frame through row buffers, all masks computed in
@@ -1433,11 +1434,16 @@ def fast_atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------------------------
 
 
-#: Kernel groups of :func:`warm_up` and what each compiles.
+#: Kernel groups of :func:`warm_up` and what each compiles. ``"gray"`` and ``"triangulate"`` are
+#: exactly what the default scan runs (``GrayCodeCodec.decode``, then the product path's cached grid
+#: table in float64 with a mask); the set-up compiles those two, one process each.
 WARM_UP_GROUPS = {
-    "gray": "decode_gray_fast / decode_gray_into (batch Gray kernel) and StreamingGrayDecoder",
+    "gray": "decode_gray_fast (the batch Gray kernel that GrayCodeCodec.decode runs)",
+    "gray_into": "decode_gray_into (the Gray kernel writing into preallocated float32 outputs)",
+    "gray_stream": "StreamingGrayDecoder",
     "phase": "nstep_phase, unwrap_two_level and the phase codecs' decode (phase_codec kernels)",
-    "triangulate": "TriangulationTable and GridTriangulationTable point kernels, fast_atan2",
+    "triangulate": "the product path's GridTriangulationTable point kernel (float64, with a mask)",
+    "tables": "the other grid-table variants, the per-pixel TriangulationTable kernels, fast_atan2",
     "points": "phase_to_points (the fused captures -> points kernels)",
 }
 
@@ -1456,14 +1462,15 @@ def warm_up(
         Capture dtypes to prepare (each among :data:`SUPPORTED_DTYPES`).
     groups : tuple of str
         Kernel groups to compile (keys of :data:`WARM_UP_GROUPS`; default all). The default
-        scan (Gray code, uint8 captures, then triangulation) needs
+        scan (Gray code, uint8 captures, then triangulation) needs exactly
         ``warm_up((np.uint8,), groups=("gray", "triangulate"))``.
 
     Returns
     -------
     dict of str to float
-        Seconds spent per timing entry of the groups compiled (``"gray"``, ``"gray_stream"``;
-        ``"phase"``, ``"unwrap"``, ``"phase_codecs"``; ``"triangulate"``; ``"points"``) and ``"total"``.
+        Seconds spent per timing entry of the groups compiled (``"gray"``, ``"gray_into"``,
+        ``"gray_stream"``; ``"phase"``, ``"unwrap"``, ``"phase_codecs"``; ``"triangulate"``;
+        ``"tables"``; ``"points"``) and ``"total"``.
 
     Raises
     ------
@@ -1479,7 +1486,7 @@ def warm_up(
     times: dict[str, float] = {}
     plan, frames = _warm_gray_plan(ImageSize(16, 4))
     start_all = time.perf_counter()
-    names = (("gray", "gray_stream") if "gray" in groups else ()) + (
+    names = tuple(g for g in ("gray", "gray_into", "gray_stream") if g in groups) + (
         ("phase", "unwrap", "phase_codecs") if "phase" in groups else ()
     )
     for name in names:
@@ -1490,16 +1497,19 @@ def warm_up(
             raise InputError(f"dtypes: expected dtypes among {[str(d) for d in SUPPORTED_DTYPES]}, got {dt}")
         scale = 1.0 / 255.0 if dt.kind == "f" else (257 if dt == np.uint16 else 1)
         stack = (frames.astype(np.float64) * scale).astype(dt)
-        if "gray" in groups:
-            _warm_gray_group(plan, stack, times)
+        _warm_gray_groups(plan, stack, groups, times)
         if "phase" in groups:
             _warm_phase_group(dt, times)
     if "triangulate" in groups:
         t = time.perf_counter()
-        _warm_tri()
-        _warm_grid()
-        fast_atan2(np.zeros(1), np.ones(1))
+        _warm_grid(product_only=True)
         times["triangulate"] = time.perf_counter() - t
+    if "tables" in groups:
+        t = time.perf_counter()
+        _warm_tri()
+        _warm_grid(product_only=False)
+        fast_atan2(np.zeros(1), np.ones(1))
+        times["tables"] = time.perf_counter() - t
     if "points" in groups:
         t = time.perf_counter()
         _warm_fused(dtypes)
@@ -1508,18 +1518,23 @@ def warm_up(
     return times
 
 
-def _warm_gray_group(plan, stack: np.ndarray, times: dict[str, float]) -> None:
-    """The ``"gray"`` group for one capture dtype."""
-    t = time.perf_counter()
-    decode_gray_fast(plan, stack)
-    h, w = stack.shape[1:]
-    decode_gray_into(plan, stack, np.empty((1, h, w), np.float32), np.empty((h, w), bool))
-    times["gray"] += time.perf_counter() - t
-    t = time.perf_counter()
-    stream = StreamingGrayDecoder(plan)
-    for f in stack:
-        stream.push(f)
-    times["gray_stream"] += time.perf_counter() - t
+def _warm_gray_groups(plan, stack: np.ndarray, groups: tuple[str, ...], times: dict[str, float]) -> None:
+    """The Gray groups (``"gray"``, ``"gray_into"``, ``"gray_stream"``) asked for, for one capture dtype."""
+    if "gray" in groups:
+        t = time.perf_counter()
+        decode_gray_fast(plan, stack)
+        times["gray"] += time.perf_counter() - t
+    if "gray_into" in groups:
+        t = time.perf_counter()
+        h, w = stack.shape[1:]
+        decode_gray_into(plan, stack, np.empty((1, h, w), np.float32), np.empty((h, w), bool))
+        times["gray_into"] += time.perf_counter() - t
+    if "gray_stream" in groups:
+        t = time.perf_counter()
+        stream = StreamingGrayDecoder(plan)
+        for f in stack:
+            stream.push(f)
+        times["gray_stream"] += time.perf_counter() - t
 
 
 def _warm_phase_group(dt: np.dtype, times: dict[str, float]) -> None:

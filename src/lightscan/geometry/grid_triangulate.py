@@ -532,8 +532,12 @@ def n_blocks(height: int) -> int:
     return max(1, min(4 * numba.get_num_threads(), height // 16))
 
 
-def _warm_up() -> None:
-    """Compile the grid kernel for float32/float64 maps and points, with and without distortion."""
+def _warm_up(*, product_only: bool = False) -> None:
+    """Compile the grid kernel for float32/float64 maps and points, with and without distortion.
+
+    ``product_only``: only what :func:`triangulate_fast` runs (float64 coordinates and points,
+    with a mask), for the set-up of the default scan.
+    """
     from lightscan.geometry.camera import CameraModel
     from lightscan.geometry.pose import Pose
 
@@ -542,10 +546,11 @@ def _warm_up() -> None:
         proj = CameraModel.from_fov(ImageSize(8, 4), 0.7, distortion=pd)
         rig = RigModel.single(cam, proj, Pose.from_rvec_tvec([0, -0.2, 0], [-100, 0, 0]))
         table = GridTriangulationTable.build(rig, step_px=2)
-        for dt in (np.float32, np.float64):
+        for dt in (np.float64,) if product_only else (np.float32, np.float64):
             coord = np.full((4, 8), 3.0, dt)
-            table.points(coord, dtype=dt)
             table.points(coord, np.ones((4, 8), bool), dtype=dt)
+            if not product_only:
+                table.points(coord, dtype=dt)
 
 
 # ---------------------------------------------------------------------------------------------------------------
