@@ -30,12 +30,14 @@ def test_bench_prints_the_table_and_targets():
         "memory floor",
         "lightscan kernel",
         "NumPy reference",
-        "issue 6 targets",
+        "targets",
         "point maps/s",
+        "product path",
         "peak memory",
     ):
         assert text in out, text
     assert "skipped (--no-peers)" in out
+    assert "issue" not in out.lower() and "seed" not in out.lower()
 
 
 def test_bench_rejects_a_bad_size():
