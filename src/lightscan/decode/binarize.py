@@ -1,7 +1,7 @@
 """Pixel classification for binary patterns: is a camera pixel lit (1) or dark (0)?
 
-The four approaches summarised by Xu et al. and used by the reference system
-(seed 000, section 2.2.5):
+The four approaches summarised by Xu et al. for Gray-code systems with white and
+black reference frames:
 
 ============  ======================================================  =====================
 method        rule for bit = 1                                        needs

@@ -1,6 +1,6 @@
 """Wrapped phase, background and modulation from N phase-shifted fringe images.
 
-The fringe model (seed 002, eq. 1-4) of frame ``k`` of an N-step sequence is
+The fringe model of frame ``k`` of an N-step sequence is
 
     I_k = A + B * cos(phi - delta_k),         k = 0 .. N-1,
 

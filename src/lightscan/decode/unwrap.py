@@ -14,7 +14,7 @@ error exceeds 0.75 periods, which the noise budget must make impossible (see the
 codecs' pitch choices).
 
 - :func:`unwrap_with_reference`: the core step.
-- :func:`heterodyne_unwrap`: multi-frequency heterodyne (seed 002 section 3): the
+- :func:`heterodyne_unwrap`: multi-frequency heterodyne: the
   beats of neighbouring fringe frequencies form a hierarchy whose top level has one
   period over the field; unwrapping runs back down it.
 - :func:`gray_phase_unwrap`: period order from a Gray code with a complementary bit

@@ -12,8 +12,7 @@ and frame ``k`` of an N-step sequence shows the normalized light
 mapped to the projector levels ``255 * (lo + (hi - lo) * s) ** (1 / predistort_gamma)``
 (``intensity_range = (lo, hi)``) and rounded to uint8. Rows (``v``) work the same with
 the projector height. This is SLStudio's convention with ``u0 = 0``, ``start = 0``,
-``direction = +1``, ``intensity_range = (0, 1)`` (``../shared/data/slstudio/README.md``),
-so captures made by it decode directly (:func:`~lightscan.patterns.registry.slstudio_calibration_params`).
+``direction = +1``, ``intensity_range = (0, 1)``, so captures made by it decode directly (:func:`~lightscan.patterns.registry.slstudio_calibration_params`).
 
 Codecs (trade-offs: frames vs robustness vs precision):
 
@@ -25,10 +24,10 @@ codec               frames per axis                            unwrapping
                                                                centre; fewest frames, fails at depth edges
 ``phase_cue``       N + N_cue                                  coarse-to-fine with one period over the field;
                                                                noise of the cue x pitch ratio limits the ratio
-``heterodyne``      N x n_frequencies (e.g. 4 x 3 = 12)         beat hierarchy of close frequencies (seed 002);
+``heterodyne``      N x n_frequencies (e.g. 4 x 3 = 12)         beat hierarchy of close frequencies;
                                                                all frames sinusoidal, robust to blur
 ``gray_phase``      N + ceil(log2(2 W / p))                    Gray-code period order with a complementary
-                                                               half-period bit (seed 004); period edges masked
+                                                               half-period bit; period edges masked
                                                                out by design, binary frames suffer from blur
 =================== ========================================== ==================================================
 
@@ -435,7 +434,7 @@ class PhaseCueParams(FringeParams):
 
 @dataclass(frozen=True)
 class HeterodyneParams(FringeParams):
-    """Multi-frequency heterodyne: ``n_frequencies`` fringes of close pitches (seed 002).
+    """Multi-frequency heterodyne: ``n_frequencies`` fringes of close pitches.
 
     ``pitches_px`` (finest first) may be given explicitly; otherwise they follow from
     the finest pitch (``pitch_px`` or ``n_periods``) and each axis size by
@@ -497,7 +496,7 @@ class HeterodyneParams(FringeParams):
 
 @dataclass(frozen=True)
 class GrayPhaseParams(FringeParams):
-    """Gray-code period order + N-step phase, with a complementary half-period bit (seed 004).
+    """Gray-code period order + N-step phase, with a complementary half-period bit.
 
     The Gray code encodes ``K2 = floor(2 (u - u0) / pitch)`` (half periods) over
     ``ceil(log2(K2_max + 1))`` bits, most significant first; all but its least
@@ -927,7 +926,7 @@ class PhaseCueCodec(_FringeCodec):
 
 
 class HeterodyneCodec(_FringeCodec):
-    """Multi-frequency heterodyne: N steps at each of ``n_frequencies`` close pitches (seed 002).
+    """Multi-frequency heterodyne: N steps at each of ``n_frequencies`` close pitches.
 
     Examples
     --------
@@ -987,7 +986,7 @@ class HeterodyneCodec(_FringeCodec):
 
 
 class GrayPhaseCodec(_FringeCodec):
-    """Gray-code period order + N-step phase shift, with a complementary Gray bit (seed 004).
+    """Gray-code period order + N-step phase shift, with a complementary Gray bit.
 
     Frame order per axis: the N phase steps, then the Gray bits of the half-period code,
     most significant first (``"u gray bit 5"`` ... ``"u gray bit 0 complementary"``).
