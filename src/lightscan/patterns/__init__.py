@@ -1,5 +1,9 @@
-"""Structured-light codecs: each generates its frames and decodes their captures."""
+"""Structured-light codecs: each generates its frames and decodes their captures.
 
+:func:`rgb_to_grey` is the one conversion a grey codec applies to RGB captures.
+"""
+
+from lightscan._core.colour import LUMA_WEIGHTS_RGB, rgb_to_grey
 from lightscan.patterns._base import Codec, CodecParams
 from lightscan.patterns.gray import (
     GrayCodeCodec,
@@ -31,6 +35,7 @@ from lightscan.patterns.registry import (
 
 __all__ = [
     "CODEC_FAMILIES",
+    "LUMA_WEIGHTS_RGB",
     "Codec",
     "CodecFamily",
     "CodecParams",
@@ -51,6 +56,7 @@ __all__ = [
     "gray_encode",
     "n_code_bits",
     "register_codec_family",
+    "rgb_to_grey",
     "slstudio_calibration_params",
     "slstudio_gray_params",
 ]
