@@ -138,3 +138,29 @@ def test_device_specifications(tmp_path) -> None:
         open_camera("genicam:x")
     with pytest.raises(InputError, match="projector"):
         open_projector("left")
+
+
+def test_a_colour_camera_keeps_its_colour_through_the_scan(model, tmp_path) -> None:
+    """An RGB camera's frames stay RGB in the scan folder; the points get the white frame's colours."""
+    from lightscan.cloud.io import read_ply
+    from lightscan.sim import CameraColour, RenderSettings
+
+    codec = codec_from_name("gray", model.projector.size)
+    vrig = make_virtual_rig("textured", model=model, settings=RenderSettings(colour=CameraColour()), rng=4)
+    stack = Sequencer(vrig.projector, vrig.cameras).run(codec.generate()).stacks[0]
+    assert stack.ndim == 4 and stack.shape[-1] == 3
+    write_image_stack(tmp_path / "caps", stack)
+    summary = scan_with_devices(
+        tmp_path / "scan",
+        projector=VirtualProjector(model.projector.size),
+        camera=ImageFolderCamera(tmp_path / "caps", grey=False),
+        codec=codec,
+        calibration=RigCalibration(model),
+        sync="direct",
+    )
+    folder = ScanFolder.open(summary.folder)
+    assert folder.read_manifest().cameras[0]["channels"] == 3
+    valid = folder.read_maps("cam0/pointmap")["valid"]
+    cloud = read_ply(summary.folder / "cloud.ply")
+    assert cloud.colors is not None
+    np.testing.assert_array_equal(cloud.colors, stack[codec.white_index][valid])

@@ -221,7 +221,8 @@ def scan_with_devices(
             close = getattr(device, "close", None)
             if callable(close):
                 close()
-    stack = the_codec.check_captures(capture.stacks[0], image_size=cam.size)  # RGB through rgb_to_grey
+    stack = capture.stacks[0]  # grey or RGB as the camera delivered it: the folder keeps it, points get its colour
+    the_codec.check_captures(stack, image_size=cam.size)
     record["capture"] = capture.metadata
     atomic_write_text(
         folder.path_of("capture.json"), json.dumps(record, indent=2, default=_json_default) + "\n", overwrite=True
