@@ -129,3 +129,25 @@ def test_colour_scan_geometry_equals_the_grey_scan(scans) -> None:
     rms_grey = grey_manifest["stats"]["truth_rms_error_mm"]
     print(f"truth RMS: colour {rms_colour:.4f} mm, grey {rms_grey:.4f} mm")
     assert abs(rms_colour - rms_grey) <= GEOMETRY_RMS_REL_TOL * rms_grey
+
+
+def test_reconstruct_keeps_colour_frames_when_asked(scans, tmp_path) -> None:
+    """A folder of RGB frames reconstructs with the same colours (``--colour``) or in grey (default)."""
+    colour, manifest, _, _ = scans
+    captures, rig = colour / "cam0" / "captures", colour / "rig.json"
+    out_colour, out_grey = tmp_path / "colour", tmp_path / "grey"
+    for out, extra in ((out_colour, ["--colour"]), (out_grey, [])):
+        args = ["reconstruct", str(captures), "--calibration", str(rig), "--out", str(out), *extra]
+        result = runner.invoke(app, args, catch_exceptions=False)
+        assert result.exit_code == 0, result.output
+    original = read_ply(colour / "cloud.ply").colors
+    again = read_ply(out_colour / "cloud.ply").colors
+    assert original is not None and again is not None
+    np.testing.assert_array_equal(again, original)
+    assert json.loads((out_colour / "manifest.json").read_text())["cameras"][0]["channels"] == 3
+    grey = read_ply(out_grey / "cloud.ply").colors
+    assert grey is not None and np.all(grey == grey[:, :1])
+    assert (
+        json.loads((out_grey / "manifest.json").read_text())["stats"]["valid_pixels"]
+        == manifest["stats"]["valid_pixels"]
+    )

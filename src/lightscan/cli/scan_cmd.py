@@ -420,6 +420,14 @@ def reconstruct(
     pattern: PatternOpt = "*.png",
     free_running: FreeRunningOpt = False,
     overwrite: OverwriteOpt = False,
+    colour: Annotated[
+        bool,
+        typer.Option(
+            "--colour/--grey",
+            help="Keep colour frames as RGB (decoded from their grey levels; each point gets its colour in the "
+            "white frame) or read them as grey. Scan folders keep what they hold.",
+        ),
+    ] = False,
 ) -> None:
     """Reconstruct a point cloud from captures on disk with a calibration file, or a whole scan folder again."""
     from lightscan.calibrate.rig_file import load_rig_calibration
@@ -468,6 +476,7 @@ def reconstruct(
                 pattern=pattern,
                 free_running=free_running,
                 overwrite=overwrite,
+                colour=colour,
                 progress=report,
             )
     except LightscanError as exc:

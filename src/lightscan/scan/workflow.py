@@ -595,9 +595,14 @@ def reconstruct_captures(
     pattern: str = "*.png",
     free_running: bool = False,
     overwrite: bool = False,
+    colour: bool = False,
     progress: ProgressCallback | None = None,
 ) -> ScanSummary:
     """Decode captures from disk, triangulate with a calibration, write a scan folder.
+
+    With ``colour``, colour frames are kept as RGB: the scan folder stores them so, the
+    codec decodes their grey levels (:func:`~lightscan.patterns.rgb_to_grey`) and every
+    point gets its pixel's colour in the white frame. Grey frames stay grey either way.
 
     Raises
     ------
@@ -611,7 +616,7 @@ def reconstruct_captures(
     calib = calibration if isinstance(calibration, RigCalibration) else load_rig_calibration(calibration)
     _check_codec_fits(codec, calib.model)
     stack, _files = read_image_stack(
-        captures_dir, pattern=pattern, expected_count=codec.n_frames, codec_name=codec.name
+        captures_dir, pattern=pattern, expected_count=codec.n_frames, codec_name=codec.name, colour=colour
     )
     calib.model.check_capture_size(0, stack.shape[1], stack.shape[2])
     folder = ScanFolder.create(out, overwrite=overwrite)
