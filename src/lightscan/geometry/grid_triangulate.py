@@ -53,7 +53,7 @@ from numba import njit, prange
 from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import CalibrationError, InputError, ShapeError
 from lightscan._core.types import ImageSize
-from lightscan._core.validation import check_choice
+from lightscan._core.validation import check_choice, check_positive
 from lightscan.geometry.fast_triangulate import (
     CORRECTION_DEGREE,
     DepthConsts,
@@ -65,9 +65,10 @@ from lightscan.geometry.fast_triangulate import (
 )
 from lightscan.geometry.pointmap import PointMap
 from lightscan.geometry.rig_model import RigModel
-from lightscan.geometry.triangulate import _matrix_to_normalized, _undistort
+from lightscan.geometry.triangulate import Method, _matrix_to_normalized, _resolve_method, _undistort
 
 __all__ = [
+    "DEGENERATE_SENSITIVITY_RATIO",
     "FAST_TRIANGULATION_TOLERANCE_MM",
     "GRID_CORRECTION_TOLERANCE_PX",
     "GRID_RAY_TOLERANCE_PX",
@@ -527,16 +528,148 @@ class GridTriangulationTable:
         return out if out is not None else PointMap(points, valid_out, "world", None)
 
 
+# ---------------------------------------------------------------------------------------------------------------
+# u + v: the two single-coordinate depths along the camera ray, combined by inverse-variance weights
+# ---------------------------------------------------------------------------------------------------------------
+
+#: A coordinate whose depth sensitivity ``|dz/dcoord|`` exceeds this multiple of the other's is degenerate (its
+#: plane nearly contains the camera ray): its weight would be below ``1 / ratio**2`` (1e-4) of the other's, and its
+#: depth, coordinate noise times the sensitivity, would only inflate the residual; the other is used alone.
+DEGENERATE_SENSITIVITY_RATIO = 100.0
+#: The row's depth takes 2 Newton steps on the distorted row along the camera ray, from the column's depth; a
+#: row-only depth counts as a solution when the row error before the last step is within this (projector px;
+#: the last step then leaves ~1e-6 px or less, Newton's method converging quadratically).
+_UV_ACCEPT_PX = 1e-3
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def project_along_ray(z, ax, ay, az, proj):
+    """Distorted projector ``(u_d, v_d)`` (px) of the point at depth ``z`` on a camera ray, and ``d(u_d, v_d)/dz`` (px/mm).
+
+    ``(ax, ay, az)``: the ray ``(x, y, 1)`` rotated into the projector frame; ``proj``: a
+    :class:`~lightscan.geometry.fast_triangulate.Projection` (its ``axis`` is not used).
+    """
+    tr = proj.tr
+    kp = proj.kp
+    dist = proj.dist
+    k1 = dist[0]
+    k2 = dist[1]
+    p1 = dist[2]
+    p2 = dist[3]
+    k3 = dist[4]
+    inv = 1.0 / (z * az + tr[2])
+    xp = (z * ax + tr[0]) * inv
+    yp = (z * ay + tr[1]) * inv
+    dxp = (ax - xp * az) * inv
+    dyp = (ay - yp * az) * inv
+    r2 = xp * xp + yp * yp
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+    xd = xp * radial + 2.0 * p1 * xp * yp + p2 * (r2 + 2.0 * xp * xp)
+    yd = yp * radial + p1 * (r2 + 2.0 * yp * yp) + 2.0 * p2 * xp * yp
+    dxd = (radial + 2.0 * xp * xp * dradial + 2.0 * p1 * yp + 6.0 * p2 * xp) * dxp + (
+        2.0 * xp * yp * dradial + 2.0 * p1 * xp + 2.0 * p2 * yp
+    ) * dyp
+    dyd = (2.0 * xp * yp * dradial + 2.0 * p1 * xp + 2.0 * p2 * yp) * dxp + (
+        radial + 2.0 * yp * yp * dradial + 6.0 * p1 * yp + 2.0 * p2 * xp
+    ) * dyp
+    u = kp[0, 0] * xd + kp[0, 1] * yd + kp[0, 2]
+    v = kp[1, 1] * yd + kp[1, 2]
+    return u, v, kp[0, 0] * dxd + kp[0, 1] * dyd, kp[1, 1] * dyd
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _grid_uv_kernel(
+    u, v, mask, use_mask, g, depth_u, corr_u, depth_v, corr_off, world, proj, max_res, nblocks, points, valid, residual
+):
+    """Maps ``u``, ``v`` (``mask`` where ``use_mask``) -> the combined ``points``, ``valid``, ``residual`` (mm).
+
+    ``g``/``depth_u``/``corr_u``/``world``/``proj``: members of the column table's float64
+    :class:`GridKernelTable`; ``depth_v``: the row table's depth constants, ``corr_off`` a
+    :class:`Correction` that is off (the undistorted-row depth, Newton's start where the column
+    has none). Given one by one like :func:`_grid_points_kernel`; the outputs are plain arrays
+    (writes through a named tuple's field inside ``prange`` are lost). ``max_res``: mm, ``inf`` for none.
+    """
+    H = u.shape[0]
+    W = u.shape[1]
+    nq = g.nodes.shape[0]
+    ratio = DEGENERATE_SENSITIVITY_RATIO
+    rot = proj.rot
+    tz = proj.tr[2]
+    for blk in prange(nblocks):
+        top = np.empty((nq, W), np.float64)
+        diff = np.empty((nq, W), np.float64)
+        ur = np.empty(W, np.float64)
+        vr = np.empty(W, np.float64)
+        zu = np.empty(W, np.float64)
+        z0 = np.empty(W, np.float64)
+        ok_row = np.empty(W, np.bool_)
+        xyz = np.empty((3, W), points.dtype)
+        cur = -1
+        for r in range(blk * H // nblocks, (blk + 1) * H // nblocks):
+            iy = g.row_cell[r]
+            if iy != cur:
+                expand_grid_rows(g.nodes, iy, g.col_cell, g.col_frac, top, diff)
+                cur = iy
+            fy = g.row_frac[r]
+            if use_mask:
+                for c in range(W):
+                    m = mask[r, c]
+                    ur[c] = np.float64(u[r, c]) if m else np.nan
+                    vr[c] = np.float64(v[r, c]) if m else np.nan
+            else:
+                for c in range(W):
+                    ur[c] = np.float64(u[r, c])
+                    vr[c] = np.float64(v[r, c])
+            depth_row(ur, fy, top, diff, depth_u, corr_u, zu, ok_row)
+            depth_row(vr, fy, top, diff, depth_v, corr_off, z0, ok_row)
+            valid_row = valid[r]
+            res_row = residual[r]
+            for c in range(W):
+                x = top[0, c] + fy * diff[0, c]
+                y = top[1, c] + fy * diff[1, c]
+                ax = rot[0, 0] * x + rot[0, 1] * y + rot[0, 2]
+                ay = rot[1, 0] * x + rot[1, 1] * y + rot[1, 2]
+                az = rot[2, 0] * x + rot[2, 1] * y + rot[2, 2]
+                a = zu[c]
+                has_u = a == a
+                target = vr[c]
+                # the row's depth: Newton on the distorted row along the ray, from the column's depth (the
+                # undistorted row's where the column has none); two steps, unrolled and branch-free
+                b = a if has_u else z0[c]
+                _, pv, du, dv = project_along_ray(b, ax, ay, az, proj)  # d(u_d, v_d)/dz: the weights
+                b = b - (pv - target) / dv
+                _, pv, _, dpv = project_along_ray(b, ax, ay, az, proj)
+                g_px = pv - target
+                b = b - g_px / dpv
+                # alone, the row needs a converged depth in front of both devices; next to a column, any finite
+                # one (an inconsistent row then shows as a large residual: ``max_res`` masks it)
+                solved = (np.abs(g_px) <= _UV_ACCEPT_PX) & (b > 0.0) & (b * az + tz > 0.0)
+                has_v = (b == b) & (b < np.inf) & (b > -np.inf) & (solved | has_u)
+                # |dz/du| > ratio |dz/dv|  <=>  |dv/dz| > ratio |du/dz|
+                use_u = has_u & ~(has_v & (np.abs(dv) > ratio * np.abs(du)))
+                use_v = has_v & ~(has_u & (np.abs(du) > ratio * np.abs(dv)))
+                both = use_u & use_v
+                q = dv * dv / (du * du + dv * dv)  # weight of z_v: (dz/du)^2 / ((dz/du)^2 + (dz/dv)^2)
+                z = a + q * (b - a) if both else (a if use_u else b)
+                res = np.abs(a - b) * np.sqrt(x * x + y * y + 1.0) if both else np.nan
+                ok = (use_u | use_v) & ~(res > max_res) & (z > 0.0) & (z * az + tz > 0.0)
+                zu[c] = z if ok else np.nan
+                res_row[c] = res if ok | (res > max_res) else np.nan
+                valid_row[c] = ok
+            write_points_row(points, r, fy, top, diff, zu, world, xyz)
+
+
 def n_blocks(height: int) -> int:
     """Row blocks for the ``prange`` loops: 4 per thread, at least 16 rows each."""
     return max(1, min(4 * numba.get_num_threads(), height // 16))
 
 
 def _warm_up(*, product_only: bool = False) -> None:
-    """Compile the grid kernel for float32/float64 maps and points, with and without distortion.
+    """Compile the grid kernels (one axis and u + v) for float32/float64 maps and points, with and without distortion.
 
     ``product_only``: only what :func:`triangulate_fast` runs (float64 coordinates and points,
-    with a mask), for the set-up of the default scan.
+    with a mask; one axis and u + v), for the set-up of the default scan.
     """
     from lightscan.geometry.camera import CameraModel
     from lightscan.geometry.pose import Pose
@@ -551,6 +684,10 @@ def _warm_up(*, product_only: bool = False) -> None:
             table.points(coord, np.ones((4, 8), bool), dtype=dt)
             if not product_only:
                 table.points(coord, dtype=dt)
+        table_v = GridTriangulationTable.build(rig, axis="v", step_px=2)
+        corr = Correspondence(np.full((4, 8), 3.0), np.full((4, 8), 2.0), np.ones((4, 8), bool), proj.size)
+        for dt in (np.float64,) if product_only else (np.float32, np.float64):
+            _uv_points(table, table_v, corr, dt, None)
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -606,39 +743,105 @@ def cached_table(rig: RigModel, camera_index: int = 0, axis: Literal["u", "v"] =
     return _cached_table(_rig_key(rig), int(camera_index), axis)
 
 
-def triangulate_fast(
-    corr: Correspondence, rig: RigModel, camera_index: int = 0, *, dtype: type = np.float64
+def _uv_points(
+    table_u: GridTriangulationTable,
+    table_v: GridTriangulationTable,
+    corr: Correspondence,
+    dtype: type,
+    max_residual_mm: float | None,
 ) -> PointMap:
-    """Triangulate a correspondence through the cached grid table: the product path's triangulation.
+    """Run :func:`_grid_uv_kernel` on the two ``"table"`` tables of one camera (internal)."""
+    assert corr.u_proj is not None and corr.v_proj is not None  # the caller resolved "uv"
+    u, mask, use_mask = check_coord_map(corr.u_proj, corr.valid, table_u.camera_size)
+    v, _, _ = check_coord_map(corr.v_proj, None, table_v.camera_size)
+    points, valid = table_u.check_out(None, dtype)
+    h, w = table_u.camera_size.shape
+    residual = np.empty((h, w), np.float64)
+    ku = table_u.kernel_table()
+    kv = table_v.kernel_table()
+    assert not ku.newton  # the cached tables use the tabulated correction
+    corr_off = Correction(False, ku.correction.centre, ku.correction.inv_half)
+    max_res = np.inf if max_residual_mm is None else float(max_residual_mm)
+    _grid_uv_kernel(
+        u, v, mask, use_mask, ku.grid, ku.depth, ku.correction, kv.depth, corr_off, ku.world, ku.projection,
+        max_res, n_blocks(h), points, valid, residual,
+    )  # fmt: skip
+    return PointMap(points, valid, "world", residual)
 
-    Camera ray against the projector column (``u_proj``; ``v_proj`` when only rows are decoded),
-    with the projector's lens distortion from the table's fitted correction. With both axes decoded
-    the column is used (``triangulate(..., method="u")``); the ray-ray form with its residual
-    stays with :func:`~lightscan.geometry.triangulate.triangulate`.
+
+def triangulate_fast(
+    corr: Correspondence,
+    rig: RigModel,
+    camera_index: int = 0,
+    *,
+    dtype: type = np.float64,
+    method: Method = "auto",
+    max_residual_mm: float | None = None,
+) -> PointMap:
+    """Triangulate a correspondence through the cached grid tables: the product path's triangulation.
+
+    ``"u"`` (``"v"``): the camera ray against the projector column ``u_proj`` (row ``v_proj``),
+    with the projector's lens distortion from the table's fitted correction — the constraint of
+    ``triangulate(..., method="u")`` (``"v"``).
+
+    ``"uv"``: the depth ``z`` (camera frame, mm) along the camera ray from each coordinate, ``z_u``
+    from the column table and ``z_v`` by 2 Newton steps on the *distorted* row along the ray
+    started at ``z_u`` (the row table's coefficients are not used: on a horizontal baseline the rows
+    carry little depth, and the row table's fitted distortion correction is ill-conditioned — errors
+    of millimetres — while the forward projection is exact), combined by inverse-variance weights.
+    The camera pixel is taken as exact and the projector coordinates as the noisy measurements: the
+    variance of ``z_a`` is ``sigma_a**2 (dz/da)**2`` with ``dz/da = 1 / (da_d/dz)`` (mm per
+    projector px) from the forward projection at ``z_u``, ``sigma_a`` the coordinate's standard
+    deviation. A :class:`~lightscan.decode.Correspondence` has one ``uncertainty_px`` per pixel for
+    both coordinates, so ``sigma`` cancels and the weights are ``1 / (dz/da)**2``:
+    ``z = z_u + (z_v - z_u) (dz/du)**2 / ((dz/du)**2 + (dz/dv)**2)`` (one Gauss-Newton step of the
+    maximum-likelihood depth). Where one coordinate has no solution (not decoded, not in front of
+    both devices; a row alone must also converge) or is degenerate (its plane nearly contains the
+    camera ray: ``|dz/da|`` more than :data:`DEGENERATE_SENSITIVITY_RATIO` times the other's), the
+    other is used alone. An inconsistent row next to a valid column gives a large residual, not a
+    dropped row: use ``max_residual_mm`` to mask such pixels.
+
+    This differs from ``triangulate(..., method="uv")``, the midpoint of the common perpendicular
+    of the camera ray and the projector ray of ``(u_proj, v_proj)``: that estimator treats both rays
+    alike, so a noisy ``v_proj`` (weak depth information on a horizontal baseline) moves the
+    point across the camera ray by about half its error; here the point stays on the camera ray and
+    each coordinate counts by how well it determines depth. Both are principled; this one matches
+    the measurement (projector coordinates decoded with noise at an exact camera pixel).
 
     Parameters
     ----------
     corr : Correspondence
-        Projector coordinates per pixel of camera ``camera_index``.
+        Projector coordinates per pixel of camera ``camera_index`` (projector px).
     rig : RigModel
     camera_index : int
     dtype : float32 or float64
-        Dtype of the points (float64 by default, like :func:`triangulate`).
+        Dtype of the points (float64 by default, like :func:`triangulate`); the arithmetic is float64.
+    method : {"auto", "u", "v", "uv"}, default "auto"
+        ``"auto"``: ``"uv"`` when both coordinates are decoded, else the one there is.
+    max_residual_mm : float or None, default None
+        With ``"uv"``: pixels whose residual exceeds this (mm) are invalid; pixels where one
+        coordinate was used alone (residual NaN) are kept. Giving it for ``"u"`` or ``"v"`` raises.
 
     Returns
     -------
     PointMap
-        World frame, NaN where invalid, ``residual_mm`` None; within
+        World frame, NaN where invalid. ``"u"``/``"v"``: ``residual_mm`` None; within
         :data:`FAST_TRIANGULATION_TOLERANCE_MM` of ``triangulate(corr, rig, camera_index,
-        method=axis, projector_distortion="exact")`` with the same valid mask but at pixels
-        where Newton's method or the in-front tests sit on a threshold.
+        method=method, projector_distortion="exact")`` with the same valid mask but at pixels
+        where Newton's method or the in-front tests sit on a threshold. ``"uv"``: ``residual_mm
+        (H, W)`` float64, ``|z_u - z_v| |(x, y, 1)|`` (mm) — the distance along the camera ray
+        between the two single-coordinate points — NaN where only one coordinate was used or the
+        pixel is invalid; with exact correspondences the points are within the same tolerance
+        of the truth and the residual is ~0.
 
     Raises
     ------
     CalibrationError
         When ``corr`` does not match the camera or the projector of ``rig``.
     InputError
-        For a non-Correspondence or a bad camera index.
+        For a non-Correspondence, a bad camera index, an unknown ``method`` or one the
+        correspondence lacks (the message lists the valid choices), or ``max_residual_mm``
+        not > 0 or given for a one-coordinate method.
 
     Examples
     --------
@@ -647,13 +850,19 @@ def triangulate_fast(
     >>> h, w = rig.cameras[0].size.shape
     >>> u = np.full((h, w), rig.projector.size.width / 2)
     >>> pm = triangulate_fast(Correspondence(u, None, np.ones((h, w), bool), rig.projector.size), rig)
-    >>> pm.points_mm.shape == (h, w, 3), bool(pm.valid.any())
-    (True, True)
+    >>> pm.points_mm.shape == (h, w, 3), bool(pm.valid.any()), pm.residual_mm is None
+    (True, True, True)
     """
     if not isinstance(corr, Correspondence):
         raise InputError(f"corr: expected a Correspondence, got {type(corr).__name__}")
     if not isinstance(rig, RigModel):
         raise InputError(f"rig: expected a RigModel, got {type(rig).__name__}")
+    check_choice(method, ("auto", "u", "v", "uv"), "method")
+    resolved = _resolve_method(method, corr.axes)
+    if max_residual_mm is not None:
+        if resolved != "uv":
+            raise InputError(f"max_residual_mm: only method 'uv' has a residual, the method is {resolved!r}; give None")
+        max_residual_mm = check_positive(max_residual_mm, "max_residual_mm")
     height, width = corr.shape
     rig.check_capture_size(camera_index, height, width)
     if corr.projector_size != rig.projector.size:
@@ -661,7 +870,10 @@ def triangulate_fast(
             f"corr.projector_size: the calibration's projector is {rig.projector.size}, "
             f"the correspondence refers to {corr.projector_size}"
         )
-    axis: Literal["u", "v"] = "u" if corr.u_proj is not None else "v"
+    if resolved == "uv":
+        table_u, table_v = cached_table(rig, camera_index, "u"), cached_table(rig, camera_index, "v")
+        return _uv_points(table_u, table_v, corr, dtype, max_residual_mm)
+    axis: Literal["u", "v"] = "u" if resolved == "u" else "v"
     coord = corr.u_proj if axis == "u" else corr.v_proj
-    assert coord is not None  # a Correspondence decodes at least one axis
+    assert coord is not None  # _resolve_method checked it is decoded
     return cached_table(rig, camera_index, axis).points(coord, corr.valid, dtype=dtype)

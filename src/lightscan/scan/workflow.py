@@ -102,9 +102,11 @@ def captures_to_maps(
     """Captures in memory -> correspondence and point map: the path ``scan``, ``reconstruct`` and the benchmark run.
 
     The codec's default (compiled) decode, then :func:`~lightscan.geometry.grid_triangulate.triangulate_fast`
-    through the calibration's cached grid table (points within
+    with ``method="auto"`` through the calibration's cached grid tables: one decoded coordinate, the camera
+    ray against its projector plane (within
     :data:`~lightscan.geometry.grid_triangulate.FAST_TRIANGULATION_TOLERANCE_MM` of the exact
-    ``triangulate``; with both axes decoded, against the projector columns).
+    ``triangulate``); both, the two depths along the camera ray combined by inverse-variance weights, with
+    ``residual_mm`` (mm) in the point map (see ``triangulate_fast``).
 
     Parameters
     ----------
@@ -133,7 +135,7 @@ def captures_to_maps(
 def captures_to_pointmap(
     codec: Codec, stack: np.ndarray, model: RigModel, camera_index: int = 0, *, free_running: bool = False
 ) -> PointMap:
-    """The point map of :func:`captures_to_maps` (world frame, float64 mm).
+    """The point map of :func:`captures_to_maps` (world frame, float64 mm; ``residual_mm`` when u and v are decoded).
 
     Examples
     --------
