@@ -29,9 +29,10 @@ decode)                                                                  virtual
 ================================  =====================================  ==========================
 
 The product path (``scan.workflow.captures_to_maps``) triangulates through
-``geometry.grid_triangulate.triangulate_fast``: camera ray against the projector column only,
-also when u and v are decoded (``triangulate(..., method="u")``; the ray-ray ``"uv"`` form and
-its ``residual_mm`` stay with ``geometry.triangulate.triangulate``).
+``geometry.grid_triangulate.triangulate_fast`` (``method="auto"``): one decoded coordinate, the
+camera ray against its projector plane; u and v, both depths along the camera ray combined by
+inverse-variance weights, with ``residual_mm`` (a different estimator from the ray-ray midpoint
+of ``triangulate(..., method="uv")``).
 
 Warm-up groups (:data:`WARM_UP_GROUPS`): ``"gray"`` (:func:`decode_gray_fast`), ``"gray_into"``
 (:func:`decode_gray_into`), ``"gray_stream"`` (:class:`StreamingGrayDecoder`), ``"phase"``
