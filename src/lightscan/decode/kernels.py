@@ -1258,10 +1258,12 @@ def _axis_bundles(axis: PhaseAxisPlan, masks: PhaseMaskPlan, noise: PhaseNoisePl
         float(masks.max_error_periods),
     )
     sat = masks.saturation_dn
+    mm = float(masks.min_modulation_dn)
     pixel = _pc.PixelMasks(
-        float(masks.min_modulation_dn),
-        float(sat) if sat is not None else 0.0,
-        sat is not None,
+        mm * mm if mm > 0 else -1.0,
+        (3.0 * mm) ** 2 if mm > 0 else -1.0,
+        (2.0 * mm) ** 2 if mm > 0 else -1.0,
+        float(sat) if sat is not None else math.inf,
         bool(float_frames),
         float(axis.pitch_px),
         float(masks.origin_px),
