@@ -243,8 +243,9 @@ def _reference_step(phi, reference, max_err):
     ``max_err <= 1/2`` test rejects with either (NaN propagates: every comparison is False).
     """
     x = (reference - phi) * INV_TWO_PI
-    k = math.floor(x + 0.5)
-    return phi + TWO_PI * k if abs(x - k) <= max_err else np.nan
+    k = np.floor(x + 0.5)  # np.floor and a named test: the loops vectorize (math.floor's do not)
+    good = abs(x - k) <= max_err
+    return phi + TWO_PI * k if good else np.nan
 
 
 @njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
@@ -279,9 +280,15 @@ def _unwrap_row(frames, uw, pm, r, W, phases, bg, work, tri, code, bit, finite, 
         me = uw.max_err
         _beats(phases, work, tri, W)
         top_pitch = uw.beat_pitch[n_lv - 1]
-        sign = 1.0 if top_pitch > 0 else -1.0
-        for c in range(W):
-            absolute[c] = _wrap(sign * work[n_lv - 1, c] - start) + start
+        if top_pitch < 0:  # the top beat runs the other way: wrap(-beat), in [0, 2 pi) like the beat
+            for c in range(W):
+                work[n_lv - 1, c] = _wrap_small(-work[n_lv - 1, c])
+        if small:
+            for c in range(W):
+                absolute[c] = _wrap_start(work[n_lv - 1, c], start, True)
+        else:
+            for c in range(W):
+                absolute[c] = _wrap_start(work[n_lv - 1, c], start, False)
         abs_pitch = abs(top_pitch)
         for lvl in range(n_lv - 2, -1, -1):
             pitch = uw.beat_pitch[lvl]
