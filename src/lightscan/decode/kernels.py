@@ -1312,7 +1312,11 @@ def _spatial_coordinate(phase: np.ndarray, ok: np.ndarray, axis: PhaseAxisPlan, 
 
 @dataclass
 class PhaseDecodeBuffers:
-    """Preallocated outputs and scratch of :func:`decode_phase_into` for ``A`` axes of ``(H, W)`` captures."""
+    """Preallocated outputs and scratch of :func:`decode_phase_into` for ``A`` axes of ``(H, W)`` captures.
+
+    The first axis decodes straight into the outputs (its mask into ``valid``, B into ``contrast``,
+    sigma into ``uncertainty``); ``ok``, ``modulation`` and ``sigma`` are the scratch of the others.
+    """
 
     coords: np.ndarray  # (A, H, W) float64
     valid: np.ndarray  # (H, W) bool
@@ -1367,19 +1371,17 @@ def decode_phase_into(plan: PhaseDecodePlan, captures: np.ndarray, buffers: Phas
     for a, axis in enumerate(plan.axes):
         levels, unwrap, pixel, noise, neighbours = _axis_bundles(axis, plan.masks, plan.noise, float_frames)
         coord = b.coords[a]
-        ok = b.valid if a == 0 else b.ok
-        _pc.phase_axis_kernel(stack, levels, unwrap, pixel, noise, nb, coord, ok, b.modulation, b.sigma)
+        ok, mod, sigma = (b.valid, b.contrast, b.uncertainty) if a == 0 else (b.ok, b.modulation, b.sigma)
+        _pc.phase_axis_kernel(stack, levels, unwrap, pixel, noise, nb, coord, ok, mod, sigma)
         if axis.unwrap == "spatial":
             c, o = _spatial_coordinate(coord, ok, axis, plan.masks.origin_px)
             coord[...] = c
             ok[...] = o
-        _pc.neighbour_masks_kernel(coord, ok, b.modulation, neighbours, nb, b.ok_tmp, b.local_max)
-        if a == 0:
-            np.multiply(b.modulation, np.float32(2.0), out=b.contrast)
-            b.uncertainty[...] = b.sigma
-        else:
+        _pc.neighbour_masks_kernel(coord, ok, mod, neighbours, nb, b.ok_tmp, b.local_max)
+        if a > 0:
             np.logical_and(b.valid, ok, out=b.valid)
-            np.maximum(b.uncertainty, b.sigma, out=b.uncertainty)
+            np.maximum(b.uncertainty, sigma, out=b.uncertainty)
+    np.multiply(b.contrast, np.float32(2.0), out=b.contrast)
     _pc.invalidate_kernel(b.coords, b.valid, b.uncertainty, nb)
 
 

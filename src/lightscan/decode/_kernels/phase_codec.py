@@ -8,8 +8,15 @@ cue, heterodyne beat hierarchy of any depth, Gray code with a complementary bit)
 projector coordinate, its range check and the noise model's ``uncertainty_px``.
 :func:`neighbour_masks_kernel` then applies the jump, spill and support masks in three
 row-parallel passes. The arithmetic is float64 and follows the NumPy reference
-operation for operation; only ``atan2`` is the polynomial of
-:mod:`lightscan.decode._kernels.phase` (within 5e-8 rad).
+operation for operation but in two places: ``atan2`` is the polynomial of
+:mod:`lightscan.decode._kernels.phase` (within 5e-8 rad), and the modulation thresholds
+are compared squared (``s**2 + c**2 >= (k min_mod)**2``: the same mask but at ties
+within rounding).
+
+Speed: one ``prange`` iteration per block of rows, and every loop over the columns is
+written to vectorize (inlined helpers, selects instead of branches, no ``np.mod`` or
+``math.floor`` inside them, the spill window's maxima on int32 bits); per fringe one
+loop computes phase, modulation and pixel mask together.
 
 The arguments come in bundles (numba named tuples), built by
 :mod:`lightscan.decode.kernels` from a :class:`~lightscan.decode.phase_plan.PhaseDecodePlan`:
