@@ -62,19 +62,22 @@ def ensure_system_libraries() -> None:
 #: Every other kernel compiles on its first use and is cached on disk like these.
 SETUP_KERNEL_GROUPS = ("gray", "triangulate")
 SETUP_KERNEL_DTYPES = "uint8"
+#: Before the tests, the other groups for every capture dtype, in two processes of about equal
+#: work (the tests would otherwise compile them one after the other on one core). Compiled once:
+#: later runs load them from the cache in well under a second.
+TEST_KERNEL_GROUPS = (("phase",), ("gray", "gray_into", "gray_stream", "triangulate", "tables", "points"))
+TEST_KERNEL_DTYPES = "uint8,uint16,float32,float64"
 
 
-def compile_kernels() -> float:
-    """Compile the default scan's numba kernels in parallel processes; return the wall time (s)."""
+def compile_kernels(batches: tuple[tuple[str, ...], ...], dtypes: str) -> float:
+    """Compile numba kernel groups, one process per batch of groups; return the wall time (s)."""
     start = time.perf_counter()
     code = (
         "import sys; from lightscan.decode.kernels import warm_up; "
-        "warm_up(groups=(sys.argv[1],), dtypes=tuple(sys.argv[2].split(',')))"
+        "warm_up(groups=tuple(sys.argv[1].split(',')), dtypes=tuple(sys.argv[2].split(',')))"
     )
-    procs = [
-        (group, subprocess.Popen([str(PY), "-c", code, group, SETUP_KERNEL_DTYPES])) for group in SETUP_KERNEL_GROUPS
-    ]
-    failed = [group for group, proc in procs if proc.wait() != 0]
+    procs = [(batch, subprocess.Popen([str(PY), "-c", code, ",".join(batch), dtypes])) for batch in batches]
+    failed = [batch for batch, proc in procs if proc.wait() != 0]
     if failed:
         say(f"compiling the kernel groups {failed} failed (see above)")
         sys.exit(1)
@@ -95,7 +98,8 @@ def ensure_venv() -> None:
     say(f"installed in {installed:.1f} s")
     # compile the default scan's kernels once now (cached on disk) so that the first scan does not pay for them
     say(f"compiling the kernels of the default scan ({', '.join(SETUP_KERNEL_GROUPS)}; one process each)")
-    say(f"kernels compiled in {compile_kernels():.1f} s")
+    batches = tuple((group,) for group in SETUP_KERNEL_GROUPS)
+    say(f"kernels compiled in {compile_kernels(batches, SETUP_KERNEL_DTYPES):.1f} s")
     STAMP.write_text(digest)
 
 
@@ -125,6 +129,8 @@ def main(argv: list[str]) -> int:
         if subprocess.call(cmd, cwd=ROOT, env=env) != 0:
             say("static checks failed")
             return 1
+    say("compiling (or loading) every kernel the tests use, in two processes")
+    say(f"kernels ready in {compile_kernels(TEST_KERNEL_GROUPS, TEST_KERNEL_DTYPES):.1f} s")
     return subprocess.call([str(PY), "-m", "pytest", *rest], cwd=ROOT, env=env)
 
 
