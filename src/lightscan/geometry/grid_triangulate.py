@@ -51,9 +51,9 @@ import numpy as np
 from numba import njit, prange
 
 from lightscan._core.correspondence import Correspondence
-from lightscan._core.errors import CalibrationError, InputError, ShapeError
+from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
-from lightscan._core.validation import check_choice, check_positive
+from lightscan._core.validation import check_choice
 from lightscan.geometry.fast_triangulate import (
     CORRECTION_DEGREE,
     DepthConsts,
@@ -65,7 +65,7 @@ from lightscan.geometry.fast_triangulate import (
 )
 from lightscan.geometry.pointmap import PointMap
 from lightscan.geometry.rig_model import RigModel
-from lightscan.geometry.triangulate import Method, _matrix_to_normalized, _resolve_method, _undistort
+from lightscan.geometry.triangulate import Method, _matrix_to_normalized, _undistort, check_triangulation_inputs
 
 __all__ = [
     "DEGENERATE_SENSITIVITY_RATIO",
@@ -853,23 +853,7 @@ def triangulate_fast(
     >>> pm.points_mm.shape == (h, w, 3), bool(pm.valid.any()), pm.residual_mm is None
     (True, True, True)
     """
-    if not isinstance(corr, Correspondence):
-        raise InputError(f"corr: expected a Correspondence, got {type(corr).__name__}")
-    if not isinstance(rig, RigModel):
-        raise InputError(f"rig: expected a RigModel, got {type(rig).__name__}")
-    check_choice(method, ("auto", "u", "v", "uv"), "method")
-    resolved = _resolve_method(method, corr.axes)
-    if max_residual_mm is not None:
-        if resolved != "uv":
-            raise InputError(f"max_residual_mm: only method 'uv' has a residual, the method is {resolved!r}; give None")
-        max_residual_mm = check_positive(max_residual_mm, "max_residual_mm")
-    height, width = corr.shape
-    rig.check_capture_size(camera_index, height, width)
-    if corr.projector_size != rig.projector.size:
-        raise CalibrationError(
-            f"corr.projector_size: the calibration's projector is {rig.projector.size}, "
-            f"the correspondence refers to {corr.projector_size}"
-        )
+    resolved, max_residual_mm = check_triangulation_inputs(corr, rig, camera_index, method, max_residual_mm)
     if resolved == "uv":
         table_u, table_v = cached_table(rig, camera_index, "u"), cached_table(rig, camera_index, "v")
         return _uv_points(table_u, table_v, corr, dtype, max_residual_mm)

@@ -359,6 +359,39 @@ def _solve_ray_ray(
     return 0.5 * (pa + pb), in_front, residual
 
 
+def check_triangulation_inputs(
+    corr: Correspondence, rig: RigModel, camera_index: int, method: str, max_residual_mm: float | None
+) -> tuple[str, float | None]:
+    """The checks every triangulation makes before it runs; returns the resolved method and residual limit.
+
+    Raises
+    ------
+    InputError
+        ``corr`` / ``rig`` of the wrong type, an unknown method or one the correspondence lacks,
+        ``max_residual_mm`` not > 0 or given for a one-coordinate method.
+    CalibrationError
+        The correspondence's camera or projector size differs from the calibration's.
+    """
+    if not isinstance(corr, Correspondence):
+        raise InputError(f"corr: expected a Correspondence, got {type(corr).__name__}")
+    if not isinstance(rig, RigModel):
+        raise InputError(f"rig: expected a RigModel, got {type(rig).__name__}")
+    check_choice(method, _METHODS, "method")
+    resolved = _resolve_method(method, corr.axes)
+    if max_residual_mm is not None:
+        if resolved != "uv":
+            raise InputError(f"max_residual_mm: only method 'uv' has a residual, the method is {resolved!r}; give None")
+        max_residual_mm = check_positive(max_residual_mm, "max_residual_mm")
+    height, width = corr.shape
+    rig.check_capture_size(camera_index, height, width)
+    if corr.projector_size != rig.projector.size:
+        raise CalibrationError(
+            f"corr.projector_size: the calibration's projector is {rig.projector.size}, "
+            f"the correspondence refers to {corr.projector_size}"
+        )
+    return resolved, max_residual_mm
+
+
 def _resolve_method(method: str, axes: str) -> str:
     available = {"uv": ("u", "v", "uv"), "u": ("u",), "v": ("v",)}[axes]
     if method == "auto":
@@ -435,24 +468,9 @@ def triangulate(
     >>> bool(np.allclose(pm.points_mm[pm.valid], points[pm.valid]))
     True
     """
-    if not isinstance(corr, Correspondence):
-        raise InputError(f"corr: expected a Correspondence, got {type(corr).__name__}")
-    if not isinstance(rig, RigModel):
-        raise InputError(f"rig: expected a RigModel, got {type(rig).__name__}")
-    check_choice(method, _METHODS, "method")
     check_choice(projector_distortion, _PROJECTOR_DISTORTION, "projector_distortion")
-    resolved = _resolve_method(method, corr.axes)
-    if max_residual_mm is not None:
-        if resolved != "uv":
-            raise InputError(f"max_residual_mm: only method 'uv' has a residual, the method is {resolved!r}; give None")
-        max_residual_mm = check_positive(max_residual_mm, "max_residual_mm")
+    resolved, max_residual_mm = check_triangulation_inputs(corr, rig, camera_index, method, max_residual_mm)
     height, width = corr.shape
-    rig.check_capture_size(camera_index, height, width)
-    if corr.projector_size != rig.projector.size:
-        raise CalibrationError(
-            f"corr.projector_size: the calibration's projector is {rig.projector.size}, "
-            f"the correspondence refers to {corr.projector_size}"
-        )
 
     camera = rig.cameras[camera_index]
     projector = rig.projector
