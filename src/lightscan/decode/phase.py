@@ -300,6 +300,38 @@ def _standard_set(d: np.ndarray) -> tuple[int, float, int] | None:
     return None
 
 
+def resolve_phase_method(
+    method: str, shifts_rad: np.ndarray
+) -> tuple[Literal["three_step", "four_step", "lsq"], tuple[int, float, int] | None]:
+    """The formula :func:`wrapped_phase` uses for ``method`` and these shifts, and the standard set they form.
+
+    ``"auto"`` takes the closed 3- or 4-step form for 3 or 4 equally spaced shifts, else least
+    squares. Returns ``(formula, standard)`` with ``standard = (N, start_rad, direction)`` or
+    ``None`` when the shifts are not equally spaced.
+
+    Raises
+    ------
+    InputError
+        For a closed form that does not apply to the shifts.
+    """
+    d = np.asarray(shifts_rad, dtype=np.float64)
+    standard = _standard_set(d)
+    if method == "auto":
+        if standard is not None and standard[0] == 3:
+            return "three_step", standard
+        if standard is not None and standard[0] == 4:
+            return "four_step", standard
+        return "lsq", standard
+    if method in ("three_step", "four_step"):
+        want = 3 if method == "three_step" else 4
+        if standard is None or standard[0] != want:
+            raise InputError(
+                f"method: {method!r} needs {want} equally spaced shifts, got {np.round(d, 6).tolist()} rad; use 'lsq'"
+            )
+        return method, standard  # type: ignore[return-value]
+    return "lsq", standard
+
+
 def wrapped_phase(
     frames: np.ndarray,
     shifts: np.ndarray,
@@ -349,19 +381,7 @@ def wrapped_phase(
         np.issubdtype(stack.dtype, np.integer) or np.issubdtype(stack.dtype, np.floating)
     ):
         raise InputError(f"frames: expected an integer or floating-point dtype, got {stack.dtype}")
-    standard = _standard_set(d)
-    if method == "auto":
-        method = "lsq"
-        if standard is not None and standard[0] == 3:
-            method = "three_step"
-        elif standard is not None and standard[0] == 4:
-            method = "four_step"
-    if method in ("three_step", "four_step"):
-        want = 3 if method == "three_step" else 4
-        if standard is None or standard[0] != want:
-            raise InputError(
-                f"method: {method!r} needs {want} equally spaced shifts, got {np.round(d, 6).tolist()} rad; use 'lsq'"
-            )
+    method, standard = resolve_phase_method(method, d)
     f = [stack[k].astype(np.float64) for k in range(d.size)]
     if method == "three_step":
         _, start, direction = standard  # type: ignore[misc]

@@ -29,7 +29,7 @@ import numpy as np
 
 from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
-from lightscan.decode.phase import _standard_set
+from lightscan.decode.phase import resolve_phase_method
 
 __all__ = [
     "PHASE_UNWRAP_METHODS",
@@ -223,21 +223,7 @@ def fringe_plan(
     InputError
         For a closed form that does not apply to the shifts.
     """
-    d = np.asarray(shifts_rad, dtype=np.float64)
-    standard = _standard_set(d)
-    formula: Literal["three_step", "four_step", "lsq"] = "lsq"
-    if method == "auto":
-        if standard is not None and standard[0] == 3:
-            formula = "three_step"
-        elif standard is not None and standard[0] == 4:
-            formula = "four_step"
-    elif method in ("three_step", "four_step"):
-        want = 3 if method == "three_step" else 4
-        if standard is None or standard[0] != want:
-            raise InputError(
-                f"method: {method!r} needs {want} equally spaced shifts, got {np.round(d, 6).tolist()} rad; use 'lsq'"
-            )
-        formula = method
+    formula, standard = resolve_phase_method(method, np.asarray(shifts_rad, dtype=np.float64))
     start, direction = (standard[1], standard[2]) if standard is not None else (0.0, 1)
     return FringePlan(
         tuple(int(i) for i in indices),
