@@ -16,6 +16,7 @@ __all__ = [
     "OutputExistsError",
     "CalibrationError",
     "DeviceError",
+    "StoreError",
 ]
 
 
@@ -49,3 +50,7 @@ class CalibrationError(LightscanError, ValueError):
 
 class DeviceError(LightscanError, RuntimeError):
     """A camera, projector or light source failed or is missing."""
+
+
+class StoreError(LightscanError, RuntimeError):
+    """The results database cannot be opened, reached or used (bad file, server down, newer schema)."""

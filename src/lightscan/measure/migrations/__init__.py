@@ -1,0 +1,1 @@
+"""Alembic migrations of the results database (applied by :class:`lightscan.measure.store.ResultsStore`)."""
