@@ -22,6 +22,8 @@ class SceneName(StrEnum):
     dumbbell = "dumbbell"
     mesh = "mesh"
     textured = "textured"
+    pcb = "pcb"
+    step_gauge = "step_gauge"
 
 
 class CodecName(StrEnum):

@@ -45,7 +45,7 @@ __all__ = [
     "step_block",
 ]
 
-SCENE_NAMES = ("plane", "sphere", "steps", "dumbbell", "mesh", "textured")
+SCENE_NAMES = ("plane", "sphere", "steps", "dumbbell", "mesh", "textured", "pcb", "step_gauge")
 #: Relative response of a monochrome sensor to the projector's red, green and blue primaries
 #: (Rec. 601 luma weights, summing to 1): a grey albedo of a colour surface as a mono camera sees it.
 MONO_RESPONSE_RGB = (0.299, 0.587, 0.114)
@@ -738,7 +738,7 @@ class Scene:
 
 
 def make_scene(
-    name: Literal["plane", "sphere", "steps", "dumbbell", "mesh", "textured"],
+    name: Literal["plane", "sphere", "steps", "dumbbell", "mesh", "textured", "pcb", "step_gauge"],
     *,
     working_distance_mm: float = 500.0,
     mesh_path: str | Path | None = None,
@@ -757,6 +757,10 @@ def make_scene(
     textured   the sphere scene in colour: :class:`~lightscan.sim.textures.ColourPatches`
                of 20 mm on the sphere (the default palette) and 30 mm patches of the
                same palette, shifted, on the back plane
+    pcb        a board with 5 x 4 pins (2 mm square tops, one raised by 0.050 mm), its
+               top face at z = d on a table (:class:`~lightscan.sim.parts.PcbPart`)
+    step_gauge a 2.00 mm step between two lands, the lower one at z = d
+               (:class:`~lightscan.sim.parts.StepGauge`)
     ========== ==========================================================================
 
     Raises
@@ -773,6 +777,10 @@ def make_scene(
     def back_plane(z: float) -> Plane:
         return Plane(np.array([0.0, 0.0, z]), toward_camera, albedo=0.8)
 
+    if name in ("pcb", "step_gauge"):
+        from lightscan.sim.parts import part_scene
+
+        return part_scene(name, working_distance_mm=d)
     if name == "plane":
         return Scene((Plane(np.array([0.0, 0.0, d]), toward_camera, albedo=0.9),))
     if name == "textured":
