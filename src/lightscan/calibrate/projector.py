@@ -85,6 +85,7 @@ __all__ = [
 ]
 
 CORNER_METHODS = ("local_polynomial", "local_homography")
+PIXEL_WEIGHTS = ("contrast", "inverse_variance")
 #: Default half width of the window around a corner (camera px).
 DEFAULT_WINDOW_PX = 12
 #: Fewest valid decoded pixels a window needs, as a fraction of its pixels.
@@ -116,6 +117,19 @@ class ProjectorCorners:
     valid: np.ndarray
     n_pixels: np.ndarray
     fit_rms_px: np.ndarray
+
+
+def _pixel_weight_map(corr: Correspondence, kind: str) -> np.ndarray | None:
+    """Per-pixel fit weights: the contrast, or the inverse variance of the decoded coordinate."""
+    if kind == "inverse_variance":
+        if corr.uncertainty_px is not None:
+            sigma = np.asarray(corr.uncertainty_px, dtype=np.float64)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return np.where(np.isfinite(sigma) & (sigma > 0), 1.0 / np.maximum(sigma, 1e-6) ** 2, 0.0)
+        if corr.contrast is not None:
+            return np.asarray(corr.contrast, dtype=np.float64) ** 2
+        return None
+    return None if corr.contrast is None else np.asarray(corr.contrast, dtype=np.float64)
 
 
 def _design(du: np.ndarray, dv: np.ndarray, degree: int) -> np.ndarray:
@@ -150,6 +164,8 @@ def projector_corners(
     window_px: int = DEFAULT_WINDOW_PX,
     degree: int = 2,
     min_valid_fraction: float = MIN_VALID_FRACTION,
+    pixel_weights: Literal["contrast", "inverse_variance"] = "contrast",
+    exclude: np.ndarray | None = None,
 ) -> ProjectorCorners:
     """Projector coordinates of board corners from decoded projector-coordinate maps.
 
@@ -167,6 +183,12 @@ def projector_corners(
         Polynomial degree (1..3) for ``"local_polynomial"``.
     min_valid_fraction : float
         A corner whose window has fewer valid pixels than this fraction is not read.
+    pixel_weights : {"contrast", "inverse_variance"}
+        Weight of each decoded pixel in the polynomial fit: its contrast, or the inverse
+        variance of its decoded coordinate (``1 / uncertainty_px²``, or the squared contrast
+        when the correspondence has no uncertainty).
+    exclude : (H, W) bool array, optional
+        Pixels never used in the fits (e.g. the dark print of a circle and its edge).
 
     Returns
     -------
@@ -180,6 +202,7 @@ def projector_corners(
         ``image_points`` is not ``(N, 2)``.
     """
     check_choice(method, CORNER_METHODS, "method")
+    check_choice(pixel_weights, PIXEL_WEIGHTS, "pixel_weights")
     if not isinstance(corr, Correspondence):
         raise InputError(f"corr: expected a Correspondence, got {type(corr).__name__}")
     if corr.u_proj is None or corr.v_proj is None:
@@ -194,7 +217,12 @@ def projector_corners(
     h, w = corr.shape
     u_map, v_map = corr.u_proj, corr.v_proj
     ok_map = corr.valid & np.isfinite(u_map) & np.isfinite(v_map)
-    weight_map = None if corr.contrast is None else np.asarray(corr.contrast, dtype=np.float64)
+    if exclude is not None:
+        excl = np.asarray(exclude)
+        if excl.shape != corr.shape or excl.dtype != np.bool_:
+            raise ShapeError(f"exclude: expected a {corr.shape} bool array, got {excl.shape} {excl.dtype}")
+        ok_map = ok_map & ~excl
+    weight_map = _pixel_weight_map(corr, pixel_weights)
     r = int(window_px)
     n = len(pts)
     out = np.full((n, 2), np.nan)

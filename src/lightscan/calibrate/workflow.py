@@ -38,6 +38,15 @@ from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
 from lightscan.calibrate.boards import Board, detect_board
 from lightscan.calibrate.camera import BoardView, CameraCalibration, LensModel, calibrate_camera
+from lightscan.calibrate.circles import (
+    CIRCLE_KINDS,
+    CircleCalibration,
+    CircleView,
+    calibrate_circles,
+    circle_centres_in_projector,
+    circle_radius_px,
+    circle_window_px,
+)
 from lightscan.calibrate.multi import MultiCameraCalibration
 from lightscan.calibrate.projector import (
     DEFAULT_WINDOW_PX,
@@ -60,6 +69,8 @@ __all__ = [
     "calibrate_virtual",
     "collect_projector_views",
     "detection_image",
+    "circle_bias_truth",
+    "feature_errors",
     "find_sequences",
     "slstudio_calibration_codec",
     "truth_comparison",
@@ -68,6 +79,8 @@ __all__ = [
 #: The board of SLStudio's example calibration sequences: 13 x 9 inner corners, 10 mm squares.
 SLSTUDIO_BOARD = Board("checkerboard", 13, 9, 10.0)
 REFINEMENTS = ("joint", "separate")
+#: Decoded maps kept around a circle grid reach this far (camera px) beyond the projector fit's windows.
+CROP_SLACK_PX = 4
 _IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
 
 Progress = Callable[[str, int, int], None]
@@ -95,6 +108,9 @@ class CalibrationOptions:
         ``"separate"``: Zhang per device and ``cv2.stereoCalibrate`` with fixed intrinsics.
     min_views : int
     outlier_factor : float or None
+    circle_correction : bool
+        Circle grids: correct the perspective bias of the circle centres and recalibrate
+        (see :mod:`lightscan.calibrate.circles`); ignored for other boards.
     """
 
     board: Board = SLSTUDIO_BOARD
@@ -105,11 +121,21 @@ class CalibrationOptions:
     refinement: Literal["joint", "separate"] = "joint"
     min_views: int = 3
     outlier_factor: float | None = 3.0
+    circle_correction: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.board, Board):
             raise InputError(f"CalibrationOptions.board: expected a Board, got {type(self.board).__name__}")
         check_choice(self.refinement, REFINEMENTS, "refinement")
+        if not isinstance(self.circle_correction, bool):
+            raise InputError(
+                f"CalibrationOptions.circle_correction: expected True or False, got {self.circle_correction!r}"
+            )
+
+    @property
+    def corrects_circles(self) -> bool:
+        """The board is a circle grid and its centres are corrected."""
+        return self.circle_correction and self.board.kind in CIRCLE_KINDS
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -121,6 +147,7 @@ class CalibrationOptions:
             "refinement": self.refinement,
             "min_views": self.min_views,
             "outlier_factor": self.outlier_factor,
+            "circle_correction": self.circle_correction,
         }
 
 
@@ -262,11 +289,25 @@ def collect_projector_views(
     CalibrationError
         The board is found in no sequence.
     """
+    views, not_used, size, _circles = _collect(sequences, codec, options, progress, keep_maps=False)
+    return views, not_used, size
+
+
+def _collect(
+    sequences: Sequence[tuple[str, np.ndarray]],
+    codec: Codec,
+    options: CalibrationOptions,
+    progress: Progress,
+    keep_maps: bool,
+) -> tuple[list[ProjectorView], dict[str, str], ImageSize, list[CircleView]]:
+    """:func:`collect_projector_views`, and for circle grids (``keep_maps``) the views the centre correction needs."""
     board = options.board
     sizes = {name: tuple(np.shape(stack)[1:3]) for name, stack in sequences}
     size = _check_sizes(sizes)
     views: list[ProjectorView] = []
+    circle_views: list[CircleView] = []
     not_used: dict[str, str] = {}
+    circles = board.kind in CIRCLE_KINDS
     for k, (name, stack) in enumerate(sequences):
         if len(stack) != codec.n_frames:
             raise InputError(f"{name}: expected {codec.n_frames} frames for codec {codec.name!r}, got {len(stack)}")
@@ -276,12 +317,19 @@ def collect_projector_views(
             progress("sequences", k + 1, len(sequences))
             continue
         corr = codec.decode(stack)
-        pc = projector_corners(corr, det.image_points, method=options.corner_method, window_px=options.window_px)
-        views.append(ProjectorView(name, board.object_points()[det.point_ids], det.image_points, pc.points))
+        obj = board.object_points()[det.point_ids]
+        if circles:
+            pc = circle_centres_in_projector(corr, det.image_points, board)
+            if keep_maps:
+                margin = circle_window_px(circle_radius_px(det.image_points, board)) + CROP_SLACK_PX
+                circle_views.append(CircleView.cropped(name, obj, det.image_points, corr, margin))
+        else:
+            pc = projector_corners(corr, det.image_points, method=options.corner_method, window_px=options.window_px)
+        views.append(ProjectorView(name, obj, det.image_points, pc.points))
         progress("sequences", k + 1, len(sequences))
     if not views:
         raise _board_not_found_error(board, len(sequences), not_used)
-    return views, not_used, size
+    return views, not_used, size, circle_views
 
 
 def _calibrate_pair(
@@ -297,6 +345,45 @@ def _calibrate_pair(
         outlier_factor=options.outlier_factor,
         joint=options.refinement == "joint",
     )
+
+
+def _calibrate_board(
+    views: list[ProjectorView],
+    circle_views: list[CircleView],
+    size: ImageSize,
+    projector_size: ImageSize,
+    options: CalibrationOptions,
+) -> tuple[StereoCalibration, CircleCalibration | None, list[ProjectorView]]:
+    """The pair calibration; for circle grids with the centre correction (then also the corrected views)."""
+    if not (options.corrects_circles and circle_views):
+        return _calibrate_pair(views, size, projector_size, options), None, views
+    circ = calibrate_circles(circle_views, options.board, lambda vs: _calibrate_pair(vs, size, projector_size, options))
+    return circ.result, circ, list(circ.views)
+
+
+def _circle_extra(circ: CircleCalibration | None) -> tuple[dict[str, Any], list[ReportTable]]:
+    """Figures and a report table of the circle-centre correction."""
+    if circ is None:
+        return {}, []
+    last = circ.rounds[-1]
+    extra: dict[str, Any] = {
+        "circle_bias_rms_px": last.bias_rms_px,
+        "circle_bias_max_px": last.bias_max_px,
+        "circle_correction_rounds": len(circ.rounds) - 1,
+        "circle_correction_converged": circ.converged,
+        "uncorrected_camera_rms_px": circ.uncorrected.camera_rms_px,
+        "uncorrected_projector_rms_px": circ.uncorrected.projector_rms_px,
+    }
+    rows = tuple(
+        (r.round, r.camera_rms_px, r.projector_rms_px, r.bias_rms_px, r.bias_max_px, r.change_max_px)
+        for r in circ.rounds
+    )
+    table = ReportTable(
+        "Circle centre correction (round 0: detected ellipse centres)",
+        ("round", "camera RMS (px)", "projector RMS (px)", "bias RMS (px)", "bias max (px)", "bias change (px)"),
+        rows,
+    )
+    return extra, [table]
 
 
 def _write_rig(
@@ -380,15 +467,18 @@ def calibrate_rig_folder(
         stack, _ = read_image_stack(d, pattern=pattern, expected_count=codec.n_frames, codec_name=codec.name)
         sequences.append((d.name, stack))
         progress("reading", k + 1, len(seqs))
-    views, not_used, size = collect_projector_views(sequences, codec, options, progress=progress)
-    result = _calibrate_pair(views, size, projector_size, options)
+    views, not_used, size, circle_views = _collect(
+        sequences, codec, options, progress, keep_maps=options.corrects_circles
+    )
+    result, circ, _corrected = _calibrate_board(views, circle_views, size, projector_size, options)
+    extra, tables = _circle_extra(circ)
     all_not_used = {**not_used, **result.rejected}
     used = ", ".join(v.name for v in result.views)
     source = f"lightscan calibrate rig: {Path(folder).name}, {options.board.describe()}, views {used}"
     if out is None:
-        return CalibrationRun(result, None, None, all_not_used, {}, tuple(views))
-    rig_path, report = _write_rig(Path(out), result, not_used, options, source, {}, overwrite, report_format)
-    return CalibrationRun(result, rig_path, report, all_not_used, {}, tuple(views))
+        return CalibrationRun(result, None, None, all_not_used, extra, tuple(views))
+    rig_path, report = _write_rig(Path(out), result, not_used, options, source, extra, overwrite, report_format, tables)
+    return CalibrationRun(result, rig_path, report, all_not_used, extra, tuple(views))
 
 
 def calibrate_camera_folder(
@@ -540,23 +630,124 @@ def calibrate_virtual(
         rig, options.board, poses, codec, rng=gen, progress=lambda d, t: progress("rendering", d, t)
     )
     sequences = [(v.name, v.stacks[0]) for v in captures.views]
-    views, not_used, size = collect_projector_views(sequences, codec, options, progress=progress)
-    result = _calibrate_pair(views, size, rig.projector.size, options)
+    views, not_used, size, circle_views = _collect(
+        sequences, codec, options, progress, keep_maps=options.corrects_circles
+    )
+    result, circ, corrected = _calibrate_board(views, circle_views, size, rig.projector.size, options)
+    circle_extra, tables = _circle_extra(circ)
     extra: dict[str, Any] = dict(truth_comparison(result, rig))
-    truth_by_name = {v.name: v for v in captures.views}
-    det_err, prj_err = [], []
-    for v in views:
-        t_img = truth_by_name[v.name].image_points[0]
-        t_prj = truth_by_name[v.name].projector_points
-        if np.nanmax(np.abs(v.image_points - t_img)) > 1.0:  # a symmetric board numbered from the other end
-            t_img, t_prj = t_img[::-1], t_prj[::-1]
-        det_err.append(v.image_points - t_img)
-        prj_err.append((v.projector_points - t_prj)[v.projector_valid])
-    extra["corner_detection_rms_px"] = float(np.sqrt(np.mean(np.sum(np.concatenate(det_err) ** 2, axis=1))))
-    extra["projector_corner_rms_px"] = float(np.sqrt(np.mean(np.sum(np.concatenate(prj_err) ** 2, axis=1))))
+    errs = feature_errors(corrected, captures)
+    extra["corner_detection_rms_px"] = errs["camera_rms_px"]
+    extra["projector_corner_rms_px"] = errs["projector_rms_px"]
+    if circ is not None:
+        before = feature_errors(list(circ.uncorrected_views), captures)
+        extra["uncorrected_detection_rms_px"] = before["camera_rms_px"]
+        extra["uncorrected_projector_corner_rms_px"] = before["projector_rms_px"]
+        extra.update(circle_extra)
+        extra.update(circle_bias_truth(circ, captures))
     all_not_used = {**not_used, **result.rejected}
     if out is None:
         return CalibrationRun(result, None, None, all_not_used, extra, tuple(views))
     source = f"lightscan calibrate virtual: {n_views} rendered views, {options.board.describe()}, codec {codec.name}"
-    rig_path, report = _write_rig(Path(out), result, not_used, options, source, extra, overwrite, report_format)
+    rig_path, report = _write_rig(Path(out), result, not_used, options, source, extra, overwrite, report_format, tables)
     return CalibrationRun(result, rig_path, report, all_not_used, extra, tuple(views))
+
+
+def _truth_for(view: ProjectorView, truth: Any, camera_index: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """True camera and projector pixels of a view's points, in the view's numbering (a half turn undone)."""
+    t_img = truth.image_points[camera_index]
+    t_prj = truth.projector_points
+    if np.nanmax(np.abs(view.image_points - t_img)) > 1.0:  # a symmetric board numbered from the other end
+        t_img, t_prj = t_img[::-1], t_prj[::-1]
+    return t_img, t_prj
+
+
+def circle_bias_truth(circ: CircleCalibration, captures: Any, camera_index: int = 0) -> dict[str, float]:
+    """The estimated circle-centre bias against the true one (virtual rig), in px.
+
+    Returns
+    -------
+    dict
+        ``true_circle_bias_rms_px`` (the bias of the detected ellipse centres under the
+        true camera and board poses: what is left without the correction) and
+        ``residual_circle_bias_rms_px`` (true minus subtracted bias: what is left with it).
+
+    Raises
+    ------
+    InputError
+        A view that is not in ``captures``.
+    """
+    from lightscan.calibrate.circles import circle_centre_bias
+
+    rig, board = captures.rig, captures.board
+    truth_by_name = {v.name: v for v in captures.views}
+    true_b, resid = [], []
+    for view, used_bias in zip(circ.uncorrected_views, circ.camera_bias_px, strict=True):
+        if view.name not in truth_by_name:
+            raise InputError(f"circ: view {view.name!r} is not one of the rendered views {sorted(truth_by_name)}")
+        t = truth_by_name[view.name]
+        cam_from_board = rig.cams_from_world[camera_index] @ t.world_from_board
+        b = circle_centre_bias(
+            rig.cameras[camera_index], cam_from_board, board.object_points(), board.circle_radius_mm()
+        )
+        if np.nanmax(np.abs(view.image_points - t.image_points[camera_index])) > 1.0:
+            b = b[::-1]
+        true_b.append(b)
+        resid.append(b - used_bias)
+
+    def rms(parts: list[np.ndarray]) -> float:
+        d = np.concatenate(parts)
+        return float(np.sqrt(np.nanmean(np.sum(d**2, axis=1))))
+
+    return {"true_circle_bias_rms_px": rms(true_b), "residual_circle_bias_rms_px": rms(resid)}
+
+
+def feature_errors(views: Sequence[ProjectorView], captures: Any, camera_index: int = 0) -> dict[str, float]:
+    """Errors of the board features against the virtual rig's truth (px): RMS and 95th percentile of the distance.
+
+    Parameters
+    ----------
+    views : sequence of ProjectorView
+        Board views named as the rendered views of ``captures``.
+    captures : CalibrationCaptureSet
+        The rendered capture set with its ground truth (:func:`~lightscan.sim.board.render_calibration_captures`).
+    camera_index : int
+
+    Returns
+    -------
+    dict
+        ``camera_rms_px``, ``camera_p95_px`` (detected or corrected camera points),
+        ``projector_rms_px``, ``projector_p95_px`` (projector coordinates read at them,
+        over the points read) and ``n_camera_points``, ``n_projector_points``.
+
+    Raises
+    ------
+    InputError
+        A view that is not in ``captures``.
+    """
+    truth_by_name = {v.name: v for v in captures.views}
+    cam, prj = [], []
+    for v in views:
+        if v.name not in truth_by_name:
+            raise InputError(f"views: view {v.name!r} is not one of the rendered views {sorted(truth_by_name)}")
+        t_img, t_prj = _truth_for(v, truth_by_name[v.name], camera_index)
+        cam.append(np.linalg.norm(v.image_points - t_img, axis=1))
+        prj.append(np.linalg.norm((v.projector_points - t_prj)[v.projector_valid], axis=1))
+    dc = np.concatenate(cam) if cam else np.zeros(0)
+    dc = dc[np.isfinite(dc)]
+    dp = np.concatenate(prj) if prj else np.zeros(0)
+
+    def rms(d: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(d**2))) if len(d) else float("nan")
+
+    def p95(d: np.ndarray) -> float:
+        return float(np.percentile(d, 95)) if len(d) else float("nan")
+
+    return {
+        "camera_rms_px": rms(dc),
+        "camera_p95_px": p95(dc),
+        "projector_rms_px": rms(dp),
+        "projector_p95_px": p95(dp),
+        "n_camera_points": float(len(dc)),
+        "n_projector_points": float(len(dp)),
+    }
