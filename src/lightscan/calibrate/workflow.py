@@ -61,13 +61,18 @@ from lightscan.geometry.rig_model import RigModel
 from lightscan.patterns._base import Codec
 
 __all__ = [
+    "COMPARISON_CODECS",
+    "COMPARISON_METHODS",
     "SLSTUDIO_BOARD",
+    "BoardComparison",
+    "BoardComparisonRow",
     "CalibrationOptions",
     "CalibrationRun",
     "calibrate_camera_folder",
     "calibrate_rig_folder",
     "calibrate_virtual",
     "collect_projector_views",
+    "compare_boards",
     "detection_image",
     "circle_bias_truth",
     "feature_errors",
@@ -751,3 +756,221 @@ def feature_errors(views: Sequence[ProjectorView], captures: Any, camera_index: 
         "n_camera_points": float(len(dc)),
         "n_projector_points": float(len(dp)),
     }
+
+
+# -- chessboard vs circle grid under projected codes (virtual rig) ------------------------------------------------------
+#: Codecs of :func:`compare_boards`: the phase calibration codec (:func:`slstudio_calibration_codec`) and the Gray code.
+COMPARISON_CODECS = ("phase", "gray")
+#: How the features of a row of :func:`compare_boards` were read.
+COMPARISON_METHODS = ("corners", "circles_as_corners", "circles", "circles_corrected")
+
+
+@dataclass(frozen=True)
+class BoardComparisonRow:
+    """One board, codec and reading method of :func:`compare_boards`, against the virtual rig's truth.
+
+    Attributes
+    ----------
+    board : str
+        The board (:meth:`Board.describe`).
+    codec : {"phase", "gray"}
+    method : {"corners", "circles_as_corners", "circles", "circles_corrected"}
+        ``corners``: checkerboard corners, projector read by the local polynomial;
+        ``circles_as_corners``: circle (ellipse) centres read in the projector as corners are
+        (the whole window, the dark disc included, contrast weights); ``circles``: ellipse
+        centres, projector fitted over the bright ring (:func:`~lightscan.calibrate.circles.circle_centres_in_projector`);
+        ``circles_corrected``: as ``circles`` with the perspective bias corrected.
+    camera_feature_rms_px, camera_feature_p95_px : float
+        Distance of the camera feature points from their true pixels (px): RMS and 95th percentile.
+    projector_feature_rms_px, projector_feature_p95_px : float
+        Likewise for the projector coordinates read at them (projector px).
+    camera_rms_px, projector_rms_px : float
+        Reprojection RMS of the calibration from these features (px).
+    camera_focal_rel_error, projector_focal_rel_error : float
+        Largest of ``|fx / fx_true - 1|``, ``|fy / fy_true - 1|``.
+    camera_principal_error_px, projector_principal_error_px : float
+        Distance of the calibrated principal point from the true one (px).
+    """
+
+    board: str
+    codec: str
+    method: str
+    camera_feature_rms_px: float
+    camera_feature_p95_px: float
+    projector_feature_rms_px: float
+    projector_feature_p95_px: float
+    camera_rms_px: float
+    projector_rms_px: float
+    camera_focal_rel_error: float
+    projector_focal_rel_error: float
+    camera_principal_error_px: float
+    projector_principal_error_px: float
+
+    def __post_init__(self) -> None:
+        check_choice(self.codec, COMPARISON_CODECS, "BoardComparisonRow.codec")
+        check_choice(self.method, COMPARISON_METHODS, "BoardComparisonRow.method")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass(frozen=True)
+class BoardComparison:
+    """The outcome of :func:`compare_boards`: one row per codec and reading method.
+
+    Attributes
+    ----------
+    rows : tuple of BoardComparisonRow
+    n_views : int
+        Board poses, the same for every board.
+    """
+
+    rows: tuple[BoardComparisonRow, ...]
+    n_views: int
+
+    def row(self, codec: str, method: str) -> BoardComparisonRow:
+        """The row of ``codec`` and ``method``.
+
+        Raises
+        ------
+        InputError
+            No such row.
+        """
+        for r in self.rows:
+            if r.codec == codec and r.method == method:
+                return r
+        have = ", ".join(f"{r.codec}/{r.method}" for r in self.rows)
+        raise InputError(f"row: no comparison row {codec}/{method}; the rows are {have}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"format": "lightscan-board-comparison", "version": 1, "n_views": self.n_views,
+                "rows": [r.to_dict() for r in self.rows]}  # fmt: skip
+
+
+def _comparison_row(
+    board: Board, codec: str, method: str, views: Sequence[ProjectorView], result: StereoCalibration, captures: Any
+) -> BoardComparisonRow:
+    errs = feature_errors(views, captures)
+    t = truth_comparison(result, captures.rig)
+    return BoardComparisonRow(
+        board=board.describe(),
+        codec=codec,
+        method=method,
+        camera_feature_rms_px=errs["camera_rms_px"],
+        camera_feature_p95_px=errs["camera_p95_px"],
+        projector_feature_rms_px=errs["projector_rms_px"],
+        projector_feature_p95_px=errs["projector_p95_px"],
+        camera_rms_px=result.camera_rms_px,
+        projector_rms_px=result.projector_rms_px,
+        camera_focal_rel_error=max(abs(t["camera_fx_rel_error"]), abs(t["camera_fy_rel_error"])),
+        projector_focal_rel_error=max(abs(t["projector_fx_rel_error"]), abs(t["projector_fy_rel_error"])),
+        camera_principal_error_px=float(np.hypot(t["camera_cx_error_px"], t["camera_cy_error_px"])),
+        projector_principal_error_px=float(np.hypot(t["projector_cx_error_px"], t["projector_cy_error_px"])),
+    )
+
+
+def compare_boards(
+    *,
+    rig: RigModel | None = None,
+    checkerboard: Board | None = None,
+    circles: Board | None = None,
+    n_views: int = 10,
+    codecs: Sequence[str] = COMPARISON_CODECS,
+    options: CalibrationOptions | None = None,
+    rng: np.random.Generator | int | None = 0,
+    progress: Progress = _no_progress,
+) -> BoardComparison:
+    """Checkerboard corners against circle-grid centres under projected codes, on the virtual rig.
+
+    Both boards are rendered at the same poses (drawn for the checkerboard, whose outline
+    holds the circle grid's) with the same camera noise, under each codec; each set is
+    calibrated, and the camera and projector feature points are compared with the truth.
+
+    Parameters
+    ----------
+    rig : RigModel, optional
+        Default :func:`~lightscan.sim.scaled_rig_model` ``(0.5)``.
+    checkerboard, circles : Board, optional
+        Default: a 9 x 7 checkerboard (12 mm squares) and a 9 x 7 circle grid (12 mm pitch):
+        the same number of features at the same spacing.
+    n_views : int
+    codecs : sequence of {"phase", "gray"}
+        ``"phase"``: :func:`slstudio_calibration_codec` (3-step phase, 16 periods + cue);
+        ``"gray"``: Gray code on both axes with inverses.
+    options : CalibrationOptions, optional
+        Lens models, refinement (the board is replaced).
+    rng : Generator, int or None
+        Poses and camera noise.
+
+    Returns
+    -------
+    BoardComparison
+        Per codec the rows ``corners``, ``circles_as_corners``, ``circles``, ``circles_corrected``.
+
+    Raises
+    ------
+    InputError
+        Boards of the wrong kind, unknown codecs, a circle grid that sticks out of the checkerboard.
+    CalibrationError
+        A calibration failed.
+    """
+    from dataclasses import replace
+    from functools import partial
+
+    from lightscan._core.validation import as_rng
+    from lightscan.patterns.registry import codec_from_name
+    from lightscan.sim.board import random_board_poses, render_calibration_captures
+    from lightscan.sim.default_rig import scaled_rig_model
+
+    rig = scaled_rig_model(0.5) if rig is None else rig
+    checker = Board("checkerboard", 9, 7, 12.0) if checkerboard is None else checkerboard
+    circ_board = Board("circles", 9, 7, 12.0) if circles is None else circles
+    if checker.kind != "checkerboard":
+        raise InputError(f"checkerboard: expected a checkerboard, got a {checker.kind!r} board")
+    if circ_board.kind not in CIRCLE_KINDS:
+        raise InputError(
+            f"circles: expected a circle grid ({', '.join(CIRCLE_KINDS)}), got a {circ_board.kind!r} board"
+        )
+    cx0, cx1, cy0, cy1 = checker.extent_mm()
+    ox0, ox1, oy0, oy1 = circ_board.extent_mm()
+    if ox0 < cx0 or ox1 > cx1 or oy0 < cy0 or oy1 > cy1:
+        raise InputError(
+            f"circles: the {circ_board.describe()} board must fit inside the {checker.describe()} board's outline "
+            "(the poses are drawn for the checkerboard)"
+        )
+    codecs = list(codecs)
+    for c in codecs:
+        check_choice(c, COMPARISON_CODECS, "codecs")
+    base = CalibrationOptions() if options is None else options
+    gen = as_rng(rng)
+    poses = random_board_poses(rig, checker, n_views, rng=gen)
+    noise_seed = int(gen.integers(2**31))
+    rows: list[BoardComparisonRow] = []
+    for ci, name in enumerate(codecs):
+        codec = (
+            slstudio_calibration_codec(rig.projector.size)
+            if name == "phase"
+            else codec_from_name("gray", rig.projector.size, axes="uv")
+        )
+        for bi, board in enumerate((checker, circ_board)):
+            opts = replace(base, board=board, circle_correction=True)
+            captures = render_calibration_captures(rig, board, poses, codec, rng=noise_seed)
+            progress("comparison", 2 * ci + bi + 1, 2 * len(codecs))
+            seqs = [(v.name, v.stacks[0]) for v in captures.views]
+            views, _not_used, size, circle_views = _collect(seqs, codec, opts, _no_progress, keep_maps=True)
+            if board.kind == "checkerboard":
+                result = _calibrate_pair(views, size, rig.projector.size, opts)
+                rows.append(_comparison_row(board, name, "corners", views, result, captures))
+                continue
+            as_corners = []
+            for cv in circle_views:
+                local = cv.detected_points - np.asarray(cv.origin, dtype=np.float64)
+                pc = projector_corners(cv.correspondence, local, method=opts.corner_method, window_px=opts.window_px)
+                as_corners.append(ProjectorView(cv.name, cv.object_points, cv.detected_points, pc.points))
+            result = _calibrate_pair(as_corners, size, rig.projector.size, opts)
+            rows.append(_comparison_row(board, name, "circles_as_corners", as_corners, result, captures))
+            calibrate = partial(_calibrate_pair, size=size, projector_size=rig.projector.size, options=opts)
+            circ = calibrate_circles(circle_views, board, calibrate)
+            rows.append(_comparison_row(board, name, "circles", circ.uncorrected_views, circ.uncorrected, captures))
+            rows.append(_comparison_row(board, name, "circles_corrected", circ.views, circ.result, captures))
+    return BoardComparison(tuple(rows), len(poses))
