@@ -59,6 +59,13 @@ FormatOpt = Annotated[ReportFormat, typer.Option("--report-format", help="Report
 MinViewsOpt = Annotated[int, typer.Option(help="Fewest board views a calibration may use.")]
 PatternOpt = Annotated[str, typer.Option(help="File name pattern of the images or frames.")]
 OverwriteOpt = Annotated[bool, typer.Option(help="Allow writing into an existing, non-empty output folder.")]
+CircleCorrectionOpt = Annotated[
+    bool,
+    typer.Option(
+        "--circle-correction/--no-circle-correction",
+        help="Circle grids: correct the perspective bias of the circle centres and recalibrate.",
+    ),
+]
 
 
 def _options(
@@ -71,6 +78,7 @@ def _options(
     projector_lens: LensPreset,
     refine: Refinement,
     min_views: int,
+    circle_correction: bool = True,
 ) -> Any:
     from lightscan._core.boards import Board
     from lightscan.calibrate.camera import LensModel
@@ -82,6 +90,7 @@ def _options(
         projector_lens=LensModel.preset(projector_lens.value),
         refinement=refine.value,  # type: ignore[arg-type]
         min_views=min_views,
+        circle_correction=circle_correction,
     )
 
 
@@ -206,13 +215,16 @@ def _rig(
     report_format: ReportFormat,
     overwrite: bool,
     cameras: int | None = None,
+    circle_correction: bool = True,
 ) -> None:
     from lightscan.calibrate.multi_workflow import calibrate_multi_rig_folder, find_camera_folders
     from lightscan.calibrate.workflow import calibrate_rig_folder
 
     size = parse_size(projector_size)
     try:
-        options = _options(board, columns, rows, pitch_mm, marker_mm, camera_lens, projector_lens, refine, min_views)
+        options = _options(
+            board, columns, rows, pitch_mm, marker_mm, camera_lens, projector_lens, refine, min_views, circle_correction
+        )
         multi = bool(find_camera_folders(folder, cameras))
         calibrate = calibrate_multi_rig_folder if multi else calibrate_rig_folder
         kwargs: dict[str, Any] = {"n_cameras": cameras} if multi else {}
@@ -274,6 +286,7 @@ def rig_cmd(
     report_format: FormatOpt = ReportFormat.markdown,
     overwrite: OverwriteOpt = False,
     cameras: RigCamerasOpt = None,
+    circle_correction: CircleCorrectionOpt = True,
 ) -> None:
     """Calibrate the camera(s), the projector and their poses from phase-shift sequences (SLStudio layout).
 
@@ -281,7 +294,7 @@ def rig_cmd(
     as one rig: every camera and the projector in camera 0's frame.
     """
     _rig(folder, projector_size, out, board, columns, rows, pitch_mm, marker_mm, camera_lens, projector_lens,
-         refine, min_views, pattern, report_format, overwrite, cameras)  # fmt: skip
+         refine, min_views, pattern, report_format, overwrite, cameras, circle_correction)  # fmt: skip
 
 
 # The projector is calibrated as an inverse camera together with the camera that watched
@@ -290,6 +303,56 @@ calibrate_app.command(
     "projector",
     help="Calibrate the projector as an inverse camera (with the camera that watched it; writes the rig file).",
 )(rig_cmd)
+
+
+class VirtualBoard(StrEnum):
+    checkerboard = "checkerboard"
+    circles = "circles"
+    asymmetric_circles = "asymmetric_circles"
+
+
+_METHOD_TEXT = {
+    "corners": "checkerboard corners",
+    "circles_as_corners": "circle centres, read as corners",
+    "circles": "circle centres (ring fit)",
+    "circles_corrected": "circle centres, bias corrected",
+}
+
+
+def _compare_boards(scale: float, views: int, refine: Refinement, seed: int) -> None:
+    from lightscan.calibrate.workflow import CalibrationOptions, compare_boards
+    from lightscan.sim.default_rig import scaled_rig_model
+
+    try:
+        with progress() as report:
+            cmp = compare_boards(
+                rig=scaled_rig_model(scale),
+                n_views=views,
+                options=CalibrationOptions(refinement=refine.value),  # type: ignore[arg-type]
+                rng=seed,
+                progress=report,
+            )
+    except LightscanError as exc:
+        fail(exc)
+    table = Table(
+        title=f"feature errors against the truth ({cmp.n_views} poses, same noise) and the calibrations",
+        title_justify="left",
+    )
+    heads = ("codec", "features", "camera RMS / p95 (px)", "projector RMS / p95 (px)", "reproj. cam / proj (px)",
+             "focal err. cam / proj (%)", "princ. pt err. cam / proj (px)")  # fmt: skip
+    for h in heads:
+        table.add_column(h, no_wrap=True)
+    for r in cmp.rows:
+        table.add_row(
+            r.codec,
+            _METHOD_TEXT[r.method],
+            f"{r.camera_feature_rms_px:.4f} / {r.camera_feature_p95_px:.4f}",
+            f"{r.projector_feature_rms_px:.4f} / {r.projector_feature_p95_px:.4f}",
+            f"{r.camera_rms_px:.4f} / {r.projector_rms_px:.4f}",
+            f"{100 * r.camera_focal_rel_error:.4f} / {100 * r.projector_focal_rel_error:.4f}",
+            f"{r.camera_principal_error_px:.3f} / {r.projector_principal_error_px:.3f}",
+        )
+    console.print(table)
 
 
 @calibrate_app.command("virtual")
@@ -304,15 +367,37 @@ def virtual_cmd(
     cameras: Annotated[
         int, typer.Option(min=1, max=2, help="Cameras of the virtual rig (2: the second mirrors the first).")
     ] = 1,
+    board: Annotated[
+        VirtualBoard, typer.Option(help="Board type (rendered under the codes).")
+    ] = VirtualBoard.checkerboard,
+    columns: Annotated[int, typer.Option(help="Features per row: inner corners or circles.")] = 9,
+    rows: Annotated[int, typer.Option(help="Features per column (asymmetric grids: the number of rows).")] = 7,
+    pitch_mm: PitchOpt = 12.0,
+    circle_correction: CircleCorrectionOpt = True,
+    compare_boards: Annotated[
+        bool,
+        typer.Option(
+            "--compare-boards",
+            help="Instead of one calibration: checkerboard corners vs circle-grid centres under the phase "
+            "calibration codec and the Gray code (same poses, same noise), against the truth; writes nothing.",
+        ),
+    ] = False,
 ) -> None:
-    """Calibrate the built-in virtual rig live (a 9x7 checkerboard under Gray codes) and compare with the truth."""
+    """Calibrate the built-in virtual rig live (a board under Gray codes) and compare with the truth."""
     from lightscan._core.boards import Board
     from lightscan.calibrate.multi_workflow import calibrate_virtual_multi
     from lightscan.calibrate.workflow import CalibrationOptions, calibrate_virtual
     from lightscan.sim.default_rig import scaled_rig_model
 
+    if compare_boards:
+        _compare_boards(scale, views, refine, seed)
+        return
     try:
-        options = CalibrationOptions(board=Board("checkerboard", 9, 7, 12.0), refinement=refine.value)  # type: ignore[arg-type]
+        options = CalibrationOptions(
+            board=Board(board.value, columns, rows, pitch_mm),  # type: ignore[arg-type]
+            refinement=refine.value,  # type: ignore[arg-type]
+            circle_correction=circle_correction,
+        )
         calibrate = calibrate_virtual if cameras == 1 else calibrate_virtual_multi
         with progress() as report:
             run = calibrate(
