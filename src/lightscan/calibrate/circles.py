@@ -99,6 +99,8 @@ DEFAULT_CORRECTION_TOL_PX = 2e-3
 #: Band around the imaged disc left out of the projector fit (camera px): the print's edge
 #: (camera blur and the smooth print edge mix dark and bright board in these pixels).
 DEFAULT_EDGE_BAND_PX = 2.0
+#: Boundary samples of an imaged circle when the lens distortion bends its ellipse.
+BOUNDARY_SAMPLES = 128
 #: The projector fit's window reaches this many circle radii from the centre.
 WINDOW_RADII = 2.2
 
@@ -136,9 +138,10 @@ def circle_image_centres(
     Returns
     -------
     (N, 2) ndarray
-        Ellipse centre of each imaged circle (px): the centre of the circle's image conic in
-        normalized coordinates, through the lens distortion; NaN for circles that cross the
-        device's plane at infinity (not imaged as ellipses).
+        Centre of each imaged circle (px): the centre of the circle's image conic in
+        normalized coordinates; with lens distortion, the area centroid of that ellipse
+        after the distortion (what a blob detector measures). NaN for circles that are not
+        imaged as ellipses (they cross the device's plane at infinity).
 
     Raises
     ------
@@ -155,21 +158,54 @@ def circle_image_centres(
     r = check_positive(radius_mm, "radius_mm")
     rot, t = sensor_from_board.rotation, sensor_from_board.translation_mm
     # board plane (x, y, 1) -> normalized image (homogeneous), for a plane through the board origin at z = 0
-    h = np.column_stack([rot[:, 0], rot[:, 1], t])
-    h_inv = np.linalg.inv(h)
+    h_inv = np.linalg.inv(np.column_stack([rot[:, 0], rot[:, 1], t]))
     out = np.full((len(pts), 2), np.nan)
     for i, (cx, cy, cz) in enumerate(pts):
         if abs(cz) > 1e-9 * max(1.0, r):
             raise InputError(f"centres_board: expected points on the board plane z = 0, got z = {cz} mm")
         conic = np.array([[1.0, 0.0, -cx], [0.0, 1.0, -cy], [-cx, -cy, cx * cx + cy * cy - r * r]])
-        image_conic = h_inv.T @ conic @ h_inv
-        centre = np.linalg.solve(image_conic, np.array([0.0, 0.0, 1.0]))
-        # an ellipse (not a hyperbola): the 2x2 block is definite
-        block = image_conic[:2, :2]
-        if np.linalg.det(block) <= 0 or abs(centre[2]) < 1e-15:
+        ellipse = _ellipse(h_inv.T @ conic @ h_inv)
+        if ellipse is None:
             continue
-        out[i] = centre[:2] / centre[2]
-    return model.normalized_to_pixel(out)
+        centre, shape = ellipse
+        out[i] = (
+            _distorted_centroid(model, centre, shape) if model.has_distortion else model.normalized_to_pixel(centre)
+        )
+    return out
+
+
+def _ellipse(conic: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Centre ``c`` and shape ``M`` (``(x - c)ᵀ M (x - c) = 1``) of a conic, or None unless it is a real ellipse."""
+    pole = np.linalg.solve(conic, np.array([0.0, 0.0, 1.0]))  # the centre is the pole of the line at infinity
+    if abs(pole[2]) < 1e-15:
+        return None
+    c_h = pole / pole[2]
+    level = float(c_h @ conic @ c_h)
+    block = conic[:2, :2]
+    if np.linalg.det(block) <= 0 or level == 0:
+        return None
+    shape = block / -level
+    if shape[0, 0] <= 0:
+        return None
+    return c_h[:2], shape
+
+
+def _distorted_centroid(model: CameraModel, centre: np.ndarray, shape: np.ndarray) -> np.ndarray:
+    """Area centroid (px) of the image of a normalized-plane ellipse through the lens distortion.
+
+    The ellipse's boundary is sampled and distorted, and the centroid of the polygon taken
+    (shoelace formula): a blob detector's centre is the centroid of the imaged region, and
+    the distortion bends the ellipse, so its centre alone would be off by the distortion's
+    curvature over the ellipse.
+    """
+    t = np.linspace(0.0, 2.0 * np.pi, BOUNDARY_SAMPLES, endpoint=False)
+    low = np.linalg.cholesky(shape)  # shape = L Lᵀ: x = c + L⁻ᵀ (cos t, sin t)
+    ring = centre + np.linalg.solve(low.T, np.stack([np.cos(t), np.sin(t)])).T
+    uv = model.normalized_to_pixel(ring)
+    x, y = uv[:, 0], uv[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    return np.array([((x + xn) * cross).sum(), ((y + yn) * cross).sum()]) / (3.0 * cross.sum())
 
 
 def circle_centre_bias(
