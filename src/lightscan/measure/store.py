@@ -968,6 +968,7 @@ def plot_trend(
     fig = Figure(figsize=(9.0, 4.5), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
+    ringed = False
     for feature, series in _by_feature(rows):
         t = _times(series)
         y = np.array([r.value for r in series])
@@ -976,12 +977,14 @@ def plot_trend(
         ax.errorbar(t, y, yerr=np.where(np.isnan(u), 0.0, u), fmt="o-", ms=4, lw=1, capsize=3, label=label)
         failed = [i for i, r in enumerate(series) if r.passed is False]
         if failed:
-            ax.scatter(t[failed], y[failed], s=90, facecolors="none", edgecolors="red", zorder=3)
+            label_failed = "failed" if not ringed else None
+            ax.scatter(t[failed], y[failed], s=90, facecolors="none", edgecolors="red", zorder=3, label=label_failed)
+            ringed = True
     times = _times(rows)
-    for key, style in (("lower_limit", "--"), ("upper_limit", "--")):
+    for key, colour in (("lower_limit", "tab:purple"), ("upper_limit", "tab:red")):
         lim = np.array([np.nan if getattr(r, key) is None else getattr(r, key) for r in rows])
         if np.isfinite(lim).any():
-            ax.step(times, lim, where="post", ls=style, color="0.35", lw=1, label=key.replace("_", " "))
+            ax.step(times, lim, where="post", ls="--", color=colour, lw=1, label=key.replace("_", " "))
     ax.set_xlabel("measured at (UTC)")
     ax.set_ylabel(f"{quantities[0]} ({units[0]})")
     n_failed = sum(r.passed is False for r in rows)
