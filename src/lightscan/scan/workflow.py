@@ -28,6 +28,7 @@ from lightscan.decode.reorder import reorder_free_running
 from lightscan.geometry.grid_triangulate import triangulate_fast
 from lightscan.geometry.pointmap import PointMap
 from lightscan.geometry.rig_model import RigModel
+from lightscan.geometry.uncertainty import point_sigma_mm
 from lightscan.patterns._base import Codec
 from lightscan.rig.sequencer import Sequencer
 from lightscan.scan.folder import ScanFolder, ScanManifest, camera_entry
@@ -152,6 +153,28 @@ def captures_to_pointmap(
     return captures_to_maps(codec, stack, model, camera_index, free_running=free_running).pointmap
 
 
+def _view_maps(
+    corr: Correspondence, pmap: PointMap, model: RigModel | None, camera_index: int
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """The arrays of ``cam<i>/decoded.npz`` and ``cam<i>/pointmap.npz``.
+
+    ``decoded``: valid, u_proj / v_proj / contrast / uncertainty_px (what the codec gives);
+    ``pointmap``: points_mm, valid, residual_mm (u and v decoded), sigma_mm (float32, mm, the
+    standard deviation of each point along its camera ray, when the codec gives
+    ``uncertainty_px`` and the rig is known; see :func:`~lightscan.geometry.uncertainty.point_sigma_mm`).
+    """
+    maps: dict[str, np.ndarray] = {"valid": corr.valid}
+    for key in ("u_proj", "v_proj", "contrast", "uncertainty_px"):
+        if getattr(corr, key) is not None:
+            maps[key] = getattr(corr, key)
+    pm: dict[str, np.ndarray] = {"points_mm": pmap.points_mm, "valid": pmap.valid}
+    if pmap.residual_mm is not None:
+        pm["residual_mm"] = pmap.residual_mm
+    if corr.uncertainty_px is not None and model is not None:
+        pm["sigma_mm"] = np.where(pmap.valid, point_sigma_mm(corr, model, camera_index), np.float32(np.nan))
+    return maps, pm
+
+
 def _write_outputs(
     folder: ScanFolder,
     corr: Correspondence,
@@ -159,20 +182,12 @@ def _write_outputs(
     *,
     texture: np.ndarray | None,
     progress: ProgressCallback,
+    model: RigModel | None = None,
 ) -> dict[str, str]:
     outputs: dict[str, str] = {}
-    maps: dict[str, np.ndarray] = {"valid": corr.valid}
-    if corr.u_proj is not None:
-        maps["u_proj"] = corr.u_proj
-    if corr.v_proj is not None:
-        maps["v_proj"] = corr.v_proj
-    if corr.contrast is not None:
-        maps["contrast"] = corr.contrast
+    maps, pm = _view_maps(corr, pmap, model, 0)
     folder.write_maps("cam0/decoded", **maps)
     outputs["decoded"] = "cam0/decoded.npz"
-    pm: dict[str, np.ndarray] = {"points_mm": pmap.points_mm, "valid": pmap.valid}
-    if pmap.residual_mm is not None:
-        pm["residual_mm"] = pmap.residual_mm
     folder.write_maps("cam0/pointmap", **pm)
     outputs["pointmap"] = "cam0/pointmap.npz"
     progress("export", 1, 4)
@@ -220,8 +235,9 @@ def _finish(
     notes: str,
     progress: ProgressCallback,
     extra_outputs: dict[str, str] | None = None,
+    model: RigModel | None = None,
 ) -> ScanSummary:
-    outputs = _write_outputs(folder, corr, pmap, texture=_texture_of(codec, stack), progress=progress)
+    outputs = _write_outputs(folder, corr, pmap, texture=_texture_of(codec, stack), progress=progress, model=model)
     outputs["captures"] = "cam0/captures"
     outputs["calibration"] = "rig.json"
     outputs.update(extra_outputs or {})
@@ -315,14 +331,8 @@ def _finish_multi(
     for i in range(n):
         corr, pmap, stack = corrs[i], pmaps[i], stacks[i]
         prefix = "" if i == 0 else f"cam{i}_"
-        maps: dict[str, np.ndarray] = {"valid": corr.valid}
-        for key in ("u_proj", "v_proj", "contrast"):
-            if getattr(corr, key) is not None:
-                maps[key] = getattr(corr, key)
+        maps, pm = _view_maps(corr, pmap, model, i)
         folder.write_maps(f"cam{i}/decoded", **maps)
-        pm: dict[str, np.ndarray] = {"points_mm": pmap.points_mm, "valid": pmap.valid}
-        if pmap.residual_mm is not None:
-            pm["residual_mm"] = pmap.residual_mm
         folder.write_maps(f"cam{i}/pointmap", **pm)
         outputs[f"{prefix}decoded"] = f"cam{i}/decoded.npz"
         outputs[f"{prefix}pointmap"] = f"cam{i}/pointmap.npz"
@@ -535,6 +545,7 @@ def scan_virtual(
         extra_stats=stats,
         notes=f"virtual rig, scene {scene!r}",
         progress=report,
+        model=model,
     )
 
 
@@ -672,6 +683,7 @@ def reconstruct_stack(
         notes=notes,
         progress=report,
         extra_outputs=extra_outputs,
+        model=calib.model,
     )
     return summary
 
