@@ -59,6 +59,10 @@ PINHOLE_CENTROID_TOL_PX = 1e-6
 DISTORTED_CENTROID_TOL_PX = 1e-4
 #: The ring fit against the corner fit at the true centres under the 3-step phase code.
 MAX_RING_TO_CORNER_RATIO = 0.8
+#: Contrast ratio of paper to print against the albedo ratio: the contrast (white minus black frame)
+#: scales with the albedo, and the pixels compared lie 0.3 radii or more from the print's edge, where
+#: the camera blur (0.5 px) mixes in little of the other side: a few per cent at most.
+ALBEDO_RATIO_REL_TOL = 0.05
 
 RIG = scaled_rig_model(0.5)
 
@@ -125,6 +129,29 @@ def phase_views():
             t_img, t_prj = t_img[::-1], t_prj[::-1]
         out.append((v, det, codec.decode(v.stacks[0]), t_img, t_prj, flipped))
     return out
+
+
+def _board_distance_to_circles(view, board: Board) -> np.ndarray:
+    """Per camera pixel, the distance (mm) on the board from the nearest circle centre (truth)."""
+    cam, pose = RIG.cameras[0], RIG.cams_from_world[0] @ view.world_from_board
+    rays = cam.pixel_rays()
+    normal, origin = pose.rotation[:, 2], pose.translation_mm
+    local = (rays * ((origin @ normal) / (rays @ normal))[..., None] - origin) @ pose.rotation
+    obj = board.object_points()[:, :2]
+    return np.min(np.linalg.norm(local[..., None, :2] - obj[None, None], axis=-1), axis=-1)
+
+
+def test_rendered_circles_have_the_print_contrast_under_the_codes(phase_views) -> None:
+    """The codes' contrast inside the discs and on the paper around them is in the ratio of the albedos."""
+    white, black = 0.85, 0.15  # render_calibration_captures' defaults
+    r = CIRCLES.circle_radius_mm()
+    for v, _det, corr, *_ in phase_views[:1]:
+        d = _board_distance_to_circles(v, CIRCLES)
+        inside, ring = d < 0.7 * r, (d > 1.3 * r) & (d < 2 * r)
+        ratio = np.median(corr.contrast[ring]) / np.median(corr.contrast[inside])
+        assert ratio == pytest.approx(white / black, rel=ALBEDO_RATIO_REL_TOL)
+        # the dark discs decode less often (low modulation): the reason the ring fit leaves them out
+        assert corr.valid[ring].mean() > corr.valid[inside].mean()
 
 
 def _rms(d: np.ndarray) -> float:
