@@ -18,7 +18,9 @@ Expected values:
   its variance smoothed over 7x7 pixels gives ``sigma_i``. The predicted range is the Monte Carlo
   mean (fixed seed) of the range of ``n`` draws ``N(0, sigma_i)`` after the same 0.3 %
   exclusion; the measured range must be within 1.5x of it. For reference the homoscedastic
-  approximation ``2 z(1 - 0.0015) sigma_rms`` is printed too.
+  approximation ``2 z(1 - 0.0015) sigma_rms`` is printed too. The report's own prediction
+  (the decoder's per-pixel uncertainty carried to each point, ``PoseResult.predicted_range_mm``)
+  must agree with the repeat-scan one within 10 %.
 """
 
 from __future__ import annotations
@@ -36,7 +38,9 @@ from lightscan.measure.acceptance import (
     OUTLIER_FRACTION,
     AcceptanceLimits,
     AcceptanceReport,
+    camera_noise_params,
     evaluate_pose,
+    expected_range_mm,
     run_acceptance,
     scan_pose,
     write_acceptance_report,
@@ -56,6 +60,10 @@ MC_TRIALS = 300
 #: Window (px) over which the per-pixel noise variance is averaged.
 NOISE_WINDOW_PX = 7
 SEEDS = (11, 12)
+#: The decoder's noise model (read + shot noise + rounding, carried through the triangulation)
+#: predicts the range within this fraction of the repeat-scan prediction (it ignores the pattern's
+#: own 8-bit rounding and the blur's mixing of the fringe with the shading).
+LIBRARY_PREDICTION_TOL = 0.10
 NOISE_FREE = RenderSettings(noise=False)
 
 
@@ -66,7 +74,8 @@ def model():
 
 @pytest.fixture(scope="module")
 def codec(model):
-    return codec_from_name(DEFAULT_CODEC, model.projector.size, **DEFAULT_CODEC_PARAMS)
+    """The codec ``run_acceptance`` uses: its decoder knows the virtual camera's noise."""
+    return codec_from_name(DEFAULT_CODEC, model.projector.size, **DEFAULT_CODEC_PARAMS, **camera_noise_params())
 
 
 @pytest.fixture(scope="module")
@@ -120,16 +129,27 @@ def _range_check(label: str, measured: float, sigmas: np.ndarray, n: int, rng) -
     return pred
 
 
+def _evaluate(pose, scan):
+    return evaluate_pose(pose, scan.points(), sigma_mm=scan.sigmas(), camera_centre_mm=scan.camera_centre_mm, rng=0)
+
+
+def _check_library_prediction(result, repeat_prediction: float) -> None:
+    """The report's own prediction (decoder noise model -> per-point sigma) agrees with the repeat scans'."""
+    ratio = result.predicted_range_mm / repeat_prediction
+    print(f"   library prediction {result.predicted_range_mm:.4f} mm ({ratio:.3f}x the repeat-scan prediction)")
+    assert abs(ratio - 1) <= LIBRARY_PREDICTION_TOL, result.label
+
+
 @pytest.mark.slow
 def test_sphere_size_and_form_against_noise(model, codec, poses) -> None:
     spheres = [p for p in poses if p.kind == "sphere"]
     assert len(spheres) >= 10
     rng = np.random.default_rng(5)
     for pose in spheres:
-        pm1 = scan_pose(pose, model, codec, rng=SEEDS[0])
-        pm2 = scan_pose(pose, model, codec, rng=SEEDS[1])
-        pm0 = scan_pose(pose, model, codec, settings=NOISE_FREE)
-        r1 = evaluate_pose(pose, pm1.points(), rng=0)
+        s1 = scan_pose(pose, model, codec, rng=SEEDS[0])
+        pm1, pm2 = s1.pointmap, scan_pose(pose, model, codec, rng=SEEDS[1]).pointmap
+        pm0 = scan_pose(pose, model, codec, settings=NOISE_FREE).pointmap
+        r1 = _evaluate(pose, s1)
         r0 = evaluate_pose(pose, pm0.points(), rng=0)
         sigma_ps = math.hypot(r1.uncertainties_mm["P_S"], r0.uncertainties_mm["P_S"])
         print(
@@ -142,7 +162,8 @@ def test_sphere_size_and_form_against_noise(model, codec, poses) -> None:
         sig = _noise_sigma_map(pm1, pm2, _sphere_normals(pm1, centre))
         near = np.linalg.norm(pm1.points_mm - centre, axis=-1) < 1.25 * pose.radius_mm
         sigmas = sig[near & np.isfinite(sig)]
-        _range_check(f"{pose.label} P_F", r1.values_mm["P_F"], sigmas, r1.n_used + r1.n_removed, rng)
+        pred = _range_check(f"{pose.label} P_F", r1.values_mm["P_F"], sigmas, r1.n_used + r1.n_removed, rng)
+        _check_library_prediction(r1, pred)
 
 
 @pytest.mark.slow
@@ -185,9 +206,9 @@ def test_plane_flatness_against_noise(model, codec, poses) -> None:
     assert len(plates) == 6
     rng = np.random.default_rng(6)
     for pose in plates:
-        pm1 = scan_pose(pose, model, codec, rng=SEEDS[0])
-        pm2 = scan_pose(pose, model, codec, rng=SEEDS[1])
-        r1 = evaluate_pose(pose, pm1.points(), rng=0)
+        s1 = scan_pose(pose, model, codec, rng=SEEDS[0])
+        pm1, pm2 = s1.pointmap, scan_pose(pose, model, codec, rng=SEEDS[1]).pointmap
+        r1 = _evaluate(pose, s1)
         normals = np.broadcast_to(pose.plane_normal, pm1.points_mm.shape)
         sig = _noise_sigma_map(pm1, pm2, normals)
         rel = pm1.points_mm - pose.plane_point_mm
@@ -195,7 +216,8 @@ def test_plane_flatness_against_noise(model, codec, poses) -> None:
         on &= np.abs(rel @ pose.plane_axes[0]) < 0.5 * pose.plane_size_mm[0] * 0.97
         on &= np.abs(rel @ pose.plane_axes[1]) < 0.5 * pose.plane_size_mm[1] * 0.97
         sigmas = sig[on & np.isfinite(sig)]
-        _range_check(f"{pose.label} F", r1.values_mm["F"], sigmas, r1.n_used + r1.n_removed, rng)
+        pred = _range_check(f"{pose.label} F", r1.values_mm["F"], sigmas, r1.n_used + r1.n_removed, rng)
+        _check_library_prediction(r1, pred)
 
 
 # -- evaluation on synthetic points (no rendering) -------------------------------------------------------------------
@@ -221,6 +243,27 @@ def test_evaluate_sphere_synthetic(poses) -> None:
     predicted = _predicted_range(np.full(n_seg, sigma), n_seg, np.random.default_rng(0))
     assert res.values_mm["P_F"] == pytest.approx(predicted, rel=0.1)
     assert predicted == pytest.approx(_homoscedastic_range(sigma), rel=0.1)
+
+
+#: Expected range of 10 standard normals (the control-chart constant d2 for n = 10).
+D2_N10 = 3.0775
+
+
+def test_expected_range_reference_values() -> None:
+    assert expected_range_mm(np.ones(10), outlier_fraction=0.0, trials=20_000, rng=0) == pytest.approx(D2_N10, rel=0.01)
+    # many points, 0.3 % excluded: 2 z(1 - 0.0015) sigma
+    sigma = 0.05
+    n = 50_000
+    assert expected_range_mm(np.full(n, sigma), trials=20, rng=0) == pytest.approx(
+        _homoscedastic_range(sigma), rel=0.01
+    )
+    # scales with sigma; the noisiest points dominate
+    mixed = np.r_[np.full(n // 2, sigma), np.full(n // 2, 2 * sigma)]
+    assert expected_range_mm(mixed, trials=20, rng=0) > 1.5 * _homoscedastic_range(sigma)
+    with pytest.raises(InputError, match="sigma_mm"):
+        expected_range_mm(np.array([1.0]))
+    with pytest.raises(InputError, match="outlier_fraction"):
+        expected_range_mm(np.ones(5), outlier_fraction=0.7)
 
 
 def test_evaluate_errors(poses) -> None:
@@ -260,6 +303,9 @@ def test_run_acceptance_small_rig(tmp_path) -> None:
     assert by["F"].ratio_to_noise == pytest.approx(by["F"].max_abs_mm / report.noise_sigma_mm)
     for p in report.poses:
         assert p.n_removed <= OUTLIER_FRACTION * (p.n_used + p.n_removed)
+        assert p.noise_sigma_mm is not None and p.noise_sigma_mm > 0
+    assert by["P_F"].predicted_mm is not None and by["F"].predicted_mm is not None
+    assert "sigma maps" in report.noise_source
     again = AcceptanceReport.from_dict(report.to_dict())
     assert again.to_dict() == report.to_dict()
     path = write_acceptance_report(report, tmp_path / "acc")

@@ -59,11 +59,12 @@ from typing import Any
 import numpy as np
 
 from lightscan import __version__
-from lightscan._core.errors import FileFormatError, InputError
+from lightscan._core.errors import FileFormatError, InputError, ShapeError
 from lightscan._core.validation import as_rng, check_positive
 from lightscan.cloud.fusion import pointmap_in_world
 from lightscan.geometry.pointmap import PointMap
 from lightscan.geometry.rig_model import RigModel
+from lightscan.geometry.uncertainty import point_sigma_mm
 from lightscan.measure.fit import PlaneFit, SphereFit, fit_plane, fit_sphere
 from lightscan.patterns._base import Codec
 from lightscan.patterns.registry import codec_from_name
@@ -81,11 +82,17 @@ __all__ = [
     "DEFAULT_CODEC",
     "DEFAULT_CODEC_PARAMS",
     "EDGE_MARGIN_FRACTION",
+    "FRINGE_CODECS",
     "OUTLIER_FRACTION",
     "PARAMETERS",
     "PLANE_ROI_MM",
+    "RANGE_TRIALS",
+    "TABLE_HEADER",
     "ParameterResult",
     "PoseResult",
+    "PoseScan",
+    "camera_noise_params",
+    "expected_range_mm",
     "evaluate_pose",
     "record_acceptance",
     "scan_pose",
@@ -111,8 +118,23 @@ EDGE_MARGIN_FRACTION = 0.03
 DEFAULT_CODEC = "gray_phase"
 #: Its parameters besides the projector size.
 DEFAULT_CODEC_PARAMS: Mapping[str, Any] = {"n_steps": 8}
+#: Columns of :meth:`AcceptanceReport.table_rows`.
+TABLE_HEADER = (
+    "parameter",
+    "max |value| (mm)",
+    "limit (mm)",
+    "result",
+    "points used/removed",
+    "ratio to noise",
+    "noise alone (mm)",
+    "pose",
+)
+#: Codecs whose decoders take a camera noise model (``read_noise_dn``, ``electrons_per_dn``).
+FRINGE_CODECS = ("phase", "phase_cue", "heterodyne", "gray_phase")
 #: Fewer points than this on an element make its pose fail with a clear message.
 MIN_POINTS = 50
+#: Monte Carlo draws of :func:`expected_range_mm`.
+RANGE_TRIALS = 200
 _MAD_TO_SIGMA = 1.4826
 
 
@@ -191,6 +213,12 @@ class PoseResult:
         RMS residual of the final fit(s).
     measured : dict
         Measured dimensions (``diameter_mm``, ``distance_mm``, ``radii_mm``, ``normal`` ...).
+    noise_sigma_mm : float or None
+        RMS of the points' predicted standard deviation along the surface normal (from the
+        scan's per-point sigma), when known.
+    predicted_range_mm : float or None
+        The P_F (sphere) or F (plate) that this noise alone gives for the points used
+        (:func:`expected_range_mm`), when known.
     """
 
     kind: str
@@ -203,6 +231,8 @@ class PoseResult:
     n_segmented_out: int
     rms_mm: float
     measured: dict[str, Any] = field(default_factory=dict)
+    noise_sigma_mm: float | None = None
+    predicted_range_mm: float | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in ("sphere", "dumbbell", "plane"):
@@ -227,6 +257,8 @@ class PoseResult:
             "n_segmented_out": self.n_segmented_out,
             "rms_mm": self.rms_mm,
             "measured": _plain(self.measured),
+            "noise_sigma_mm": self.noise_sigma_mm,
+            "predicted_range_mm": self.predicted_range_mm,
         }
 
     @classmethod
@@ -243,6 +275,8 @@ class PoseResult:
                 int(data["n_segmented_out"]),
                 float(data["rms_mm"]),
                 dict(data.get("measured", {})),
+                _opt_float(data.get("noise_sigma_mm")),
+                _opt_float(data.get("predicted_range_mm")),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise FileFormatError(f"PoseResult: malformed entry ({exc!r})") from None
@@ -272,6 +306,8 @@ class ParameterResult:
         Standard uncertainty of ``value_mm`` from the fit (P_S, SD), else None.
     ratio_to_noise : float or None
         ``max_abs_mm`` / the noise floor sigma.
+    predicted_mm : float or None
+        For P_F and F: what noise alone gives on that pose (:attr:`PoseResult.predicted_range_mm`).
     """
 
     name: str
@@ -285,6 +321,7 @@ class ParameterResult:
     n_removed: int
     uncertainty_mm: float | None
     ratio_to_noise: float | None
+    predicted_mm: float | None = None
 
     def __post_init__(self) -> None:
         if self.name not in PARAMETERS:
@@ -303,6 +340,7 @@ class ParameterResult:
             "n_removed": self.n_removed,
             "uncertainty_mm": self.uncertainty_mm,
             "ratio_to_noise": self.ratio_to_noise,
+            "predicted_mm": self.predicted_mm,
         }
 
     @classmethod
@@ -320,6 +358,7 @@ class ParameterResult:
                 int(data["n_removed"]),
                 None if data["uncertainty_mm"] is None else float(data["uncertainty_mm"]),
                 None if data["ratio_to_noise"] is None else float(data["ratio_to_noise"]),
+                _opt_float(data.get("predicted_mm")),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise FileFormatError(f"ParameterResult: malformed entry ({exc!r})") from None
@@ -381,17 +420,28 @@ class AcceptanceReport:
         raise InputError(f"name: expected one of {[p.name for p in self.parameters]}, got {name!r}")
 
     def table_rows(self) -> list[tuple[str, ...]]:
-        """Rows of the summary table: parameter, max |value|, limit, result, points used/removed, ratio to noise."""
+        """Rows of the summary table (:data:`TABLE_HEADER`).
+
+        ``noise alone``: for P_F and F the range noise alone gives on that pose's points
+        (Monte Carlo from the per-point sigmas), for P_S and SD the value's standard uncertainty.
+        """
         rows: list[tuple[str, ...]] = []
         for p in self.parameters:
+            signed = p.name in ("P_S", "SD")
+            if signed:
+                alone = "-" if p.uncertainty_mm is None else f"+-{p.uncertainty_mm:.4f}"
+            else:
+                alone = "-" if p.predicted_mm is None else f"{p.predicted_mm:.4f}"
             rows.append(
                 (
                     p.name,
-                    f"{p.value_mm:+.4f}" if p.name in ("P_S", "SD") else f"{p.max_abs_mm:.4f}",
+                    f"{p.value_mm:+.4f}" if signed else f"{p.max_abs_mm:.4f}",
                     "-" if p.limit_mm is None else f"{p.limit_mm:.4f}",
                     {True: "PASS", False: "FAIL", None: "-"}[p.passed],
                     f"{p.n_used}/{p.n_removed}",
                     "-" if p.ratio_to_noise is None else f"{p.ratio_to_noise:.2f}",
+                    alone,
+                    p.pose,
                 )
             )
         return rows
@@ -439,6 +489,10 @@ class AcceptanceReport:
             raise FileFormatError(f"acceptance results: malformed ({exc!r})") from None
 
 
+def _opt_float(value: Any) -> float | None:
+    return None if value is None else float(value)
+
+
 def _plain(value: Any) -> Any:
     """JSON-ready copy: arrays and NumPy scalars to lists and Python numbers."""
     if isinstance(value, Mapping):
@@ -462,81 +516,150 @@ def _robust_sigma(residuals: np.ndarray) -> float:
     return float(_MAD_TO_SIGMA * np.median(np.abs(residuals - np.median(residuals))))
 
 
-def _check_count(points: np.ndarray, what: str, label: str) -> None:
-    if points.shape[0] < MIN_POINTS:
+def _check_count(n: int, what: str, label: str) -> None:
+    if n < MIN_POINTS:
         raise InputError(
-            f"pose {label!r}: expected at least {MIN_POINTS} points on the {what}, got {points.shape[0]} "
-            "(is the artefact in view and lit?)"
+            f"pose {label!r}: expected at least {MIN_POINTS} points on the {what}, got {n} (is the artefact in view and lit?)"
         )
+
+
+def expected_range_mm(
+    sigma_mm: np.ndarray,
+    *,
+    outlier_fraction: float = OUTLIER_FRACTION,
+    trials: int = RANGE_TRIALS,
+    rng: np.random.Generator | int | None = 0,
+) -> float:
+    """Mean range of independent Gaussian residuals ``N(0, sigma_i)`` after removing the largest ``|r|``.
+
+    What pure noise gives for P_F or F: ``n = len(sigma_mm)`` draws, the ``floor(outlier_fraction n)``
+    largest in magnitude removed, ``max - min`` of the rest, averaged over ``trials`` Monte Carlo
+    draws. For equal sigmas and large ``n`` this approaches ``2 z(1 - outlier_fraction / 2) sigma``
+    (5.9 sigma for 0.3 %).
+
+    Parameters
+    ----------
+    sigma_mm : (n,) array_like
+        Standard deviation of each residual (mm), finite and >= 0; n >= 2.
+    outlier_fraction : float
+        In [0, 0.5).
+    trials : int
+        Monte Carlo draws, >= 1.
+    rng : Generator or int or None
+
+    Returns
+    -------
+    float
+        The expected range (mm).
+
+    Raises
+    ------
+    InputError
+        Bad sigmas, fraction or trial count.
+    """
+    s = np.asarray(sigma_mm, dtype=np.float64).reshape(-1)
+    if s.size < 2 or not np.all(np.isfinite(s)) or np.any(s < 0):
+        raise InputError(f"sigma_mm: expected at least 2 finite values >= 0, got {s.size} values")
+    if not 0.0 <= outlier_fraction < 0.5:
+        raise InputError(f"outlier_fraction: expected a value in [0, 0.5), got {outlier_fraction!r}")
+    if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
+        raise InputError(f"trials: expected an integer >= 1, got {trials!r}")
+    gen = as_rng(rng)
+    n = s.size
+    k = math.floor(outlier_fraction * n + 1e-9)
+    total = 0.0
+    for _ in range(int(trials)):
+        z = gen.standard_normal(n) * s
+        if k:
+            z = z[np.argpartition(np.abs(z), n - k - 1)[: n - k]]
+        total += float(z.max() - z.min())
+    return total / int(trials)
 
 
 @dataclass(frozen=True)
 class _ElementFit:
-    """The final least-squares fit of one element and its point counts."""
+    """The final least-squares fit of one element, the indices of its points, and how many were removed."""
 
     fit: Any
-    n_segmented: int
+    index: np.ndarray
     n_removed: int
 
 
-def _final_fit(points: np.ndarray, kind: str, rng: np.random.Generator) -> _ElementFit:
-    """LSQ fit, removal of the ``floor(0.003 n)`` largest ``|residuals|``, LSQ refit of the rest."""
+def _final_fit(points: np.ndarray, index: np.ndarray, kind: str, rng: np.random.Generator) -> _ElementFit:
+    """LSQ fit of ``points[index]``, removal of the ``floor(0.003 n)`` largest ``|residuals|``, LSQ refit of the rest."""
     fitter: Callable[..., Any] = fit_sphere if kind == "sphere" else fit_plane
-    first = fitter(points, method="lsq", rng=rng)
-    k = _n_outliers(points.shape[0])
+    fit = fitter(points[index], method="lsq", rng=rng)
+    k = _n_outliers(index.size)
     if k:
-        order = np.argsort(np.abs(first.residuals_mm))
-        points = points[np.sort(order[: points.shape[0] - k])]
-        first = fitter(points, method="lsq", rng=rng)
-    return _ElementFit(first, points.shape[0] + k, k)
+        order = np.argsort(np.abs(fit.residuals_mm))
+        index = index[np.sort(order[: index.size - k])]
+        fit = fitter(points[index], method="lsq", rng=rng)
+    return _ElementFit(fit, index, k)
 
 
-def _in_band(fit: Any, points: np.ndarray) -> np.ndarray:
-    r = fit.distance(points)
-    inl = np.asarray(fit.inliers, dtype=bool)
-    sigma = _robust_sigma(np.asarray(fit.residuals_mm)[inl])
-    return np.asarray(np.abs(r) <= BAND_SIGMAS * sigma)
+def _band_sigma(fit: Any) -> float:
+    return _robust_sigma(np.asarray(fit.residuals_mm)[np.asarray(fit.inliers, dtype=bool)])
 
 
-def _evaluate_spheres(
+def _segment_spheres(
     pose: ArtefactPose, points: np.ndarray, rng: np.random.Generator
-) -> tuple[list[_ElementFit], int, int]:
-    """Segment and fit each sphere of a sphere or dumbbell pose: (fits, n_roi, n_segmented_out)."""
+) -> tuple[list[np.ndarray], int, int]:
+    """Indices of each sphere's segmented points, the ROI count and the segmented-out count."""
     assert pose.radius_mm is not None
-    ransacs, rois = [], []
+    rois, ransacs = [], []
     for k, centre in enumerate(pose.centres_mm):
-        roi = np.linalg.norm(points - centre, axis=1) < pose.radius_mm * (1 + SPHERE_ROI_FRACTION)
-        _check_count(points[roi], f"sphere {k + 1}", pose.label)
+        roi = np.flatnonzero(np.linalg.norm(points - centre, axis=1) < pose.radius_mm * (1 + SPHERE_ROI_FRACTION))
+        _check_count(roi.size, f"sphere {k + 1}", pose.label)
         rois.append(roi)
         ransacs.append(fit_sphere(points[roi], method="ransac", rng=rng))
-    fits, n_roi, n_out = [], 0, 0
+    segments, n_roi, n_out = [], 0, 0
     for k, (roi, ransac) in enumerate(zip(rois, ransacs, strict=True)):
-        sel = points[roi]
-        keep = _in_band(ransac, sel)
+        band = BAND_SIGMAS * _band_sigma(ransac)
+        keep = np.abs(ransac.distance(points[roi])) <= band
         if pose.kind == "dumbbell":
-            keep &= ~_near_bar(sel, ransacs[0].centre_mm, ransacs[1].centre_mm, pose, ransac)
-        seg = sel[keep]
-        _check_count(seg, f"sphere {k + 1}", pose.label)
-        fits.append(_final_fit(seg, "sphere", rng))
-        n_roi += int(roi.sum())
+            keep &= ~_near_bar(
+                points[roi], ransacs[0].centre_mm, ransacs[1].centre_mm, float(pose.bar_radius_mm or 0.0) + band
+            )
+        _check_count(int(keep.sum()), f"sphere {k + 1}", pose.label)
+        segments.append(roi[keep])
+        n_roi += roi.size
         n_out += int((~keep).sum())
-    return fits, n_roi, n_out
+    return segments, n_roi, n_out
 
 
-def _near_bar(points: np.ndarray, a: np.ndarray, b: np.ndarray, pose: ArtefactPose, ransac: SphereFit) -> np.ndarray:
-    """Points within the bar radius plus the band of the segment between the two sphere centres."""
+def _near_bar(points: np.ndarray, a: np.ndarray, b: np.ndarray, reach_mm: float) -> np.ndarray:
+    """Points within ``reach_mm`` of the segment between the two sphere centres (the bar and its junctions)."""
     axis = b - a
     length = float(np.linalg.norm(axis))
     u = axis / length
     t = (points - a) @ u
     radial = np.linalg.norm((points - a) - t[:, None] * u, axis=1)
-    sigma = _robust_sigma(np.asarray(ransac.residuals_mm)[np.asarray(ransac.inliers, dtype=bool)])
-    bar = float(pose.bar_radius_mm or 0.0) + BAND_SIGMAS * sigma
-    return np.asarray((t > 0) & (t < length) & (radial <= bar))
+    return np.asarray((t > 0) & (t < length) & (radial <= reach_mm))
+
+
+def _normal_sigma(
+    fit: Any, points: np.ndarray, sigma_ray: np.ndarray | None, camera_centre: np.ndarray | None
+) -> np.ndarray | None:
+    """Per-point sigma along the fitted surface's normal: the sigma along the camera ray times |cos|."""
+    if sigma_ray is None or camera_centre is None:
+        return None
+    rays = points - camera_centre
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    if isinstance(fit, SphereFit):
+        normals = points - fit.centre_mm
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    else:
+        normals = np.broadcast_to(fit.normal, points.shape)
+    return np.asarray(sigma_ray * np.abs(np.einsum("ij,ij->i", rays, normals)))
 
 
 def evaluate_pose(
-    pose: ArtefactPose, points_mm: np.ndarray, *, rng: np.random.Generator | int | None = 0
+    pose: ArtefactPose,
+    points_mm: np.ndarray,
+    *,
+    sigma_mm: np.ndarray | None = None,
+    camera_centre_mm: np.ndarray | None = None,
+    rng: np.random.Generator | int | None = 0,
 ) -> PoseResult:
     """Segment an artefact's points from a scan and compute the pose's parameters.
 
@@ -546,8 +669,15 @@ def evaluate_pose(
         The artefact, its calibrated dimensions and nominal placement (world frame).
     points_mm : (N, 3) array_like
         The scan's valid points in the world frame (mm), e.g. ``PointMap.points()``.
+    sigma_mm : (N,) array_like, optional
+        Each point's standard deviation along its camera ray (mm), e.g. from
+        :func:`~lightscan.geometry.uncertainty.point_sigma_mm`; with ``camera_centre_mm`` it
+        gives the pose's noise sigma along the surface normal and, for a sphere or a plate,
+        the range pure noise would give (:func:`expected_range_mm`).
+    camera_centre_mm : (3,) array_like, optional
+        The camera's centre in the world frame (mm).
     rng : Generator or int or None
-        Randomness of the RANSAC segmentation.
+        Randomness of the RANSAC segmentation and the Monte Carlo prediction.
 
     Returns
     -------
@@ -556,35 +686,54 @@ def evaluate_pose(
     Raises
     ------
     InputError
-        Fewer than :data:`MIN_POINTS` points on an element of the artefact.
+        Fewer than :data:`MIN_POINTS` points on an element of the artefact, or ``sigma_mm``
+        without ``camera_centre_mm``.
     ShapeError
-        ``points_mm`` is not (N, 3).
+        ``points_mm`` is not (N, 3), or ``sigma_mm`` not (N,).
     """
     if not isinstance(pose, ArtefactPose):
         raise InputError(f"pose: expected an ArtefactPose, got {type(pose).__name__}")
     p = np.asarray(points_mm, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
-        from lightscan._core.errors import ShapeError
-
         raise ShapeError(f"points_mm: expected shape (N, 3), got {p.shape}")
-    p = p[np.all(np.isfinite(p), axis=1)]
+    sig: np.ndarray | None = None
+    centre: np.ndarray | None = None
+    if sigma_mm is not None:
+        sig = np.asarray(sigma_mm, dtype=np.float64)
+        if sig.shape != (p.shape[0],):
+            raise ShapeError(f"sigma_mm: expected shape ({p.shape[0]},) (one per point), got {sig.shape}")
+        if camera_centre_mm is None:
+            raise InputError("camera_centre_mm: expected the camera centre (3,) with sigma_mm, got None")
+        centre = np.asarray(camera_centre_mm, dtype=np.float64).reshape(3)
+    finite = np.all(np.isfinite(p), axis=1) & (np.isfinite(sig) if sig is not None else True)
+    p = p[finite]
+    sig = None if sig is None else sig[finite]
     gen = as_rng(rng)
     if pose.kind == "plane":
-        return _evaluate_plane(pose, p, gen)
-    fits, n_roi, n_out = _evaluate_spheres(pose, p, gen)
+        return _evaluate_plane(pose, p, sig, centre, gen)
+    segments, n_roi, n_out = _segment_spheres(pose, p, gen)
+    fits = [_final_fit(p, seg, "sphere", gen) for seg in segments]
     spheres: list[SphereFit] = [f.fit for f in fits]
     n_used = sum(s.n_points for s in spheres)
     n_removed = sum(f.n_removed for f in fits)
     rms = float(np.sqrt(sum(s.rms_mm**2 * s.n_points for s in spheres) / n_used))
+    normal_sigmas = [_normal_sigma(f.fit, p[f.index], None if sig is None else sig[f.index], centre) for f in fits]
+    noise = None if normal_sigmas[0] is None else float(np.sqrt(np.mean(np.concatenate(normal_sigmas) ** 2)))  # type: ignore[arg-type]
     assert pose.radius_mm is not None
     if pose.kind == "sphere":
         s = spheres[0]
-        pf = float(np.max(s.residuals_mm) - np.min(s.residuals_mm))
-        ps = 2.0 * s.radius_mm - 2.0 * pose.radius_mm
+        predicted = None
+        if normal_sigmas[0] is not None:
+            # what noise alone gives on the points before the exclusion (those removed had the largest residuals)
+            before = _normal_sigma(s, p[segments[0]], None if sig is None else sig[segments[0]], centre)
+            predicted = expected_range_mm(before, rng=gen)  # type: ignore[arg-type]
         return PoseResult(
             "sphere",
             pose.label,
-            {"P_F": pf, "P_S": ps},
+            {
+                "P_F": float(np.max(s.residuals_mm) - np.min(s.residuals_mm)),
+                "P_S": 2.0 * (s.radius_mm - pose.radius_mm),
+            },
             {"P_S": 2.0 * float(s.std["radius_mm"])},
             n_roi,
             n_used,
@@ -596,6 +745,8 @@ def evaluate_pose(
                 "centre_mm": s.centre_mm.tolist(),
                 "calibrated_diameter_mm": 2.0 * pose.radius_mm,
             },
+            noise,
+            predicted,
         )
     a, b = spheres
     axis = b.centre_mm - a.centre_mm
@@ -619,6 +770,8 @@ def evaluate_pose(
             "diameters_mm": [2.0 * s.radius_mm for s in spheres],
             "form_mm": [float(np.ptp(s.residuals_mm)) for s in spheres],
         },
+        noise,
+        None,
     )
 
 
@@ -629,42 +782,80 @@ def _centre_cov(fit: SphereFit) -> np.ndarray:
     return np.asarray(cov[np.ix_(idx, idx)])
 
 
-def _evaluate_plane(pose: ArtefactPose, p: np.ndarray, gen: np.random.Generator) -> PoseResult:
+def _evaluate_plane(
+    pose: ArtefactPose, p: np.ndarray, sig: np.ndarray | None, centre: np.ndarray | None, gen: np.random.Generator
+) -> PoseResult:
     assert pose.plane_point_mm is not None and pose.plane_normal is not None
     assert pose.plane_axes is not None and pose.plane_size_mm is not None
     rel = p - pose.plane_point_mm
     margin = EDGE_MARGIN_FRACTION * pose.plane_size_mm[1]
     half = np.array(pose.plane_size_mm) / 2 - margin
-    roi = (
+    roi = np.flatnonzero(
         (np.abs(rel @ pose.plane_normal) <= PLANE_ROI_MM)
         & (np.abs(rel @ pose.plane_axes[0]) <= half[0])
         & (np.abs(rel @ pose.plane_axes[1]) <= half[1])
     )
-    sel = p[roi]
-    _check_count(sel, "plane", pose.label)
-    ransac: PlaneFit = fit_plane(sel, method="ransac", rng=gen)
-    keep = _in_band(ransac, sel)
-    seg = sel[keep]
-    _check_count(seg, "plane", pose.label)
-    final = _final_fit(seg, "plane", gen)
+    _check_count(roi.size, "plane", pose.label)
+    ransac: PlaneFit = fit_plane(p[roi], method="ransac", rng=gen)
+    keep = np.abs(ransac.distance(p[roi])) <= BAND_SIGMAS * _band_sigma(ransac)
+    _check_count(int(keep.sum()), "plane", pose.label)
+    segment = roi[keep]
+    final = _final_fit(p, segment, "plane", gen)
     plane: PlaneFit = final.fit
     flatness = float(np.max(plane.residuals_mm) - np.min(plane.residuals_mm))
-    tilt = float(np.degrees(np.arccos(min(1.0, abs(float(plane.normal @ pose.plane_normal))))))
+    angle = float(np.degrees(np.arccos(min(1.0, abs(float(plane.normal @ pose.plane_normal))))))
+    used_sigma = _normal_sigma(plane, p[final.index], None if sig is None else sig[final.index], centre)
+    noise = None if used_sigma is None else float(np.sqrt(np.mean(used_sigma**2)))
+    predicted = None
+    if used_sigma is not None:
+        before = _normal_sigma(plane, p[segment], None if sig is None else sig[segment], centre)
+        predicted = expected_range_mm(before, rng=gen)  # type: ignore[arg-type]
     return PoseResult(
         "plane",
         pose.label,
         {"F": flatness},
         {},
-        int(roi.sum()),
+        roi.size,
         plane.n_points,
         final.n_removed,
         int((~keep).sum()),
         plane.rms_mm,
-        {"normal": plane.normal.tolist(), "angle_to_nominal_deg": tilt},
+        {"normal": plane.normal.tolist(), "angle_to_nominal_deg": angle},
+        noise,
+        predicted,
     )
 
 
 # -- the whole test -----------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PoseScan:
+    """One scan of an artefact pose.
+
+    Attributes
+    ----------
+    pointmap : PointMap
+        Camera 0's points in the world frame (mm).
+    sigma_mm : (H, W) float array or None
+        Each point's standard deviation along its camera ray (mm,
+        :func:`~lightscan.geometry.uncertainty.point_sigma_mm`), NaN where invalid; None when the
+        codec states no uncertainty.
+    camera_centre_mm : (3,) float64
+        Camera 0's centre in the world frame (mm).
+    """
+
+    pointmap: PointMap
+    sigma_mm: np.ndarray | None
+    camera_centre_mm: np.ndarray
+
+    def points(self) -> np.ndarray:
+        """The valid points ``(N, 3)`` (world, mm)."""
+        return self.pointmap.points()
+
+    def sigmas(self) -> np.ndarray | None:
+        """The valid points' sigma along the ray ``(N,)`` (mm), or None."""
+        return None if self.sigma_mm is None else np.asarray(self.sigma_mm[self.pointmap.valid], dtype=np.float64)
+
+
 def scan_pose(
     pose: ArtefactPose,
     model: RigModel,
@@ -672,17 +863,18 @@ def scan_pose(
     *,
     settings: RenderSettings | None = None,
     rng: np.random.Generator | int | None = 0,
-) -> PointMap:
+) -> PoseScan:
     """Scan one artefact pose on a virtual rig of ``model`` through the product path.
 
     The pose's scene alone in front of the rig; the :class:`~lightscan.rig.sequencer.Sequencer`
     shows the codec's frames on the virtual projector and grabs camera 0;
-    :func:`~lightscan.scan.workflow.captures_to_maps` decodes and triangulates.
+    :func:`~lightscan.scan.workflow.captures_to_maps` decodes and triangulates, and
+    :func:`~lightscan.geometry.uncertainty.point_sigma_mm` carries the decoder's per-pixel
+    uncertainty into each point's sigma.
 
     Returns
     -------
-    PointMap
-        Camera 0's points in the world frame (mm).
+    PoseScan
 
     Raises
     ------
@@ -696,7 +888,23 @@ def scan_pose(
     vrig = make_virtual_rig(pose.scene, model=model, settings=settings, rng=rng)
     capture = Sequencer(vrig.projector, vrig.cameras[:1]).run(codec.generate(), labels=codec.frame_labels())
     view = captures_to_maps(codec, capture.stacks[0], model, 0)
-    return pointmap_in_world(view.pointmap, model, 0)
+    corr = view.correspondence
+    sigma = None
+    if corr.uncertainty_px is not None:
+        sigma = np.where(view.pointmap.valid, point_sigma_mm(corr, model, 0), np.nan)
+    centre = model.cams_from_world[0].inverse().translation_mm
+    return PoseScan(pointmap_in_world(view.pointmap, model, 0), sigma, centre)
+
+
+def camera_noise_params(settings: RenderSettings | None = None) -> dict[str, float]:
+    """A fringe codec's camera noise model (``read_noise_dn``, ``electrons_per_dn``) for a virtual camera.
+
+    The read noise and the gain (shot noise) of the simulated camera; the decoder adds the rounding
+    to integer DN itself. With them the decoder's ``uncertainty_px`` -- and so each point's sigma --
+    is that of the camera the rig simulates (a real camera's come from its EMVA 1288 data sheet).
+    """
+    s = settings or RenderSettings()
+    return {"read_noise_dn": s.read_noise_dn, "electrons_per_dn": s.electrons_per_dn}
 
 
 def _summarize(
@@ -723,6 +931,7 @@ def _summarize(
                 worst.n_removed,
                 worst.uncertainties_mm.get(name),
                 None if not sigma else abs(value) / sigma,
+                worst.predicted_range_mm if name in ("P_F", "F") else None,
             )
         )
     verdicts = [r.passed for r in results if r.passed is not None]
@@ -730,11 +939,18 @@ def _summarize(
 
 
 def _noise_floor(poses: Sequence[PoseResult]) -> tuple[float | None, str]:
+    """The per-point noise sigma of the plate poses: from the scans' sigma maps, else the plane fits' RMS."""
     planes = [p for p in poses if p.kind == "plane"]
     if not planes:
-        return None, "none (no plane poses)"
-    sigma = float(np.sqrt(np.mean([p.rms_mm**2 for p in planes])))
-    return sigma, f"RMS residual of the {len(planes)} plane fits"
+        return None, "none (no plate poses)"
+    n = np.array([p.n_used for p in planes], dtype=np.float64)
+    if all(p.noise_sigma_mm is not None for p in planes):
+        var = np.array([p.noise_sigma_mm for p in planes], dtype=np.float64) ** 2
+        return float(np.sqrt(np.sum(n * var) / np.sum(n))), (
+            f"per-point sigma along the normal from the scans' sigma maps, RMS over the {len(planes)} plate poses"
+        )
+    var = np.array([p.rms_mm for p in planes]) ** 2
+    return float(np.sqrt(np.sum(n * var) / np.sum(n))), f"RMS residual of the {len(planes)} plane fits"
 
 
 def run_acceptance(
@@ -819,6 +1035,8 @@ def run_acceptance(
         raise InputError(f"limits: expected AcceptanceLimits, got {type(limits).__name__}")
     model = rig if rig is not None else (default_rig_model() if rig_scale == 1.0 else scaled_rig_model(rig_scale))
     params = dict(DEFAULT_CODEC_PARAMS if codec_params is None and codec == DEFAULT_CODEC else (codec_params or {}))
+    if codec in FRINGE_CODECS:
+        params = {**camera_noise_params(settings), **params}
     the_codec = codec_from_name(codec, model.projector.size, **params)
     volume = measuring_volume(model, near_mm=near_mm, far_mm=far_mm)
     art = Artefacts.for_volume(volume) if artefacts is None else artefacts
@@ -829,8 +1047,12 @@ def run_acceptance(
     results: list[PoseResult] = []
     report("acceptance", 0, len(poses))
     for i, (pose, stream) in enumerate(zip(poses, streams, strict=True)):
-        points = scan_pose(pose, model, the_codec, settings=settings, rng=stream).points()
-        results.append(evaluate_pose(pose, points, rng=stream))
+        scan = scan_pose(pose, model, the_codec, settings=settings, rng=stream)
+        results.append(
+            evaluate_pose(
+                pose, scan.points(), sigma_mm=scan.sigmas(), camera_centre_mm=scan.camera_centre_mm, rng=stream
+            )
+        )
         report("acceptance", i + 1, len(poses))
     sigma, source = _noise_floor(results)
     parameters, passed = _summarize(results, limits, sigma)
@@ -921,7 +1143,7 @@ def write_acceptance_report(report: AcceptanceReport, folder: str | Path, *, ove
     doc.table(
         ReportTable(
             "Summary",
-            ("parameter", "max |value| (mm)", "limit (mm)", "result", "points used/removed", "ratio to noise"),
+            TABLE_HEADER,
             tuple(report.table_rows()),
         )
     )
@@ -937,13 +1159,25 @@ def write_acceptance_report(report: AcceptanceReport, folder: str | Path, *, ove
             p.n_removed,
             p.n_segmented_out,
             p.rms_mm,
+            "-" if p.noise_sigma_mm is None else f"{p.noise_sigma_mm:.5f}",
+            "-" if p.predicted_range_mm is None else f"{p.predicted_range_mm:.4f}",
         )
         for p in report.poses
     )
     doc.table(
         ReportTable(
             "Every pose",
-            ("pose", "values (mm)", "ROI points", "used", "removed (outliers)", "segmented out", "RMS (mm)"),
+            (
+                "pose",
+                "values (mm)",
+                "ROI points",
+                "used",
+                "removed (outliers)",
+                "segmented out",
+                "fit RMS (mm)",
+                "point sigma (mm)",
+                "range from noise alone (mm)",
+            ),
             pose_rows,
         )
     )
