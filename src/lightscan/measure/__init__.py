@@ -1,4 +1,4 @@
-"""Measurement: geometric fits with uncertainties, regions of interest, reports."""
+"""Measurement: geometric fits with uncertainties, regions of interest, inspections, reports."""
 
 from lightscan.measure.fit import (
     CircleFit,
@@ -14,13 +14,34 @@ from lightscan.measure.fit import (
     fit_plane,
     fit_sphere,
 )
+from lightscan.measure.roi import (
+    ROI,
+    AndROI,
+    BoxROI,
+    DistanceROI,
+    MaskROI,
+    PixelROI,
+    PolygonROI,
+    ScanPoints,
+    load_scan_points,
+    roi_from_dict,
+    roi_from_string,
+)
 
 __all__ = [
+    "ROI",
+    "AndROI",
+    "BoxROI",
     "CircleFit",
     "CylinderFit",
+    "DistanceROI",
     "FitResult",
     "LineFit",
+    "MaskROI",
+    "PixelROI",
     "PlaneFit",
+    "PolygonROI",
+    "ScanPoints",
     "SphereFit",
     "fit_circle",
     "fit_cylinder",
@@ -28,4 +49,7 @@ __all__ = [
     "fit_line",
     "fit_plane",
     "fit_sphere",
+    "load_scan_points",
+    "roi_from_dict",
+    "roi_from_string",
 ]

@@ -102,6 +102,8 @@ __all__ = [
 
 Method = Literal["lsq", "ransac"]
 METHODS: tuple[str, ...] = ("lsq", "ransac")
+#: ``method`` of a result: a fit's method, or ``"nominal"`` for an element given, not fitted.
+RESULT_METHODS: tuple[str, ...] = (*METHODS, "nominal")
 
 #: Result format version written by ``to_dict``.
 FIT_FORMAT_VERSION = 1
@@ -132,7 +134,7 @@ def _as_tuple_names(names: Any) -> tuple[str, ...]:
     return tuple(str(n) for n in names)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FitResult:
     """Fields every fit result carries (see the module docstring for the uncertainty model).
 
@@ -148,7 +150,9 @@ class FitResult:
         Names of the parameters, in the order of ``covariance``.
     chi2_reduced : float or None
         ``sum((r / sigma)**2) / dof`` over the inliers when ``sigma_mm`` was given, else ``None``.
-    method : {"lsq", "ransac"}
+    method : {"lsq", "ransac", "nominal"}
+        ``"nominal"``: an element given by its parameters (e.g. :meth:`PlaneFit.nominal`), no
+        points (``n_points`` 0) and zero covariance; use it as a reference.
     threshold_mm : float or None
         Scalar RANSAC inlier distance used (mm); ``None`` for ``"lsq"`` and for the per-point
         ``3 sigma_i`` rule.
@@ -178,7 +182,7 @@ class FitResult:
         cov = np.asarray(self.covariance, dtype=np.float64)
         if cov.shape != (k, k):
             raise ShapeError(f"{type(self).__name__}.covariance: expected shape ({k}, {k}), got {cov.shape}")
-        check_choice(self.method, METHODS, "method")
+        check_choice(self.method, RESULT_METHODS, "method")
         object.__setattr__(self, "residuals_mm", r)
         object.__setattr__(self, "inliers", inl)
         object.__setattr__(self, "covariance", cov)
@@ -249,9 +253,9 @@ class FitResult:
                 "threshold_mm": self.threshold_mm,
                 "n_points": self.n_points,
                 "n_inliers": self.n_inliers,
-                "rms_mm": self.rms_mm,
+                "rms_mm": self.rms_mm if self.n_inliers else None,
                 "dof": self.dof,
-                "chi2_reduced": self.chi2_reduced,
+                "chi2_reduced": _finite_or_none(self.chi2_reduced),
                 "parameter_names": list(self.parameter_names),
                 "std": dict(self.std),
                 "covariance": self.covariance.tolist(),
@@ -276,6 +280,10 @@ class FitResult:
         if data.get("kind") != cls.kind:
             raise FileFormatError(f"{cls.__name__}.from_dict: expected kind {cls.kind!r}, got {data.get('kind')!r}")
         return _from_dict_common(cls, data)
+
+
+def _finite_or_none(x: float | None) -> float | None:
+    return x if x is not None and math.isfinite(x) else None
 
 
 def _common_kwargs(data: Mapping[str, Any]) -> dict[str, Any]:
@@ -317,6 +325,20 @@ def _from_dict_common(cls: type[FitResult], data: Mapping[str, Any]) -> FitResul
         raise FileFormatError(f"{cls.__name__}.from_dict: {exc}") from None
 
 
+def _nominal_common(names: tuple[str, ...]) -> dict[str, Any]:
+    k = len(names)
+    return {
+        "residuals_mm": np.zeros(0),
+        "inliers": np.zeros(0, bool),
+        "covariance": np.zeros((k, k)),
+        "parameter_names": names,
+        "chi2_reduced": None,
+        "method": "nominal",
+        "threshold_mm": None,
+        "dof": 0,
+    }
+
+
 def _unit(v: np.ndarray, name: str) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
     n = float(np.linalg.norm(v))
@@ -325,7 +347,7 @@ def _unit(v: np.ndarray, name: str) -> np.ndarray:
     return v
 
 
-@dataclass(frozen=True, kw_only=True)
+@dataclass(frozen=True, kw_only=True, eq=False)
 class PlaneFit(FitResult):
     """A fitted plane ``normal . (p - point_mm) = 0``.
 
@@ -352,6 +374,12 @@ class PlaneFit(FitResult):
         object.__setattr__(self, "point_mm", np.asarray(self.point_mm, dtype=np.float64).reshape(3))
         object.__setattr__(self, "normal", _unit(np.asarray(self.normal).reshape(3), "PlaneFit.normal"))
 
+    @classmethod
+    def nominal(cls, point_mm: Any, normal: Any) -> PlaneFit:
+        """A given plane (a reference, not fitted): through ``point_mm`` (mm) with ``normal`` (normalized here)."""
+        n = _toward_camera(_normalized(normal, "normal"))
+        return cls(**_nominal_common(_Plane.names), point_mm=_vector3(point_mm, "point_mm"), normal=n)
+
     @property
     def offset_mm(self) -> float:
         """``-normal . point_mm``: the plane is ``normal . p + offset_mm = 0`` (mm)."""
@@ -367,7 +395,7 @@ class PlaneFit(FitResult):
         return {"point_mm": self.point_mm.tolist(), "normal": self.normal.tolist(), "offset_mm": self.offset_mm}
 
 
-@dataclass(frozen=True, kw_only=True)
+@dataclass(frozen=True, kw_only=True, eq=False)
 class SphereFit(FitResult):
     """A fitted sphere.
 
@@ -393,6 +421,16 @@ class SphereFit(FitResult):
         object.__setattr__(self, "radius_mm", check_positive(self.radius_mm, "SphereFit.radius_mm"))
         object.__setattr__(self, "radius_fixed", bool(self.radius_fixed))
 
+    @classmethod
+    def nominal(cls, centre_mm: Any, radius_mm: float) -> SphereFit:
+        """A given sphere (a reference, not fitted)."""
+        return cls(
+            **_nominal_common(_Sphere.names),
+            centre_mm=_vector3(centre_mm, "centre_mm"),
+            radius_mm=radius_mm,
+            radius_fixed=True,
+        )
+
     @property
     def diameter_mm(self) -> float:
         return 2.0 * self.radius_mm
@@ -407,7 +445,7 @@ class SphereFit(FitResult):
         return {"centre_mm": self.centre_mm.tolist(), "radius_mm": self.radius_mm, "radius_fixed": self.radius_fixed}
 
 
-@dataclass(frozen=True, kw_only=True)
+@dataclass(frozen=True, kw_only=True, eq=False)
 class CylinderFit(FitResult):
     """A fitted (infinite) cylinder.
 
@@ -434,6 +472,16 @@ class CylinderFit(FitResult):
         object.__setattr__(self, "axis_direction", d)
         object.__setattr__(self, "radius_mm", check_positive(self.radius_mm, "CylinderFit.radius_mm"))
 
+    @classmethod
+    def nominal(cls, axis_point_mm: Any, axis_direction: Any, radius_mm: float) -> CylinderFit:
+        """A given cylinder (a reference, not fitted); the direction is normalized here."""
+        return cls(
+            **_nominal_common(_Cylinder.names),
+            axis_point_mm=_vector3(axis_point_mm, "axis_point_mm"),
+            axis_direction=_orient(_normalized(axis_direction, "axis_direction")),
+            radius_mm=radius_mm,
+        )
+
     @property
     def diameter_mm(self) -> float:
         return 2.0 * self.radius_mm
@@ -452,7 +500,7 @@ class CylinderFit(FitResult):
         }
 
 
-@dataclass(frozen=True, kw_only=True)
+@dataclass(frozen=True, kw_only=True, eq=False)
 class CircleFit(FitResult):
     """A fitted circle: in a plane (3-D input) or in 2-D.
 
@@ -492,6 +540,15 @@ class CircleFit(FitResult):
     def diameter_mm(self) -> float:
         return 2.0 * self.radius_mm
 
+    @classmethod
+    def nominal(cls, centre_mm: Any, radius_mm: float, normal: Any = None) -> CircleFit:
+        """A given circle (a reference, not fitted): 2-D without ``normal``, else in the plane of ``normal``."""
+        c = np.asarray(centre_mm, dtype=np.float64).ravel()
+        if normal is None:
+            return cls(**_nominal_common(_Circle2D.names), centre_mm=c, normal=None, radius_mm=radius_mm)
+        n = _toward_camera(_normalized(normal, "normal"))
+        return cls(**_nominal_common(_Circle3D.names), centre_mm=c, normal=n, radius_mm=radius_mm)
+
     def _dim(self) -> int:
         return 2 if self.normal is None else 3
 
@@ -514,7 +571,7 @@ class CircleFit(FitResult):
         }
 
 
-@dataclass(frozen=True, kw_only=True)
+@dataclass(frozen=True, kw_only=True, eq=False)
 class LineFit(FitResult):
     """A fitted straight line ``point_mm + t direction``.
 
@@ -545,6 +602,14 @@ class LineFit(FitResult):
             )
         object.__setattr__(self, "point_mm", p)
         object.__setattr__(self, "direction", _unit(d, "LineFit.direction"))
+
+    @classmethod
+    def nominal(cls, point_mm: Any, direction: Any) -> LineFit:
+        """A given line (a reference, not fitted), 2-D or 3-D; the direction is normalized here."""
+        p = np.asarray(point_mm, dtype=np.float64).ravel()
+        d = _orient(_normalized(direction, "direction"))
+        names = _Line(p.shape[0]).names if p.shape[0] in (2, 3) else ()
+        return cls(**_nominal_common(names), point_mm=p, direction=d)
 
     def _dim(self) -> int:
         return int(self.point_mm.shape[0])
@@ -624,6 +689,21 @@ def _check_count(n: int, need: int, what: str) -> None:
 def _orient(v: np.ndarray) -> np.ndarray:
     """Sign convention of directions: the largest-magnitude component positive."""
     return v if v[int(np.argmax(np.abs(v)))] >= 0 else -v
+
+
+def _normalized(v: Any, name: str) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64).ravel()
+    n = float(np.linalg.norm(a)) if a.size else 0.0
+    if a.shape not in ((2,), (3,)) or not np.isfinite(n) or n == 0:
+        raise InputError(f"{name}: expected a non-zero finite 2- or 3-vector, got {np.asarray(v).tolist()!r}")
+    return a / n
+
+
+def _vector3(v: Any, name: str) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64).ravel()
+    if a.shape != (3,) or not np.isfinite(a).all():
+        raise InputError(f"{name}: expected a finite 3-vector (mm), got {np.asarray(v).tolist()!r}")
+    return a
 
 
 def _toward_camera(n: np.ndarray) -> np.ndarray:
