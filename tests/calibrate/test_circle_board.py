@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import typer
@@ -13,9 +14,11 @@ from lightscan._core.boards import Board
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan.calibrate.boards import detect_board
+from lightscan.calibrate.camera import BoardView, calibrate_camera
 from lightscan.calibrate.circles import (
     DEFAULT_CORRECTION_ROUNDS,
     CircleView,
+    calibrate_camera_circles,
     calibrate_circles,
     circle_centre_bias,
     circle_centres_in_projector,
@@ -25,6 +28,7 @@ from lightscan.calibrate.circles import (
 from lightscan.calibrate.projector import projector_corners
 from lightscan.calibrate.workflow import (
     CalibrationOptions,
+    calibrate_camera_folder,
     calibrate_virtual,
     detection_image,
     slstudio_calibration_codec,
@@ -65,6 +69,7 @@ MAX_RING_TO_CORNER_RATIO = 0.8
 ALBEDO_RATIO_REL_TOL = 0.05
 
 RIG = scaled_rig_model(0.5)
+N_PHASE_VIEWS = 5
 
 
 def _region_centroid(model: CameraModel, pose: Pose, centre: np.ndarray, radius: float) -> np.ndarray:
@@ -117,7 +122,7 @@ def test_no_bias_facing_the_camera_and_bad_input() -> None:
 def phase_views():
     """A few circle-grid views under the phase calibration codec, with their decoded maps."""
     codec = slstudio_calibration_codec(RIG.projector.size)
-    poses = random_board_poses(RIG, CIRCLES, 3, rng=21)
+    poses = random_board_poses(RIG, CIRCLES, N_PHASE_VIEWS, rng=21)
     caps = render_calibration_captures(RIG, CIRCLES, poses, codec, rng=22)
     out = []
     for v in caps.views:
@@ -227,6 +232,26 @@ def test_correction_can_be_switched_off() -> None:
     assert CalibrationOptions(board=CIRCLES).to_dict()["circle_correction"] is True
     with pytest.raises(InputError, match="circle_correction"):
         CalibrationOptions(board=CIRCLES, circle_correction="yes")  # type: ignore[arg-type]
+
+
+def test_camera_alone_from_circle_images(phase_views, tmp_path: Path) -> None:
+    """``calibrate camera`` with a circle grid: the same correction without a projector."""
+    views, truth = [], []
+    for v, det, _corr, t_img, _t_prj, _f in phase_views:
+        views.append(BoardView(v.name, CIRCLES.object_points(), det.image_points))
+        truth.append(t_img)
+        (tmp_path / "images").mkdir(exist_ok=True)
+        png = detection_image(v.stacks[0]).round().clip(0, 255).astype(np.uint8)
+        assert cv2.imwrite(str(tmp_path / "images" / f"{v.name}.png"), png)
+    circ = calibrate_camera_circles(views, CIRCLES, lambda vs: calibrate_camera(vs, RIG.cameras[0].size))
+    assert circ.converged and np.isnan(circ.rounds[0].projector_rms_px)
+    before = _rms(np.concatenate([v.image_points - t for v, t in zip(views, truth, strict=True)]))
+    after = _rms(np.concatenate([v.image_points - t for v, t in zip(circ.views, truth, strict=True)]))
+    print(f"camera alone: feature error {before:.4f} -> {after:.4f} px")
+    assert after < MAX_CORRECTED_ERROR_RATIO * before
+    run = calibrate_camera_folder(tmp_path / "images", tmp_path / "out", options=CalibrationOptions(board=CIRCLES))
+    assert run.extra["circle_correction_converged"] and run.extra["circle_bias_rms_px"] > 0
+    assert "Circle centre correction" in (tmp_path / "out" / "report.md").read_text()
 
 
 def test_calibrate_circles_checks_its_input(phase_views) -> None:

@@ -49,7 +49,8 @@ name                                   what
 :func:`circle_centre_bias`             ellipse centre minus projected centre (px)
 :func:`circle_centres_in_projector`    projector coordinates of circle centres
 :func:`circle_radius_px`               imaged circle radius from the centres' spacing
-:func:`calibrate_circles`              the calibration with the bias corrected
+:func:`calibrate_circles`              the rig calibration with the bias corrected
+:func:`calibrate_camera_circles`       the same for a camera alone
 =====================================  =============================================
 """
 
@@ -66,6 +67,7 @@ from lightscan._core.boards import Board
 from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import CalibrationError, InputError, ShapeError
 from lightscan._core.validation import check_positive
+from lightscan.calibrate.camera import BoardView, CameraCalibration
 from lightscan.calibrate.projector import (
     DEFAULT_WINDOW_PX,
     ProjectorCorners,
@@ -78,11 +80,13 @@ from lightscan.geometry.pose import Pose
 
 __all__ = [
     "CIRCLE_KINDS",
+    "CameraCircleCalibration",
     "DEFAULT_CORRECTION_ROUNDS",
     "DEFAULT_CORRECTION_TOL_PX",
     "CircleCalibration",
     "CircleRound",
     "CircleView",
+    "calibrate_camera_circles",
     "calibrate_circles",
     "circle_centre_bias",
     "circle_centres_in_projector",
@@ -489,19 +493,92 @@ def _read_views(views: Sequence[CircleView], points: Sequence[np.ndarray], board
     return out
 
 
-def _view_pose(result: StereoCalibration, view: ProjectorView) -> Pose:
+def _view_pose(
+    camera: CameraModel, poses: dict[str, Pose], name: str, object_points: np.ndarray, image_points: np.ndarray
+) -> Pose:
     """``cam_from_board`` of a view: the calibration's, or solvePnP under its camera for a view it left out."""
-    for used, pose in zip(result.views, result.cam_from_board, strict=True):
-        if used.name == view.name:
-            return pose
-    ok = np.all(np.isfinite(view.image_points), axis=1)
-    cam = result.camera
+    if name in poses:
+        return poses[name]
+    ok = np.all(np.isfinite(image_points), axis=1)
     found, rvec, tvec = cv2.solvePnP(
-        view.object_points[ok], view.image_points[ok], np.array(cam.matrix), np.array(cam.distortion)
+        object_points[ok], image_points[ok], np.array(camera.matrix), np.array(camera.distortion)
     )
     if not found:
-        raise CalibrationError(f"view {view.name!r}: no board pose under the calibrated camera")
+        raise CalibrationError(f"view {name!r}: no board pose under the calibrated camera")
     return Pose.from_rvec_tvec(np.asarray(rvec).reshape(3), np.asarray(tvec).reshape(3))
+
+
+def _check_loop(board: Board, views: list[Any], kind: type, rounds: int, tol_px: float) -> float:
+    _check_circle_board(board)
+    if not views:
+        raise InputError("views: expected at least one circle-grid view, got none")
+    for v in views:
+        if not isinstance(v, kind):
+            raise InputError(f"views: expected {kind.__name__} items, got {type(v).__name__}")
+    if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 1:
+        raise InputError(f"rounds: expected an integer >= 1, got {rounds!r}")
+    return check_positive(tol_px, "tol_px")
+
+
+@dataclass(frozen=True, eq=False)
+class _Fit:
+    """What the correction loop needs of one calibration."""
+
+    result: Any
+    camera: CameraModel
+    poses: dict[str, Pose]
+    camera_rms_px: float
+    projector_rms_px: float
+
+
+def _correction_loop(
+    names: list[str],
+    object_points: list[np.ndarray],
+    detected: list[np.ndarray],
+    board: Board,
+    fit: Callable[[list[np.ndarray]], tuple[list[Any], _Fit]],
+    rounds: int,
+    tol: float,
+) -> tuple[_Fit, _Fit, list[Any], list[Any], list[np.ndarray], list[CircleRound], bool]:
+    """Calibrate, compute the bias, subtract it, calibrate again, ... (see :func:`calibrate_circles`).
+
+    ``fit(camera_points)`` builds the views from the camera points of every view and calibrates them.
+    """
+    radius = board.circle_radius_mm()
+    first_views, first = fit(detected)
+    current, current_views = first, first_views
+    used_bias = [np.zeros_like(d) for d in detected]
+    history: list[CircleRound] = []
+    converged = False
+    for k in range(rounds + 1):
+        # the bias under this round's calibration, and how far it moved from the one this round was corrected by
+        bias = []
+        for name, obj, pts in zip(
+            names, object_points, [d - u for d, u in zip(detected, used_bias, strict=True)], strict=True
+        ):
+            pose = _view_pose(current.camera, current.poses, name, obj, pts)
+            b = circle_centre_bias(current.camera, pose, obj, radius)
+            bias.append(np.where(np.isfinite(b), b, 0.0))
+        change = max(float(np.abs(b - u).max()) for b, u in zip(bias, used_bias, strict=True))
+        norms = np.linalg.norm(np.concatenate(bias), axis=1)
+        history.append(
+            CircleRound(
+                k,
+                current.camera_rms_px,
+                current.projector_rms_px,
+                float(np.sqrt(np.mean(norms**2))),
+                float(norms.max()),
+                float("nan") if k == 0 else change,
+            )
+        )
+        if k > 0 and change < tol:
+            converged = True
+            break
+        if k == rounds:
+            break
+        used_bias = bias
+        current_views, current = fit([d - b for d, b in zip(detected, used_bias, strict=True)])
+    return current, first, current_views, first_views, used_bias, history, converged
 
 
 def calibrate_circles(
@@ -544,53 +621,82 @@ def calibrate_circles(
     CalibrationError
         From ``calibrate``, or a view without a pose under the calibrated camera.
     """
-    _check_circle_board(board)
     views = list(views)
-    if not views:
-        raise InputError("views: expected at least one circle-grid view, got none")
-    for v in views:
-        if not isinstance(v, CircleView):
-            raise InputError(f"views: expected CircleView items, got {type(v).__name__}")
-    if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 1:
-        raise InputError(f"rounds: expected an integer >= 1, got {rounds!r}")
-    tol = check_positive(tol_px, "tol_px")
-    radius = board.circle_radius_mm()
-    first_views = _read_views(views, [v.detected_points for v in views], board)
-    first = calibrate(first_views)
-    result, current_views = first, first_views
-    used_bias = [np.zeros_like(v.detected_points) for v in views]
-    history: list[CircleRound] = []
-    converged = False
-    for k in range(rounds + 1):
-        # the bias under this round's calibration, and how far it moved from the one this round was corrected by
-        bias = [_bias_of(result, v, pv, radius) for v, pv in zip(views, current_views, strict=True)]
-        change = max(float(np.abs(b - u).max()) for b, u in zip(bias, used_bias, strict=True))
-        flat = np.concatenate(bias)
-        norms = np.linalg.norm(flat, axis=1)
-        history.append(
-            CircleRound(
-                k,
-                result.camera_rms_px,
-                result.projector_rms_px,
-                float(np.sqrt(np.mean(norms**2))),
-                float(norms.max()),
-                float("nan") if k == 0 else change,
-            )
-        )
-        if k > 0 and change < tol:
-            converged = True
-            break
-        if k == rounds:
-            break
-        used_bias = bias
-        corrected = [v.detected_points - b for v, b in zip(views, used_bias, strict=True)]
-        current_views = _read_views(views, corrected, board)
-        result = calibrate(current_views)
+    tol = _check_loop(board, views, CircleView, rounds, tol_px)
+
+    def fit(points: list[np.ndarray]) -> tuple[list[Any], _Fit]:
+        pviews = _read_views(views, points, board)
+        res = calibrate(pviews)
+        poses = {v.name: p for v, p in zip(res.views, res.cam_from_board, strict=True)}
+        return pviews, _Fit(res, res.camera, poses, res.camera_rms_px, res.projector_rms_px)
+
+    last, first, last_views, first_views, bias, history, converged = _correction_loop(
+        [v.name for v in views], [v.object_points for v in views], [v.detected_points for v in views],
+        board, fit, rounds, tol,
+    )  # fmt: skip
     return CircleCalibration(
-        result, first, tuple(current_views), tuple(first_views), tuple(used_bias), tuple(history), converged
+        last.result, first.result, tuple(last_views), tuple(first_views), tuple(bias), tuple(history), converged
     )
 
 
-def _bias_of(result: StereoCalibration, view: CircleView, current: ProjectorView, radius_mm: float) -> np.ndarray:
-    b = circle_centre_bias(result.camera, _view_pose(result, current), view.object_points, radius_mm)
-    return np.where(np.isfinite(b), b, 0.0)
+@dataclass(frozen=True, eq=False)
+class CameraCircleCalibration:
+    """The outcome of :func:`calibrate_camera_circles` (a camera alone).
+
+    Attributes
+    ----------
+    result : CameraCalibration
+        From the corrected points.
+    uncorrected : CameraCalibration
+        From the detected ellipse centres.
+    views : tuple of BoardView
+        The corrected views.
+    camera_bias_px : tuple of (N, 2) ndarray
+    rounds : tuple of CircleRound
+        ``projector_rms_px`` is NaN.
+    converged : bool
+    """
+
+    result: CameraCalibration
+    uncorrected: CameraCalibration
+    views: tuple[BoardView, ...]
+    camera_bias_px: tuple[np.ndarray, ...]
+    rounds: tuple[CircleRound, ...]
+    converged: bool
+
+
+def calibrate_camera_circles(
+    views: Sequence[BoardView],
+    board: Board,
+    calibrate: Callable[[list[BoardView]], CameraCalibration],
+    *,
+    rounds: int = DEFAULT_CORRECTION_ROUNDS,
+    tol_px: float = DEFAULT_CORRECTION_TOL_PX,
+) -> CameraCircleCalibration:
+    """A camera alone calibrated from circle-grid views with the centres' perspective bias corrected.
+
+    As :func:`calibrate_circles` without a projector: ``views`` hold the detected ellipse
+    centres and ``calibrate(views) -> CameraCalibration`` (e.g.
+    :func:`~lightscan.calibrate.camera.calibrate_camera` with its options).
+
+    Raises
+    ------
+    InputError
+        Not a circle grid, no views, bad parameters.
+    CalibrationError
+        From ``calibrate``, or a view without a pose under the calibrated camera.
+    """
+    views = list(views)
+    tol = _check_loop(board, views, BoardView, rounds, tol_px)
+
+    def fit(points: list[np.ndarray]) -> tuple[list[Any], _Fit]:
+        bviews = [BoardView(v.name, v.object_points, p) for v, p in zip(views, points, strict=True)]
+        res = calibrate(bviews)
+        poses = dict(zip(res.view_names, res.cam_from_board, strict=True))
+        return bviews, _Fit(res, res.camera, poses, res.rms_px, float("nan"))
+
+    last, first, last_views, _first_views, bias, history, converged = _correction_loop(
+        [v.name for v in views], [v.object_points for v in views], [v.image_points for v in views],
+        board, fit, rounds, tol,
+    )  # fmt: skip
+    return CameraCircleCalibration(last.result, first.result, tuple(last_views), tuple(bias), tuple(history), converged)

@@ -27,6 +27,7 @@ import json
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any, Literal
 
@@ -40,8 +41,10 @@ from lightscan.calibrate.boards import Board, detect_board
 from lightscan.calibrate.camera import BoardView, CameraCalibration, LensModel, calibrate_camera
 from lightscan.calibrate.circles import (
     CIRCLE_KINDS,
+    CameraCircleCalibration,
     CircleCalibration,
     CircleView,
+    calibrate_camera_circles,
     calibrate_circles,
     circle_centres_in_projector,
     circle_radius_px,
@@ -366,7 +369,7 @@ def _calibrate_board(
     return circ.result, circ, list(circ.views)
 
 
-def _circle_extra(circ: CircleCalibration | None) -> tuple[dict[str, Any], list[ReportTable]]:
+def _circle_extra(circ: CircleCalibration | CameraCircleCalibration | None) -> tuple[dict[str, Any], list[ReportTable]]:
     """Figures and a report table of the circle-centre correction."""
     if circ is None:
         return {}, []
@@ -376,17 +379,22 @@ def _circle_extra(circ: CircleCalibration | None) -> tuple[dict[str, Any], list[
         "circle_bias_max_px": last.bias_max_px,
         "circle_correction_rounds": len(circ.rounds) - 1,
         "circle_correction_converged": circ.converged,
-        "uncorrected_camera_rms_px": circ.uncorrected.camera_rms_px,
-        "uncorrected_projector_rms_px": circ.uncorrected.projector_rms_px,
     }
-    rows = tuple(
-        (r.round, r.camera_rms_px, r.projector_rms_px, r.bias_rms_px, r.bias_max_px, r.change_max_px)
-        for r in circ.rounds
-    )
+    camera_only = isinstance(circ, CameraCircleCalibration)
+    if isinstance(circ, CameraCircleCalibration):
+        extra["uncorrected_camera_rms_px"] = circ.uncorrected.rms_px
+    else:
+        extra["uncorrected_camera_rms_px"] = circ.uncorrected.camera_rms_px
+        extra["uncorrected_projector_rms_px"] = circ.uncorrected.projector_rms_px
+    header = ["round", "camera RMS (px)", "projector RMS (px)", "bias RMS (px)", "bias max (px)", "bias change (px)"]
+    rows = [[r.round, r.camera_rms_px, r.projector_rms_px, r.bias_rms_px, r.bias_max_px, r.change_max_px]
+            for r in circ.rounds]  # fmt: skip
+    if camera_only:
+        del header[2]
+        for row in rows:
+            del row[2]
     table = ReportTable(
-        "Circle centre correction (round 0: detected ellipse centres)",
-        ("round", "camera RMS (px)", "projector RMS (px)", "bias RMS (px)", "bias max (px)", "bias change (px)"),
-        rows,
+        "Circle centre correction (round 0: detected ellipse centres)", tuple(header), tuple(tuple(r) for r in rows)
     )
     return extra, [table]
 
@@ -536,12 +544,19 @@ def calibrate_camera_folder(
             not_used[n] = f"board not found ({det.reason})"
     if not views:
         raise _board_not_found_error(options.board, len(named), not_used)
-    result = calibrate_camera(
-        views, size, lens_model=options.camera_lens, min_views=options.min_views, outlier_factor=options.outlier_factor
+    calibrate = partial(
+        calibrate_camera,
+        image_size=size,
+        lens_model=options.camera_lens,
+        min_views=options.min_views,
+        outlier_factor=options.outlier_factor,
     )
+    circ = calibrate_camera_circles(views, options.board, calibrate) if options.corrects_circles else None
+    result = calibrate(views) if circ is None else circ.result
+    extra, tables = _circle_extra(circ)
     all_not_used = {**not_used, **result.rejected}
     if out is None:
-        return CalibrationRun(result, None, None, all_not_used, {}, tuple(views))
+        return CalibrationRun(result, None, None, all_not_used, extra, tuple(views))
     out_dir = ensure_new_dir(Path(out), overwrite=overwrite)
     doc = {
         "format": "lightscan-camera",
@@ -559,10 +574,12 @@ def calibrate_camera_folder(
         title="Camera calibration report",
         board_text=options.board.describe(),
         not_used=not_used,
+        extra=extra,
         fmt=report_format,
         overwrite=overwrite,
+        tables=tables,
     )
-    return CalibrationRun(result, cam_path, report, all_not_used, {}, tuple(views))
+    return CalibrationRun(result, cam_path, report, all_not_used, extra, tuple(views))
 
 
 def truth_comparison(result: StereoCalibration, truth: RigModel, camera_index: int = 0) -> dict[str, float]:
@@ -915,7 +932,6 @@ def compare_boards(
         A calibration failed.
     """
     from dataclasses import replace
-    from functools import partial
 
     from lightscan._core.validation import as_rng
     from lightscan.patterns.registry import codec_from_name
