@@ -20,8 +20,14 @@ kind                      ``columns`` x ``rows`` counts / ``pitch_mm``
                           OpenCV predefined dictionary name (``"DICT_4X4_50"``)
 ========================  ==============================================================
 
-Circle boards are preferred when patterns are projected onto the
-board: circle centres stay easy to extract, corners are disturbed by the fringes.
+Circle grids under projected patterns: a detected circle centre is the centre of the
+imaged ellipse, which is not the image of the circle's centre (a perspective bias of a few
+hundredths of a pixel on a tilted board), and the circle's dark print decodes poorly. The
+calibration workflows correct the bias and read the projector coordinates over the bright
+board around each circle (:mod:`lightscan.calibrate.circles`); read that way, circle
+centres are more accurate than checkerboard corners in both the camera and the projector
+(on the virtual rig by 20-45 %: see :func:`lightscan.calibrate.workflow.compare_boards`),
+while read like corners they are not.
 """
 
 from __future__ import annotations
