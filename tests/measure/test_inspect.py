@@ -9,7 +9,6 @@ the 0.010 mm targets.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -26,6 +25,7 @@ from lightscan.measure.inspect import (
     step_height,
     volume_above,
 )
+from lightscan.measure.roi import ScanPoints
 from lightscan.patterns.registry import codec_from_name
 from lightscan.rig.sequencer import Sequencer
 from lightscan.scan.workflow import captures_to_maps
@@ -46,21 +46,12 @@ BENCH_SCALE = 0.5
 PIXEL_FOOTPRINT_MM = 150.0 / (2500.0 * BENCH_SCALE)  # at the bench distance
 
 
-@dataclass(frozen=True)
-class _ScanPoints:
-    """Stand-in for lightscan.measure.roi.ScanPoints (the fields the inspections read)."""
-
-    points_mm: np.ndarray
-    valid: np.ndarray
-    sigma_mm: np.ndarray | None = None
-
-
-def _scan(scene, seed: int = 1) -> tuple[_ScanPoints, object]:
+def _scan(scene, seed: int = 1) -> tuple[ScanPoints, object]:
     rig = make_virtual_rig(scene, model=bench_rig_model(BENCH_SCALE), rng=seed)
     codec = codec_from_name("heterodyne", rig.model.projector.size, n_steps=4, pitch_px=16.0)
     stack = Sequencer(rig.projector, rig.cameras).run(codec.generate()).stacks[0]
     pm = captures_to_maps(codec, stack, rig.model, 0).pointmap
-    return _ScanPoints(pm.points_mm, pm.valid), rig
+    return ScanPoints.from_pointmap(pm), rig
 
 
 def _plane_points(rng: np.random.Generator, n: int, z: float, sigma: float, centre=(0.0, 0.0), half=5.0) -> np.ndarray:

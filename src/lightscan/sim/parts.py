@@ -15,6 +15,7 @@ part                       what it is
 :class:`StepGauge`         a lower land and an upper land one step higher (2.00 mm by
                            default); truth: the step height and the upper land's volume
 :class:`BlockPart`         a rectangular block standing on the table; truth: its volume
+:class:`SpherePart`        a 20 mm probing sphere in front of a back plane; truth: its diameter
 ========================== ===============================================================
 
 The parts are small (a few cm): the default desktop rig (0.2 mm camera pixels at 500 mm)
@@ -42,7 +43,7 @@ from lightscan._core.errors import InputError
 from lightscan._core.validation import check_choice, check_positive
 from lightscan.geometry.pose import Pose
 from lightscan.geometry.rig_model import RigModel
-from lightscan.sim.scene import Box, Cylinder, Plane, Scene
+from lightscan.sim.scene import Box, Cylinder, Plane, Scene, Sphere
 
 __all__ = [
     "BENCH_BASELINE_MM",
@@ -53,6 +54,7 @@ __all__ = [
     "PART_SCENE_NAMES",
     "PcbPart",
     "PcbTruth",
+    "SpherePart",
     "StepGauge",
     "StepGaugeTruth",
     "bench_rig_model",
@@ -438,6 +440,47 @@ class BlockPart:
         return BlockTruth(
             x * y * h, w.translation_mm.copy(), w.rotation @ np.array([0.0, 0.0, 1.0]), x * y, 2 * (x + y), h
         )
+
+
+# -- sphere ------------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SpherePart:
+    """A matte sphere (a probing artefact) in front of a back plane.
+
+    Parameters
+    ----------
+    diameter_mm : float
+        Calibrated diameter (default 20 mm: 0.1-0.2 of the bench rig's measuring volume diagonal).
+    centre_mm : (3,) sequence of float
+        World position of its centre (default on the bench rig's axis at 150 mm).
+    back_distance_mm : float
+        Distance of the back plane behind the centre.
+    albedo : float
+    """
+
+    diameter_mm: float = 20.0
+    centre_mm: tuple[float, float, float] = (0.0, 0.0, BENCH_WORKING_DISTANCE_MM)
+    back_distance_mm: float = 20.0
+    albedo: float = 0.85
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "diameter_mm", check_positive(self.diameter_mm, "SpherePart.diameter_mm"))
+        c = tuple(float(x) for x in self.centre_mm)
+        if len(c) != 3 or not all(np.isfinite(c)):
+            raise InputError(f"SpherePart.centre_mm: expected three finite coordinates, got {self.centre_mm!r}")
+        object.__setattr__(self, "centre_mm", c)
+        b = check_positive(self.back_distance_mm, "SpherePart.back_distance_mm")
+        if b <= self.diameter_mm / 2:
+            raise InputError(
+                f"SpherePart.back_distance_mm: expected more than the radius {self.diameter_mm / 2}, got {b}"
+            )
+        object.__setattr__(self, "back_distance_mm", b)
+
+    def scene(self) -> Scene:
+        """The sphere and a back plane facing the camera."""
+        c = np.array(self.centre_mm)
+        back = Plane(c + np.array([0.0, 0.0, self.back_distance_mm]), np.array([0.0, 0.0, -1.0]), albedo=_TABLE_ALBEDO)
+        return Scene((Sphere(c, self.diameter_mm / 2, albedo=self.albedo), back))
 
 
 def part_scene(name: str, *, working_distance_mm: float = BENCH_WORKING_DISTANCE_MM) -> Scene:
