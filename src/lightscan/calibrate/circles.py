@@ -8,14 +8,17 @@ circle's centre by a *perspective bias* that grows with ``R²`` and with the til
 board. :func:`circle_centre_bias` computes it from a calibration: the circle's conic
 ``C`` in the board plane is mapped by the plane's homography ``H = [r1 r2 t]`` (board
 to normalized camera coordinates) to ``C' = H⁻ᵀ C H⁻¹``, whose centre is the pole of
-the line at infinity, ``C'⁻¹ (0, 0, 1)ᵀ``; both the ellipse centre and the projected
-circle centre then go through the lens distortion to pixels, and the bias is their
-difference.
+the line at infinity, ``C'⁻¹ (0, 0, 1)ᵀ``. With lens distortion the ellipse is bent on
+its way to pixels, and the detected centre is the centroid of the bent region: its
+boundary, sampled from the conic, is distorted and the polygon's centroid taken. The
+bias is that centre minus the projection of the circle's centre (distortion applied).
 
 :func:`calibrate_circles` calibrates from the detected ellipse centres, computes the bias
 of every circle under the estimated lens and board pose, subtracts it from the
 detections, reads the projector coordinates again at the corrected points and
-recalibrates, until the bias changes by less than ``tol_px`` (two or three rounds).
+recalibrates, until the bias changes by less than ``tol_px`` between two calibrations
+(on the virtual rig one correction already leaves a change of ~1e-5 px; at most
+``rounds`` corrections).
 
 The projector side
 ------------------
