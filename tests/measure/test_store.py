@@ -8,11 +8,13 @@ Every test runs on both backends. PostgreSQL tests need a server: set
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 import os
 import signal
 import socket
+import sqlite3
 import subprocess
 import sys
 import time
@@ -289,7 +291,8 @@ WRITER = """
 import pathlib, sys, time
 from lightscan.measure.store import MeasurementRecord, MeasurementRun, ResultsStore
 
-url, folder, writer, n_runs, n_records = sys.argv[1], pathlib.Path(sys.argv[2]), sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
+url, folder, writer = sys.argv[1], pathlib.Path(sys.argv[2]), sys.argv[3]
+n_runs, n_records, pause_s = int(sys.argv[4]), int(sys.argv[5]), float(sys.argv[6])
 (folder / f"ready-{writer}").write_text("")
 while not (folder / "go").exists():
     time.sleep(0.005)
@@ -298,16 +301,23 @@ ids = []
 for i in range(n_runs):
     records = [MeasurementRecord("q", i * 1000.0 + j + 0.25, feature=f"{writer}-{j}") for j in range(n_records)]
     ids.append(store.add(MeasurementRun("concurrent", f"scans/{writer}", "rig", records=records, extra={"i": i})))
+    time.sleep(pause_s)  # a station between two inspections (0: back to back)
 store.close()
 print(" ".join(map(str, ids)))
 """
+
+
+#: Fewest hand-overs between the two back-to-back writers (in run-id order, of 2 n - 1 possible):
+#: the write lock passes between transactions (70-110 of 119 measured on both backends); a lock
+#: that a writer keeps for all its runs gives 1.
+MIN_WRITER_SWITCHES = 10
 
 
 def test_two_writers_at_once_both_land(db_url: str, tmp_path: Path) -> None:
     n_runs, n_records = 60, 25
     procs = {
         w: subprocess.Popen(
-            [sys.executable, "-c", WRITER, db_url, str(tmp_path), w, str(n_runs), str(n_records)],
+            [sys.executable, "-c", WRITER, db_url, str(tmp_path), w, str(n_runs), str(n_records), "0"],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -324,6 +334,8 @@ def test_two_writers_at_once_both_land(db_url: str, tmp_path: Path) -> None:
         assert "locked" not in err.lower()
     reported = {w: [int(x) for x in outputs[w][0].split()] for w in procs}
     assert len(set(reported["a"]) | set(reported["b"])) == 2 * n_runs
+    order = [w for _, w in sorted((i, w) for w in procs for i in reported[w])]
+    assert sum(a != b for a, b in itertools.pairwise(order)) >= MIN_WRITER_SWITCHES  # they did overlap
     with ResultsStore(db_url) as store:
         for w in procs:
             stored = store.runs(scan=f"scans/{w}")
@@ -432,6 +444,23 @@ def test_sqlite_runs_in_wal_mode_with_a_busy_timeout(tmp_path: Path) -> None:
         assert conn.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
 
 
+def test_a_writer_locked_out_too_long_gets_a_clear_error(tmp_path: Path) -> None:
+    path = tmp_path / "r.sqlite"
+    ResultsStore(f"sqlite:///{path}").close()
+    holder = sqlite3.connect(path, isolation_level=None)
+    holder.execute("BEGIN IMMEDIATE")  # another writer in the middle of a long transaction
+    try:
+        with ResultsStore(f"sqlite:///{path}", busy_timeout_s=0.2) as store:
+            with pytest.raises(StoreError, match=r"stayed locked by another writer for 0.2 s"):
+                store.add(_run(0))
+            assert store.runs() == []  # readers are not blocked, and nothing of the run was written
+            holder.execute("COMMIT")
+            store.add(_run(0))
+            assert len(store.runs()) == 1
+    finally:
+        holder.close()
+
+
 def test_default_url_is_the_environment_or_a_file_here(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv(RESULTS_URL_ENV, raising=False)
@@ -461,6 +490,8 @@ def _free_port() -> int:
 def test_bad_urls_and_unreachable_databases(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="url: expected a database URL"):
         ResultsStore("not a url")
+    with pytest.raises(InputError, match="busy_timeout_s: expected a positive number of seconds"):
+        ResultsStore("sqlite://", busy_timeout_s=0)
     with pytest.raises(InputError, match=r"url: expected a database of \['sqlite', 'postgresql'\], got 'mysql'"):
         ResultsStore("mysql://u:secret@host/db")
     with pytest.raises(MissingFileError, match="does not exist"):
@@ -473,7 +504,7 @@ def test_bad_urls_and_unreachable_databases(tmp_path: Path) -> None:
         ResultsStore(f"sqlite:///{junk}")
     down = f"postgresql://lightscan:secret@127.0.0.1:{_free_port()}/nothing"
     with pytest.raises(StoreError, match="cannot open the results database") as info:
-        ResultsStore(down, busy_timeout_s=2)
+        ResultsStore(down, connect_timeout_s=2)
     assert "secret" not in str(info.value)  # the password is never printed
 
 
@@ -512,3 +543,12 @@ def test_records_and_runs_validate_and_round_trip_through_json() -> None:
             store.measurements(limit=0)
         with pytest.raises(InputError, match="since < until"):
             store.runs(since=T0, until=T0)
+
+
+def test_the_migrations_ship_in_the_package() -> None:
+    """setuptools finds packages only: every folder of migrations is one, so a wheel carries them."""
+    find_packages = pytest.importorskip("setuptools").find_packages
+    found = set(find_packages(str(Path(store_module.__file__).resolve().parents[2])))
+    assert {"lightscan.measure.migrations", "lightscan.measure.migrations.versions"} <= found
+    revisions = sorted(p.name for p in (MIGRATIONS / "versions").glob("[0-9]*.py"))
+    assert [name[:4] for name in revisions] == [FIRST_REVISION, HEAD_REVISION]

@@ -51,6 +51,8 @@ import json
 import math
 import os
 import socket
+import sqlite3
+import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
@@ -213,6 +215,13 @@ def _utc(value: Any, name: str) -> datetime:
     if value.tzinfo is None or value.utcoffset() is None:
         raise InputError(f"{name}: expected a timezone-aware datetime (e.g. datetime.now(UTC)), got the naive {value}")
     return value.astimezone(UTC)
+
+
+def _seconds(value: Any, name: str) -> float:
+    out = _number(value, name, optional=False)
+    if out is None or out <= 0:
+        raise InputError(f"{name}: expected a positive number of seconds, got {value!r}")
+    return out
 
 
 def _now() -> datetime:
@@ -507,8 +516,9 @@ class ResultsStore:
         environment variable ``LIGHTSCAN_RESULTS_URL``, else the SQLite file
         ``lightscan-results.sqlite`` in the current folder.
     busy_timeout_s : float
-        How long a SQLite writer waits for another writer's transaction (s), and the
-        PostgreSQL connect timeout.
+        How long a SQLite writer waits for another writer's transaction to finish (s).
+    connect_timeout_s : float
+        How long to wait for a PostgreSQL server to answer (s; whole seconds, at least 1).
 
     Raises
     ------
@@ -532,12 +542,12 @@ class ResultsStore:
     [0.012]
     """
 
-    def __init__(self, url: str | None = None, *, busy_timeout_s: float = 60.0) -> None:
-        timeout = _number(busy_timeout_s, "busy_timeout_s", optional=False)
-        if timeout is None or timeout <= 0:
-            raise InputError(f"busy_timeout_s: expected a positive number of seconds, got {busy_timeout_s!r}")
+    def __init__(
+        self, url: str | None = None, *, busy_timeout_s: float = 60.0, connect_timeout_s: float = 10.0
+    ) -> None:
+        busy, connect = _seconds(busy_timeout_s, "busy_timeout_s"), _seconds(connect_timeout_s, "connect_timeout_s")
         self._url = self._parse_url(default_results_url() if url is None else url)
-        self._engine = self._create_engine(self._url, timeout)
+        self._engine = self._create_engine(self._url, busy, connect)
         try:
             self._migrate()
         except BaseException:
@@ -572,18 +582,19 @@ class ResultsStore:
         return url
 
     @staticmethod
-    def _create_engine(url: URL, timeout_s: float) -> Engine:
+    def _create_engine(url: URL, busy_timeout_s: float, connect_timeout_s: float) -> Engine:
         try:
             if url.get_backend_name() == "sqlite":
                 memory = url.database in (None, "", ":memory:")
                 engine = sa.create_engine(
                     url,
-                    connect_args={"timeout": timeout_s, "check_same_thread": False},
+                    connect_args={"timeout": busy_timeout_s, "check_same_thread": False},
                     poolclass=sa.pool.StaticPool if memory else None,
                 )
-                _sqlite_events(engine, timeout_s)
+                _sqlite_events(engine, busy_timeout_s)
                 return engine
-            return sa.create_engine(url, connect_args={"connect_timeout": max(1, round(timeout_s))}, pool_pre_ping=True)
+            connect_args = {"connect_timeout": max(1, round(connect_timeout_s))}
+            return sa.create_engine(url, connect_args=connect_args, pool_pre_ping=True)
         except (ModuleNotFoundError, NoSuchModuleError) as exc:
             raise StoreError(
                 f"url: the driver for {_safe(url)} is not installed ({exc}); install lightscan[db] for PostgreSQL"
@@ -598,39 +609,55 @@ class ResultsStore:
         return cfg
 
     def _migrate(self) -> None:
-        """Bring the schema to head, once, under a lock (SQLite: BEGIN IMMEDIATE; PostgreSQL: advisory lock)."""
+        """Bring the schema to head: a read when it is there already, else once, under a lock.
+
+        The lock is SQLite's write lock (BEGIN IMMEDIATE) or a PostgreSQL advisory lock; the
+        state is checked again under it, so of two processes opening a new database at once
+        one migrates it and the other finds it done.
+        """
         from alembic import command
-        from alembic.runtime.migration import MigrationContext
-        from alembic.script import ScriptDirectory
 
         try:
+            with self._engine.connect() as conn:
+                conn.execution_options(lightscan_read=True)
+                conn.begin()
+                if self._schema_at_head(conn):
+                    return
             with self._engine.connect() as conn:
                 conn.begin()
                 if conn.dialect.name == "postgresql":
                     conn.execute(sa.text("SELECT pg_advisory_xact_lock(:k)"), {"k": _PG_MIGRATION_LOCK})
-                cfg = self._config(conn)
-                script = ScriptDirectory.from_config(cfg)
-                known = {rev.revision for rev in script.walk_revisions()}
-                tables = set(sa.inspect(conn).get_table_names())
-                current = set(MigrationContext.configure(conn).get_current_heads())
-                if not current and tables & {"runs", "measurements"}:
-                    raise StoreError(
-                        f"url: {_safe(self._url)} has tables {sorted(tables)} but no lightscan schema version; "
-                        "it is not a lightscan results database (give another URL)"
-                    )
-                newer = sorted(current - known)
-                if newer:
-                    raise StoreError(
-                        f"url: the results database {_safe(self._url)} has schema revision {', '.join(newer)}, "
-                        f"newer than this lightscan {__version__} knows (latest {script.get_current_head()}); "
-                        "upgrade lightscan to use it"
-                    )
-                command.upgrade(cfg, "head")
+                if not self._schema_at_head(conn):
+                    command.upgrade(self._config(conn), "head")
                 conn.commit()
         except DBAPIError as exc:
             raise StoreError(f"url: cannot open the results database {_safe(self._url)}: {_first_line(exc)}") from None
         except SQLAlchemyError as exc:
             raise StoreError(f"url: cannot prepare the results database {_safe(self._url)}: {exc}") from None
+
+    def _schema_at_head(self, conn: Connection) -> bool:
+        """Whether the schema is at the latest revision; refuse a foreign or newer schema."""
+        from alembic.runtime.migration import MigrationContext
+        from alembic.script import ScriptDirectory
+
+        script = ScriptDirectory.from_config(self._config(conn))
+        known = {rev.revision for rev in script.walk_revisions()}
+        current = set(MigrationContext.configure(conn).get_current_heads())
+        if not current:
+            tables = set(sa.inspect(conn).get_table_names())
+            if tables & {"runs", "measurements"}:
+                raise StoreError(
+                    f"url: {_safe(self._url)} has tables {sorted(tables)} but no lightscan schema version; "
+                    "it is not a lightscan results database (give another URL)"
+                )
+        newer = sorted(current - known)
+        if newer:
+            raise StoreError(
+                f"url: the results database {_safe(self._url)} has schema revision {', '.join(newer)}, "
+                f"newer than this lightscan {__version__} knows (latest {script.get_current_head()}); "
+                "upgrade lightscan to use it"
+            )
+        return current == {script.get_current_head()}
 
     # -- public API ------------------------------------------------------------------------------------------------------
     @property
@@ -888,10 +915,46 @@ def _sqlite_events(engine: Engine, timeout_s: float) -> None:
 
     @event.listens_for(engine, "begin")
     def _begin(conn: Connection) -> None:
-        # A writer takes the write lock up front, so it waits (busy timeout) instead of failing on
-        # a lock upgrade; a reader's deferred BEGIN reads its WAL snapshot without waiting.
-        read = conn.get_execution_options().get("lightscan_read", False)
-        conn.exec_driver_sql("BEGIN" if read else "BEGIN IMMEDIATE")
+        # A reader's deferred BEGIN reads its WAL snapshot without waiting. A writer takes the
+        # write lock up front (BEGIN IMMEDIATE), so it waits for its turn instead of failing on a
+        # lock upgrade halfway through.
+        if conn.get_execution_options().get("lightscan_read", False):
+            conn.exec_driver_sql("BEGIN")
+            return
+        _begin_immediate(conn.connection.dbapi_connection, timeout_s)
+
+
+#: How often a waiting SQLite writer asks for the write lock (s).
+SQLITE_LOCK_POLL_S = 0.001
+
+
+def _begin_immediate(dbapi_conn: Any, timeout_s: float) -> None:
+    """BEGIN IMMEDIATE, asking for the lock every millisecond until ``timeout_s``.
+
+    SQLite's own busy handler sleeps longer and longer (up to 100 ms) between attempts, so a
+    writer that commits and begins again back to back keeps the lock for as long as it
+    writes; asking often gives a waiting writer the gap between two transactions.
+    """
+    deadline = time.monotonic() + timeout_s
+    cur = dbapi_conn.cursor()
+    try:
+        cur.execute("PRAGMA busy_timeout = 0")
+        while True:
+            try:
+                cur.execute("BEGIN IMMEDIATE")
+                break
+            except sqlite3.OperationalError as exc:
+                if "locked" not in str(exc) and "busy" not in str(exc):
+                    raise StoreError(f"cannot write to the SQLite results database: {exc}") from None
+                if time.monotonic() >= deadline:
+                    raise StoreError(
+                        f"the SQLite results database stayed locked by another writer for {timeout_s:g} s "
+                        "(busy_timeout_s); nothing was written"
+                    ) from None
+                time.sleep(SQLITE_LOCK_POLL_S)
+    finally:
+        cur.execute(f"PRAGMA busy_timeout = {round(timeout_s * 1000)}")
+        cur.close()
 
 
 def _record(m: Any, extra_key: str = "extra") -> MeasurementRecord:
