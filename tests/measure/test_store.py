@@ -347,6 +347,7 @@ def test_two_writers_at_once_both_land(db_url: str, tmp_path: Path) -> None:
                 assert [r.feature for r in s.run.records] == [f"{w}-{j}" for j in range(n_records)]
         assert len(store.measurements(quantity="q")) == 2 * n_runs * n_records
     assert _orphans(db_url) == 0
+    assert _scalar(db_url, "SELECT count(*) FROM alembic_version") == 1  # migrated once by the two openers
 
 
 # -- schema and migrations -----------------------------------------------------------------------------------------------

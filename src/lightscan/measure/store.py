@@ -688,7 +688,8 @@ class ResultsStore:
         try:
             with self._engine.begin() as conn:
                 pk = conn.execute(sa.insert(RUNS).values(**row)).inserted_primary_key
-                assert pk is not None
+                if pk is None or pk[0] is None:
+                    raise StoreError(f"cannot add the run to {self.url}: the database returned no run id")
                 run_id = int(pk[0])
                 rows = [{"run_id": run_id, "position": i, **r.to_dict()} for i, r in enumerate(run.records)]
                 for start in range(0, len(rows), INSERT_CHUNK_ROWS):
@@ -892,7 +893,9 @@ class _ReadConnection:
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
         assert self._conn is not None
         try:
-            self._conn.rollback()
+            self._conn.rollback()  # nothing to keep: a read
+        except DBAPIError:
+            pass  # the connection is gone (server down); the error that matters is raised below or was
         finally:
             self._conn.close()
         if isinstance(exc, DBAPIError):
