@@ -12,7 +12,7 @@ import sys
 import typer
 
 from lightscan import __version__
-from lightscan.cli import bench_cmd, calibrate_cmd, cloud_cmd, devices_cmd, results_cmd, scan_cmd
+from lightscan.cli import acceptance_cmd, bench_cmd, calibrate_cmd, cloud_cmd, devices_cmd, results_cmd, scan_cmd
 from lightscan.cli._common import console, err_console
 
 app = typer.Typer(
@@ -28,6 +28,7 @@ devices_cmd.register(app)
 bench_cmd.register(app)
 cloud_cmd.register(app)
 results_cmd.register(app)
+acceptance_cmd.register(app)
 
 
 @app.command()

@@ -1189,14 +1189,15 @@ def write_acceptance_report(report: AcceptanceReport, folder: str | Path, *, ove
     return write_measurement_report(folder, doc, report.to_dict(), overwrite=overwrite)
 
 
-def record_acceptance(report: AcceptanceReport, url: str | None = None, *, scan: str | None = None) -> int:
+def record_acceptance(report: AcceptanceReport, store: Any = None, *, scan: str | None = None) -> int:
     """Add the report to a results store (``lightscan[db]``): one record per parameter.
 
     Parameters
     ----------
     report : AcceptanceReport
-    url : str, optional
-        Database URL (default: the store's default).
+    store : ResultsStore or str or None
+        An open :class:`~lightscan.measure.store.ResultsStore` (left open), or a database URL
+        (``None``: the store's default), opened and closed here.
     scan : str, optional
         Where the report was written.
 
@@ -1204,9 +1205,16 @@ def record_acceptance(report: AcceptanceReport, url: str | None = None, *, scan:
     -------
     int
         The id of the stored run.
+
+    Raises
+    ------
+    InputError
+        A bad database URL or a record the store refuses.
     """
     from lightscan.measure.store import MeasurementRecord, MeasurementRun, ResultsStore
 
+    if not isinstance(report, AcceptanceReport):
+        raise InputError(f"report: expected an AcceptanceReport, got {type(report).__name__}")
     records = []
     for p in report.parameters:
         signed = p.name in ("P_S", "SD")
@@ -1221,7 +1229,12 @@ def record_acceptance(report: AcceptanceReport, url: str | None = None, *, scan:
                 upper_limit=limit,
                 passed=p.passed,
                 feature=p.pose,
-                extra={"n_used": p.n_used, "n_removed": p.n_removed, "ratio_to_noise": p.ratio_to_noise},
+                extra={
+                    "n_used": p.n_used,
+                    "n_removed": p.n_removed,
+                    "ratio_to_noise": p.ratio_to_noise,
+                    "noise_alone_mm": p.predicted_mm,
+                },
             )
         )
     codec = report.settings.get("codec", {})
@@ -1239,8 +1252,12 @@ def record_acceptance(report: AcceptanceReport, url: str | None = None, *, scan:
             "n_poses": len(report.poses),
         },
     )
-    store = ResultsStore(url)
-    try:
+    if isinstance(store, ResultsStore):
         return store.add(run)
+    if store is not None and not isinstance(store, str):
+        raise InputError(f"store: expected a ResultsStore, a database URL or None, got {type(store).__name__}")
+    opened = ResultsStore(store)
+    try:
+        return opened.add(run)
     finally:
-        store.close()
+        opened.close()
