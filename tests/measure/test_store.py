@@ -507,6 +507,8 @@ def test_bad_urls_and_unreachable_databases(tmp_path: Path) -> None:
     with pytest.raises(StoreError, match="cannot open the results database") as info:
         ResultsStore(down, connect_timeout_s=2)
     assert "secret" not in str(info.value)  # the password is never printed
+    with pytest.raises(StoreError, match="cannot open the results database postgresql\\+psycopg://"):
+        ResultsStore(f"postgres://127.0.0.1:{_free_port()}/nothing", connect_timeout_s=2)  # the old alias works too
 
 
 # -- records and runs --------------------------------------------------------------------------------------------------

@@ -32,9 +32,14 @@ Guarantees
 ----------
 - :meth:`ResultsStore.add` writes a run and all its records in one transaction: a writer
   killed halfway leaves nothing of that run behind.
-- SQLite runs in WAL mode with a busy timeout: several processes write at once, each
-  waits for its turn (up to ``busy_timeout_s``), readers never block writers.
+- SQLite runs in WAL mode: several processes write at once, each waiting for the write
+  lock (asked for every millisecond, so it passes between the writers' transactions) up
+  to ``busy_timeout_s``; readers neither wait for writers nor block them. PostgreSQL
+  needs nothing of the kind.
 - Values round-trip exactly (float64), times are timezone-aware UTC (microseconds).
+- Failures are :class:`~lightscan._core.errors.StoreError` (database unreachable, locked
+  past the timeout, foreign or newer schema) or ``InputError`` (bad URL, bad filter);
+  passwords are never shown in messages.
 
 Tables
 ------
@@ -73,6 +78,7 @@ from lightscan._core.files import atomic_path
 __all__ = [
     "CSV_COLUMNS",
     "DEFAULT_SQLITE_FILE",
+    "INSERT_CHUNK_ROWS",
     "METADATA",
     "RESULTS_URL_ENV",
     "MeasurementRecord",
@@ -571,8 +577,10 @@ class ResultsStore:
             backend = "postgresql"
         if backend not in _BACKENDS:
             raise InputError(f"url: expected a database of {list(_BACKENDS)}, got {backend!r} ({_safe(url)})")
-        if backend == "postgresql" and url.get_driver_name() in ("postgres", "postgresql", "psycopg2", ""):
-            url = url.set(drivername="postgresql+psycopg")
+        if (backend == "postgresql" and "+" not in url.drivername) or url.drivername == "postgres":
+            url = url.set(drivername="postgresql+psycopg")  # psycopg 3 unless another driver is named
+        elif url.drivername.startswith("postgres+"):
+            url = url.set(drivername="postgresql+" + url.drivername.split("+", 1)[1])
         if backend == "sqlite" and url.database not in (None, "", ":memory:"):
             path = Path(url.database)
             if path.is_dir():
