@@ -313,9 +313,9 @@ class VirtualBoard(StrEnum):
 
 _METHOD_TEXT = {
     "corners": "checkerboard corners",
-    "circles_as_corners": "circle centres, read as corners",
-    "circles": "circle centres (ring fit)",
-    "circles_corrected": "circle centres, bias corrected",
+    "circles_as_corners": "circles read as corners",
+    "circles": "circles, ring fit",
+    "circles_corrected": "circles, ring fit, corrected",
 }
 
 
@@ -334,25 +334,28 @@ def _compare_boards(scale: float, views: int, refine: Refinement, seed: int) -> 
             )
     except LightscanError as exc:
         fail(exc)
-    table = Table(
-        title=f"feature errors against the truth ({cmp.n_views} poses, same noise) and the calibrations",
+    features = Table(
+        title=f"feature errors against the truth, px ({cmp.n_views} poses, same noise for both boards)",
         title_justify="left",
     )
-    heads = ("codec", "features", "camera RMS / p95 (px)", "projector RMS / p95 (px)", "reproj. cam / proj (px)",
-             "focal err. cam / proj (%)", "princ. pt err. cam / proj (px)")  # fmt: skip
-    for h in heads:
-        table.add_column(h, no_wrap=True)
+    calib = Table(title="the calibrations from these features", title_justify="left")
+    for h in ("codec", "features", "camera RMS", "camera p95", "projector RMS", "projector p95"):
+        features.add_column(h, no_wrap=True)
+    for h in ("codec", "features", "RMS cam/proj px", "focal err. cam/proj %", "pp err. cam/proj px"):
+        calib.add_column(h, no_wrap=True)
     for r in cmp.rows:
-        table.add_row(
+        what = _METHOD_TEXT[r.method]
+        features.add_row(r.codec, what, f"{r.camera_feature_rms_px:.4f}", f"{r.camera_feature_p95_px:.4f}",
+                         f"{r.projector_feature_rms_px:.4f}", f"{r.projector_feature_p95_px:.4f}")  # fmt: skip
+        calib.add_row(
             r.codec,
-            _METHOD_TEXT[r.method],
-            f"{r.camera_feature_rms_px:.4f} / {r.camera_feature_p95_px:.4f}",
-            f"{r.projector_feature_rms_px:.4f} / {r.projector_feature_p95_px:.4f}",
+            what,
             f"{r.camera_rms_px:.4f} / {r.projector_rms_px:.4f}",
             f"{100 * r.camera_focal_rel_error:.4f} / {100 * r.projector_focal_rel_error:.4f}",
             f"{r.camera_principal_error_px:.3f} / {r.projector_principal_error_px:.3f}",
         )
-    console.print(table)
+    console.print(features)
+    console.print(calib)
 
 
 @calibrate_app.command("virtual")
