@@ -232,6 +232,10 @@ from lightscan.measure.store import MeasurementRecord, MeasurementRun, ResultsSt
 url, signal_file, n = sys.argv[1], pathlib.Path(sys.argv[2]), int(sys.argv[3])
 store = ResultsStore(url)
 inserts = 0
+if store.engine.dialect.name == "sqlite":
+    @event.listens_for(store.engine, "begin")
+    def small_cache(conn):  # uncommitted pages spill into the WAL file: the kill leaves them on disk
+        conn.exec_driver_sql("PRAGMA cache_size = 8")
 
 @event.listens_for(store.engine, "after_cursor_execute")
 def pause_halfway(conn, cursor, statement, parameters, context, executemany):
@@ -245,6 +249,12 @@ records = [MeasurementRecord("P_F", float(i), feature=f"pin {i}") for i in range
 store.add(MeasurementRun("killed", "scans/killed", "rig", records=records))
 print("the run was committed: the test hook did not pause", flush=True)
 """
+
+
+#: SQLite's default page size (bytes) and the fewest pages of the killed transaction that must be
+#: in the WAL file at the kill: 1000 records of ~60 bytes fill ~15 pages, the cache holds 8.
+SQLITE_PAGE_BYTES = 4096
+SPILLED_PAGES = 4
 
 
 def _wait_for(path: Path, proc: subprocess.Popen[str]) -> None:
@@ -265,12 +275,16 @@ def test_a_killed_writer_leaves_nothing_behind(db_url: str, tmp_path: Path) -> N
         ids = [store.add(r) for r in committed]
     n_big = 3 * INSERT_CHUNK_ROWS  # three statements: the kill lands after the first
     signal_file = tmp_path / "halfway"
+    wal = Path(db_url.removeprefix("sqlite:///") + "-wal") if db_url.startswith("sqlite") else None
+    wal_before = wal.stat().st_size if wal is not None and wal.exists() else 0
     proc = subprocess.Popen(
         [sys.executable, "-c", KILLED_WRITER, db_url, str(signal_file), str(n_big)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     _wait_for(signal_file, proc)
     assert signal_file.read_text() == "1"
+    if wal is not None:  # the transaction's pages are on disk, uncommitted, when the kill lands
+        assert wal.stat().st_size >= wal_before + SPILLED_PAGES * SQLITE_PAGE_BYTES
     os.kill(proc.pid, signal.SIGKILL)
     proc.communicate()
     assert proc.returncode == -signal.SIGKILL
