@@ -33,10 +33,14 @@ as a user's measuring software would:
 
 The largest ``|value|`` of each parameter over its poses is compared with its maximum
 permissible error (:class:`AcceptanceLimits`; a ``None`` limit only reports). Each is also
-given as a multiple of the rig's **noise floor**: the per-point standard deviation along
-the surface normal, the root mean square of the plane fits' residuals (RMS over the plate
-poses). For pure Gaussian noise of that sigma, P_F and F of ``n`` points after the 0.3 %
-exclusion are about ``2 z(1 - 0.0015) = 5.9`` sigma; more means form errors.
+given as a multiple of the rig's **noise floor** sigma: each point's standard deviation along
+the surface normal, from the scan's sigma map (the decoder's per-pixel uncertainty carried
+through the triangulation by :func:`~lightscan.geometry.uncertainty.point_sigma_mm`), as the
+RMS over the plate poses' points; without sigma maps, the RMS of the plane fits' residuals.
+Every sphere and plate pose also states the range that noise alone gives on its points
+(:func:`expected_range_mm`, Monte Carlo of their sigmas): P_F or F well above it means form
+errors. For equal sigmas that range is ``2 z(1 - 0.0015) = 5.9`` sigma after the 0.3 %
+exclusion; noise that varies over the surface gives more.
 
 :func:`write_acceptance_report` writes ``report.html`` and ``results.json``;
 :func:`record_acceptance` adds the run to a results store.
@@ -429,7 +433,7 @@ class AcceptanceReport:
         for p in self.parameters:
             signed = p.name in ("P_S", "SD")
             if signed:
-                alone = "-" if p.uncertainty_mm is None else f"+-{p.uncertainty_mm:.4f}"
+                alone = "-" if p.uncertainty_mm is None else f"±{p.uncertainty_mm:.4f}"
             else:
                 alone = "-" if p.predicted_mm is None else f"{p.predicted_mm:.4f}"
             rows.append(
@@ -556,6 +560,13 @@ def expected_range_mm(
     ------
     InputError
         Bad sigmas, fraction or trial count.
+
+    Examples
+    --------
+    >>> round(expected_range_mm([1.0] * 10, outlier_fraction=0.0, trials=4000) / 3.078, 1)  # d2(10) = 3.078
+    1.0
+    >>> round(expected_range_mm([0.01] * 20_000, trials=20) / 0.01, 1)  # 2 z(0.9985) = 5.94
+    5.9
     """
     s = np.asarray(sigma_mm, dtype=np.float64).reshape(-1)
     if s.size < 2 or not np.all(np.isfinite(s)) or np.any(s < 0):
@@ -609,7 +620,7 @@ def _segment_spheres(
     rois, ransacs = [], []
     for k, centre in enumerate(pose.centres_mm):
         roi = np.flatnonzero(np.linalg.norm(points - centre, axis=1) < pose.radius_mm * (1 + SPHERE_ROI_FRACTION))
-        _check_count(roi.size, f"sphere {k + 1}", pose.label)
+        _check_count(roi.size, _sphere_name(pose, k), pose.label)
         rois.append(roi)
         ransacs.append(fit_sphere(points[roi], method="ransac", rng=rng))
     segments, n_roi, n_out = [], 0, 0
@@ -620,11 +631,15 @@ def _segment_spheres(
             keep &= ~_near_bar(
                 points[roi], ransacs[0].centre_mm, ransacs[1].centre_mm, float(pose.bar_radius_mm or 0.0) + band
             )
-        _check_count(int(keep.sum()), f"sphere {k + 1}", pose.label)
+        _check_count(int(keep.sum()), _sphere_name(pose, k), pose.label)
         segments.append(roi[keep])
         n_roi += roi.size
         n_out += int((~keep).sum())
     return segments, n_roi, n_out
+
+
+def _sphere_name(pose: ArtefactPose, k: int) -> str:
+    return "sphere" if pose.kind == "sphere" else f"dumbbell's sphere {k + 1}"
 
 
 def _near_bar(points: np.ndarray, a: np.ndarray, b: np.ndarray, reach_mm: float) -> np.ndarray:
@@ -976,12 +991,13 @@ def run_acceptance(
     :func:`~lightscan.scan.workflow.captures_to_maps` (the path of ``lightscan scan``) and evaluated by
     :func:`evaluate_pose`.
 
-    The default codec, Gray code + 8-step phase shift, measured best on the default virtual rig among
-    the temporal phase codecs: a single fringe (``phase``) unwraps spatially and cannot order the two
-    separate spheres of a dumbbell; the heterodyne and Gray + phase codecs of 4 steps give the same
-    point noise (the finest fringe carries the coordinate), 8 steps lower it by about sqrt(2), and the
-    Gray code's period order does not fail on the low-modulation rims of the spheres as beat
-    unwrapping can.
+    The default codec is Gray code + 8-step phase shift. Measured on the virtual rig at half resolution
+    (same geometry): the single-fringe ``phase`` codec guesses the absolute period from the scene's
+    median and puts off-centre spheres whole periods away (no point near the corner spheres or one
+    dumbbell's sphere); ``heterodyne`` and ``gray_phase`` give the same point noise at the same number
+    of steps -- the finest fringe carries the coordinate: plate sigma 0.071 mm with 4 steps, 0.050 mm
+    with 8 (sqrt(2) less), P_F and F alike -- and ``gray_phase`` needs 16 frames for 8 steps where
+    ``heterodyne`` needs 24.
 
     Parameters
     ----------
