@@ -269,6 +269,7 @@ def _wait_for(path: Path, proc: subprocess.Popen[str]) -> None:
         time.sleep(0.02)
 
 
+@pytest.mark.slow
 def test_a_killed_writer_leaves_nothing_behind(db_url: str, tmp_path: Path) -> None:
     committed = [_run(i) for i in range(3)]
     with ResultsStore(db_url) as store:
@@ -327,6 +328,7 @@ print(" ".join(map(str, ids)))
 MIN_WRITER_SWITCHES = 10
 
 
+@pytest.mark.slow
 def test_two_writers_at_once_both_land(db_url: str, tmp_path: Path) -> None:
     n_runs, n_records = 60, 25
     procs = {
