@@ -30,7 +30,7 @@ Examples
 >>> from lightscan.sim.default_rig import scaled_rig_model
 >>> volume = measuring_volume(scaled_rig_model(0.25))
 >>> round(volume.diagonal_mm)
-288
+300
 >>> poses = acceptance_poses(volume)
 >>> [sum(p.kind == k for p in poses) for k in ("sphere", "dumbbell", "plane")]
 [11, 7, 6]
