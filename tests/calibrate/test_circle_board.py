@@ -12,6 +12,7 @@ from typer.testing import CliRunner
 
 from lightscan._core.boards import Board
 from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.images import write_image_stack
 from lightscan._core.types import ImageSize
 from lightscan.calibrate.boards import detect_board
 from lightscan.calibrate.camera import BoardView, calibrate_camera
@@ -271,7 +272,7 @@ def test_calibrate_circles_checks_its_input(phase_views) -> None:
     np.testing.assert_allclose(local, whole, atol=1e-9)
 
 
-def test_cli_virtual_with_a_circle_grid(tmp_path: Path) -> None:
+def _app() -> typer.Typer:
     app = typer.Typer()
     calibrate_cmd.register(app)
 
@@ -279,6 +280,31 @@ def test_cli_virtual_with_a_circle_grid(tmp_path: Path) -> None:
     def other() -> None:  # a second command keeps "calibrate" a sub-command group
         pass
 
+    return app
+
+
+def test_cli_rig_folder_with_a_circle_grid(phase_views, tmp_path: Path) -> None:
+    """``calibrate rig`` on SLStudio-style sequences of a circle grid: corrected, in the report and rig.json."""
+    for k, (v, *_rest) in enumerate(phase_views):
+        write_image_stack(tmp_path / "seq" / f"calseq{k + 1}", v.stacks[0], prefix="frameSeq_")
+    size = f"{RIG.projector.size.width}x{RIG.projector.size.height}"
+    board = ["--board", "circles", "--columns", "9", "--rows", "7", "--pitch-mm", "12"]
+
+    def run(out: str, *more: str):
+        args = ["calibrate", "rig", str(tmp_path / "seq"), "--projector-size", size, "--out", str(tmp_path / out)]
+        return CliRunner().invoke(_app(), [*args, *board, *more])
+
+    res = run("out")
+    assert res.exit_code == 0, res.output
+    assert "circle correction converged" in res.output and (tmp_path / "out" / "rig.json").exists()
+    assert "Circle centre correction" in (tmp_path / "out" / "report.md").read_text()
+    off = run("off", "--no-circle-correction")
+    assert off.exit_code == 0, off.output
+    assert "circle correction" not in off.output
+
+
+def test_cli_virtual_with_a_circle_grid(tmp_path: Path) -> None:
+    app = _app()
     args = ["calibrate", "virtual", "--out", str(tmp_path / "v"), "--views", "4", "--scale", "0.25",
             "--board", "asymmetric_circles", "--columns", "4", "--rows", "11", "--pitch-mm", "8"]  # fmt: skip
     res = CliRunner().invoke(app, args)
