@@ -312,10 +312,10 @@ class VirtualBoard(StrEnum):
 
 
 _METHOD_TEXT = {
-    "corners": "checkerboard corners",
-    "circles_as_corners": "circles read as corners",
-    "circles": "circles, ring fit",
-    "circles_corrected": "circles, ring fit, corrected",
+    "corners": "corners",
+    "circles_as_corners": "circles as corners",
+    "circles": "circles, ring",
+    "circles_corrected": "circles, ring+corr.",
 }
 
 
@@ -338,10 +338,13 @@ def _compare_boards(scale: float, views: int, refine: Refinement, seed: int) -> 
         title=f"feature errors against the truth, px ({cmp.n_views} poses, same noise for both boards)",
         title_justify="left",
     )
-    calib = Table(title="the calibrations from these features", title_justify="left")
-    for h in ("codec", "features", "camera RMS", "camera p95", "projector RMS", "projector p95"):
+    calib = Table(
+        title="the calibrations (camera / projector): reprojection RMS, focal and principal point errors",
+        title_justify="left",
+    )
+    for h in ("codec", "features", "cam. RMS", "cam. p95", "proj. RMS", "proj. p95"):
         features.add_column(h, no_wrap=True)
-    for h in ("codec", "features", "RMS cam/proj px", "focal err. cam/proj %", "pp err. cam/proj px"):
+    for h in ("codec", "features", "RMS (px)", "focal (%)", "pr. pt (px)"):
         calib.add_column(h, no_wrap=True)
     for r in cmp.rows:
         what = _METHOD_TEXT[r.method]
@@ -350,9 +353,9 @@ def _compare_boards(scale: float, views: int, refine: Refinement, seed: int) -> 
         calib.add_row(
             r.codec,
             what,
-            f"{r.camera_rms_px:.4f} / {r.projector_rms_px:.4f}",
-            f"{100 * r.camera_focal_rel_error:.4f} / {100 * r.projector_focal_rel_error:.4f}",
-            f"{r.camera_principal_error_px:.3f} / {r.projector_principal_error_px:.3f}",
+            f"{r.camera_rms_px:.4f}/{r.projector_rms_px:.4f}",
+            f"{100 * r.camera_focal_rel_error:.4f}/{100 * r.projector_focal_rel_error:.4f}",
+            f"{r.camera_principal_error_px:.3f}/{r.projector_principal_error_px:.3f}",
         )
     console.print(features)
     console.print(calib)
