@@ -43,6 +43,7 @@ from lightscan.measure.store import (
     MeasurementRun,
     ResultsStore,
     StoredMeasurement,
+    StoredRun,
 )
 
 PG_ENV = "LIGHTSCAN_TEST_POSTGRES_URL"
@@ -189,6 +190,8 @@ def test_round_trip_with_every_filter(db_url: str) -> None:
         assert store.measurements(limit=4) == expected[-4:]
         assert all(m.measured_at.tzinfo is UTC for m in expected)
         assert store.measurements(quantity="P_F")[0].record == runs[0].records[0]
+        assert [StoredMeasurement.from_dict(json.loads(json.dumps(m.to_dict()))) for m in expected] == expected
+        assert [StoredRun.from_dict(json.loads(json.dumps(r.to_dict()))) for r in stored] == stored
 
 
 def test_csv_export_is_exact(db_url: str, tmp_path: Path) -> None:

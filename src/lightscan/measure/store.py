@@ -230,6 +230,12 @@ def _seconds(value: Any, name: str) -> float:
     return out
 
 
+def _run_id(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise InputError(f"{name}: expected a positive int (a run id), got {value!r}")
+    return int(value)
+
+
 def _now() -> datetime:
     return datetime.now(UTC)
 
@@ -423,9 +429,26 @@ class StoredRun:
     id: int
     run: MeasurementRun
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "id", _run_id(self.id, "id"))
+        if not isinstance(self.run, MeasurementRun):
+            raise InputError(f"run: expected a MeasurementRun, got {type(self.run).__name__}")
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict: ``{"id": ..., "run": run.to_dict()}``."""
         return {"id": self.id, "run": self.run.to_dict()}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> StoredRun:
+        """Inverse of :meth:`to_dict`.
+
+        Raises
+        ------
+        InputError
+            ``data`` is not a dict with ``id`` and ``run``, or a value is out of its domain.
+        """
+        kw = _known_keys(cls, data, required=("id", "run"))
+        return cls(id=kw["id"], run=MeasurementRun.from_dict(kw["run"]))
 
 
 @dataclass(frozen=True)
@@ -455,6 +478,29 @@ class StoredMeasurement:
     passed: bool | None
     feature: str | None
     extra: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "run_id", _run_id(self.run_id, "run_id"))
+        set_(self, "measured_at", _utc(self.measured_at, "measured_at"))
+        record = self.record  # validates the record's fields (and normalizes them)
+        for name in ("quantity", "value", "unit", "uncertainty", "lower_limit", "upper_limit", "passed", "feature",
+                     "extra"):  # fmt: skip
+            set_(self, name, getattr(record, name))
+        set_(self, "run_extra", _clean_extra(self.run_extra, "run_extra"))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> StoredMeasurement:
+        """Inverse of :meth:`to_dict`.
+
+        Raises
+        ------
+        InputError
+            ``data`` is not a dict with every field, has unknown keys or a value out of its domain.
+        """
+        kw = _known_keys(cls, data, required=CSV_COLUMNS)
+        kw["measured_at"] = _parse_time(kw["measured_at"], "measured_at")
+        return cls(**kw)
 
     @property
     def record(self) -> MeasurementRecord:
