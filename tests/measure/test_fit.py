@@ -422,3 +422,23 @@ def test_unit_vector_covariance_is_tangent():
     fit = fit_plane(_noisy(plane_points(300, rng), rng))
     cov_n = fit.covariance[:3, :3]
     assert abs(fit.normal @ cov_n @ fit.normal) < 1e-6 * np.trace(cov_n)
+
+
+def test_viewpoint_projects_the_along_ray_sigma():
+    """Noise along the camera rays: the residual's sd is sigma |cos theta|; with the viewpoint chi2 ~ 1."""
+    rng = np.random.default_rng(16)
+    p = sphere_cap(4000, rng, half_angle=1.4)
+    rays = p / np.linalg.norm(p, axis=1, keepdims=True)  # camera at the origin
+    noisy = p + rays * rng.normal(0, NOISE_MM, (len(p), 1))
+    plain = fit_sphere(noisy, sigma_mm=NOISE_MM)
+    projected = fit_sphere(noisy, sigma_mm=NOISE_MM, viewpoint_mm=[0.0, 0.0, 0.0])
+    assert plain.chi2_reduced is not None and projected.chi2_reduced is not None
+    assert plain.chi2_reduced < 0.8  # the along-ray sigma overstates oblique residuals
+    assert abs(projected.chi2_reduced - 1.0) < 4 * np.sqrt(2 / projected.dof)
+    assert projected.viewpoint_mm is not None and plain.viewpoint_mm is None
+    assert projected.std["radius_mm"] < plain.std["radius_mm"]
+    assert _z(projected, "radius_mm", RADIUS) < Z_NOISY
+    with pytest.raises(InputError, match="viewpoint_mm"):
+        fit_sphere(noisy, viewpoint_mm=[0.0, 0.0, 0.0])
+    back = fit_from_dict(json.loads(json.dumps(projected.to_dict())))
+    assert np.array_equal(back.viewpoint_mm, projected.viewpoint_mm)

@@ -39,9 +39,13 @@ Both assume independent residuals. Noise correlated between neighbouring points 
 blur, the projector's fringe width) makes the true uncertainty larger than this covariance
 says.
 
-``sigma_mm`` is the standard deviation along the measurement direction and is used as the
-standard deviation of each point's geometric residual: exact for a surface seen head-on,
-an overestimate (conservative) where the surface is seen obliquely.
+``sigma_mm`` is the standard deviation along the measurement direction (the camera ray). By
+default it is used as the standard deviation of each point's geometric residual: exact for a
+surface seen head-on, an overestimate (conservative, ``chi2_reduced < 1``) where the surface
+is seen obliquely. Give the plane, sphere and cylinder fits the camera centre
+``viewpoint_mm`` (``(0, 0, 0)`` for camera 0's points in a scan's world frame) and they use
+``sigma_i |cos theta_i|`` instead, ``theta_i`` the angle between point i's ray and the
+fitted element's normal there (floored at :data:`MIN_OBLIQUITY_COS`), reweighting twice.
 
 Robust fitting
 --------------
@@ -123,6 +127,12 @@ MAX_TRIM_ROUNDS = 10
 DEGENERATE_RTOL = 1e-9
 #: Condition number of J^T W J above which the parameters are not determined by the points.
 MAX_CONDITION = 1e14
+#: Floor of ``|cos theta|`` when ``viewpoint_mm`` projects sigma onto the residual direction: rays
+#: within ~84 degrees of grazing count as 84 degrees (the decoded point also moves across its ray
+#: there: blur and the pixel footprint, which the along-ray sigma does not describe).
+MIN_OBLIQUITY_COS = 0.1
+#: Reweighting rounds with ``viewpoint_mm`` (the normals of the first fit are close enough).
+OBLIQUITY_ROUNDS = 2
 #: Neighbours for the local surface normals of the cylinder's seeds.
 NORMAL_NEIGHBOURS = 12
 
@@ -158,6 +168,8 @@ class FitResult:
         ``3 sigma_i`` rule.
     dof : int
         Degrees of freedom of the inlier fit (residuals minus free parameters).
+    viewpoint_mm : (3,) float64 or None
+        The camera centre ``sigma_mm`` was projected from (plane, sphere, cylinder fits), if given.
     """
 
     residuals_mm: np.ndarray
@@ -168,6 +180,7 @@ class FitResult:
     method: str
     threshold_mm: float | None
     dof: int
+    viewpoint_mm: np.ndarray | None = None
 
     kind: ClassVar[str] = ""
 
@@ -187,6 +200,8 @@ class FitResult:
         object.__setattr__(self, "inliers", inl)
         object.__setattr__(self, "covariance", cov)
         object.__setattr__(self, "parameter_names", _as_tuple_names(self.parameter_names))
+        if self.viewpoint_mm is not None:
+            object.__setattr__(self, "viewpoint_mm", _vector3(self.viewpoint_mm, "viewpoint_mm"))
 
     @property
     def n_points(self) -> int:
@@ -256,6 +271,7 @@ class FitResult:
                 "rms_mm": self.rms_mm if self.n_inliers else None,
                 "dof": self.dof,
                 "chi2_reduced": _finite_or_none(self.chi2_reduced),
+                "viewpoint_mm": None if self.viewpoint_mm is None else self.viewpoint_mm.tolist(),
                 "parameter_names": list(self.parameter_names),
                 "std": dict(self.std),
                 "covariance": self.covariance.tolist(),
@@ -299,6 +315,7 @@ def _common_kwargs(data: Mapping[str, Any]) -> dict[str, Any]:
             "method": str(data["method"]),
             "threshold_mm": None if data.get("threshold_mm") is None else float(data["threshold_mm"]),
             "dof": int(data["dof"]),
+            "viewpoint_mm": None if data.get("viewpoint_mm") is None else np.asarray(data["viewpoint_mm"], np.float64),
         }
     except KeyError as exc:
         raise FileFormatError(f"fit result: missing field {exc.args[0]!r}") from None
@@ -679,6 +696,12 @@ def _sigma_array(sigma_mm: Any, n: int) -> np.ndarray | None:
         bad = int((~(np.isfinite(s) & (s > 0))).sum())
         raise InputError(f"sigma_mm: expected finite values > 0, got {bad} of {n} that are not (NaN, inf or <= 0)")
     return s
+
+
+def _viewpoint(viewpoint_mm: Any) -> np.ndarray | None:
+    if viewpoint_mm is None:
+        return None
+    return _vector3(viewpoint_mm, "viewpoint_mm")
 
 
 def _check_count(n: int, need: int, what: str) -> None:
@@ -1369,6 +1392,21 @@ def _lmeds_limit(shape: _Shape, dist: np.ndarray, p: np.ndarray) -> float:
     return INLIER_SIGMAS * s0 if s0 > 0 else 1e-12 * _scale(p)
 
 
+def _obliquity(shape: _Shape, model: Any, p: np.ndarray, viewpoint: np.ndarray) -> np.ndarray:
+    """``max(|cos theta_i|, MIN_OBLIQUITY_COS)``: theta_i between point i's ray and its residual's gradient."""
+    h = 1e-6 * _scale(p)
+    grad = np.empty_like(p)
+    for k in range(3):
+        dp = np.zeros(3)
+        dp[k] = h
+        grad[:, k] = (shape.residuals(model, p + dp) - shape.residuals(model, p - dp)) / (2 * h)
+    ray = p - viewpoint
+    norm = np.linalg.norm(ray, axis=1) * np.linalg.norm(grad, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.abs(np.sum(ray * grad, axis=1)) / norm
+    return np.maximum(np.nan_to_num(cos, nan=1.0), MIN_OBLIQUITY_COS)
+
+
 def _run(
     shape: _Shape,
     p: np.ndarray,
@@ -1377,9 +1415,12 @@ def _run(
     threshold_mm: float | None,
     trim_sigma: float | None,
     rng: Any,
+    viewpoint: np.ndarray | None = None,
 ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, float | None, int, float | None]:
     """Fit; returns (model, residuals of every point, inliers, covariance, chi2, dof, threshold used)."""
     check_choice(method, METHODS, "method")
+    if viewpoint is not None and sigma is None:
+        raise InputError("viewpoint_mm: projects sigma_mm onto the residual direction; give sigma_mm too")
     if threshold_mm is not None:
         threshold_mm = check_positive(threshold_mm, "threshold_mm")
     if trim_sigma is not None:
@@ -1408,6 +1449,13 @@ def _run(
                 break
             inliers = new
     model = shape.solve(p[inliers], w[inliers])
+    if viewpoint is not None:
+        assert sigma is not None
+        ray_sigma = sigma
+        for _ in range(OBLIQUITY_ROUNDS):  # the weights depend (weakly) on the fitted element's normals
+            sigma = ray_sigma * _obliquity(shape, model, p, viewpoint)
+            w = 1.0 / sigma**2
+            model = shape.solve(p[inliers], w[inliers])
     if trim_sigma is not None:
         for _ in range(MAX_TRIM_ROUNDS):
             r_in = shape.residuals(model, p[inliers])
@@ -1435,6 +1483,7 @@ def fit_plane(
     threshold_mm: float | None = None,
     trim_sigma: float | None = None,
     rng: np.random.Generator | int | None = 0,
+    viewpoint_mm: Any = None,
 ) -> PlaneFit:
     """Least-squares plane through 3-D points (closed form: weighted SVD).
 
@@ -1442,8 +1491,9 @@ def fit_plane(
     ----------
     points_mm : (N, 3) array_like
         Points (mm), finite; N >= 3.
-    sigma_mm, method, threshold_mm, trim_sigma, rng
-        See the module docstring: weights and a-priori covariance, RANSAC, re-trimming.
+    sigma_mm, method, threshold_mm, trim_sigma, rng, viewpoint_mm
+        See the module docstring: weights and a-priori covariance, RANSAC, re-trimming, the
+        projection of the along-ray sigma.
 
     Returns
     -------
@@ -1469,9 +1519,10 @@ def fit_plane(
     """
     p = _points_array(points_mm, (3,), "points_mm")
     sigma = _sigma_array(sigma_mm, len(p))
-    model, r, inl, cov, chi2, dof, thr = _run(_Plane(), p, sigma, method, threshold_mm, trim_sigma, rng)
+    view = _viewpoint(viewpoint_mm)
+    model, r, inl, cov, chi2, dof, thr = _run(_Plane(), p, sigma, method, threshold_mm, trim_sigma, rng, view)
     c, n = model
-    return PlaneFit(r, inl, cov, _Plane.names, chi2, method, thr, dof, point_mm=c, normal=n)
+    return PlaneFit(r, inl, cov, _Plane.names, chi2, method, thr, dof, view, point_mm=c, normal=n)
 
 
 def fit_sphere(
@@ -1483,6 +1534,7 @@ def fit_sphere(
     threshold_mm: float | None = None,
     trim_sigma: float | None = None,
     rng: np.random.Generator | int | None = 0,
+    viewpoint_mm: Any = None,
 ) -> SphereFit:
     """Least-squares sphere (geometric residuals ``|p - c| - R``), free or fixed radius.
 
@@ -1492,7 +1544,7 @@ def fit_sphere(
         Points (mm), finite; N >= 4 (3 with a fixed radius).
     radius_mm : float, optional
         Fix the radius (mm) and fit the centre only; free by default.
-    sigma_mm, method, threshold_mm, trim_sigma, rng
+    sigma_mm, method, threshold_mm, trim_sigma, rng, viewpoint_mm
         See the module docstring.
 
     Returns
@@ -1514,7 +1566,8 @@ def fit_sphere(
     if radius_mm is not None:
         radius_mm = check_positive(radius_mm, "radius_mm")
     shape = _Sphere(radius_mm)
-    model, r, inl, cov, chi2, dof, thr = _run(shape, p, sigma, method, threshold_mm, trim_sigma, rng)
+    view = _viewpoint(viewpoint_mm)
+    model, r, inl, cov, chi2, dof, thr = _run(shape, p, sigma, method, threshold_mm, trim_sigma, rng, view)
     c, rad = model
     return SphereFit(
         r,
@@ -1525,6 +1578,7 @@ def fit_sphere(
         method,
         thr,
         dof,
+        view,
         centre_mm=c,
         radius_mm=rad,
         radius_fixed=radius_mm is not None,
@@ -1539,6 +1593,7 @@ def fit_cylinder(
     threshold_mm: float | None = None,
     trim_sigma: float | None = None,
     rng: np.random.Generator | int | None = 0,
+    viewpoint_mm: Any = None,
 ) -> CylinderFit:
     """Least-squares cylinder (residual: distance to the axis minus the radius).
 
@@ -1552,7 +1607,7 @@ def fit_cylinder(
     points_mm : (N, 3) array_like
         Points (mm), finite; N >= 5, not coplanar, covering enough of the circumference to
         fix the radius (a few tens of degrees at least).
-    sigma_mm, method, threshold_mm, trim_sigma, rng
+    sigma_mm, method, threshold_mm, trim_sigma, rng, viewpoint_mm
         See the module docstring.
 
     Returns
@@ -1570,10 +1625,11 @@ def fit_cylinder(
     """
     p = _points_array(points_mm, (3,), "points_mm")
     sigma = _sigma_array(sigma_mm, len(p))
-    model, r, inl, cov, chi2, dof, thr = _run(_Cylinder(), p, sigma, method, threshold_mm, trim_sigma, rng)
+    view = _viewpoint(viewpoint_mm)
+    model, r, inl, cov, chi2, dof, thr = _run(_Cylinder(), p, sigma, method, threshold_mm, trim_sigma, rng, view)
     point, d, rad, _ = model
     return CylinderFit(
-        r, inl, cov, _Cylinder.names, chi2, method, thr, dof, axis_point_mm=point, axis_direction=d, radius_mm=rad
+        r, inl, cov, _Cylinder.names, chi2, method, thr, dof, view, axis_point_mm=point, axis_direction=d, radius_mm=rad
     )
 
 
