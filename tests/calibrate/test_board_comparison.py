@@ -101,3 +101,23 @@ def test_compare_boards_checks_its_boards() -> None:
         compare_boards(circles=Board("circles", 12, 9, 12.0))
     with pytest.raises(InputError, match="codecs"):
         compare_boards(codecs=("binary",))
+
+
+@pytest.mark.slow
+def test_cli_compare_boards() -> None:
+    import typer
+    from typer.testing import CliRunner
+
+    from lightscan.cli import calibrate_cmd
+
+    app = typer.Typer()
+    calibrate_cmd.register(app)
+
+    @app.command()
+    def other() -> None:  # a second command keeps "calibrate" a sub-command group
+        pass
+
+    res = CliRunner().invoke(app, ["calibrate", "virtual", "--compare-boards", "--views", "4"])
+    assert res.exit_code == 0, res.output
+    for text in ("feature errors against the truth", "corners", "circles, ring+corr.", "phase", "gray"):
+        assert text in res.output
