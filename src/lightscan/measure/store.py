@@ -182,6 +182,12 @@ def _clean_extra(extra: Any, name: str) -> dict[str, Any]:
         raise InputError(f"{name}: expected a dict of JSON-able values, got {type(extra).__name__}")
     if not all(isinstance(k, str) for k in extra):
         raise InputError(f"{name}: expected string keys, got {sorted(type(k).__name__ for k in extra)}")
+    if not extra:
+        return {}
+    try:
+        return _plain_copy(dict(extra))  # plain JSON values (as read from the database): a copy, no text
+    except _NotPlain:
+        pass
     try:
         text = json.dumps(dict(extra), default=_json_default, allow_nan=False)
     except (TypeError, ValueError) as exc:
@@ -190,6 +196,28 @@ def _clean_extra(extra: Any, name: str) -> dict[str, Any]:
         ) from None
     cleaned: dict[str, Any] = json.loads(text)
     return cleaned
+
+
+class _NotPlain(Exception):
+    """A value that needs JSON's conversions (NumPy, tuples, subclasses) or is not JSON-able."""
+
+
+def _plain_copy(obj: Any) -> Any:
+    """A copy of a value made of exactly str, int, bool, finite float, None, list and str-keyed dict."""
+    kind = type(obj)
+    if obj is None or kind is str or kind is bool or kind is int:
+        return obj
+    if kind is float:
+        if not math.isfinite(obj):
+            raise _NotPlain
+        return obj
+    if kind is list:
+        return [_plain_copy(v) for v in obj]
+    if kind is dict:
+        if not all(type(k) is str for k in obj):
+            raise _NotPlain
+        return {k: _plain_copy(v) for k, v in obj.items()}
+    raise _NotPlain
 
 
 def _text(value: Any, name: str, *, optional: bool) -> str | None:
@@ -204,6 +232,8 @@ def _text(value: Any, name: str, *, optional: bool) -> str | None:
 
 
 def _number(value: Any, name: str, *, optional: bool) -> float | None:
+    if type(value) is float and math.isfinite(value):  # the common case, first
+        return value
     if value is None and optional:
         return None
     if isinstance(value, bool | np.bool_) or not isinstance(value, int | float | np.integer | np.floating):
