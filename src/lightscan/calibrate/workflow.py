@@ -636,7 +636,16 @@ def calibrate_virtual(
     -------
     CalibrationRun
         ``extra`` holds the errors against the true rig (see :func:`truth_comparison`) and
-        the detection error of the corners against their true pixels.
+        the error of the features against their true pixels (``corner_detection_rms_px``,
+        ``projector_corner_rms_px``). For circle grids with the correction also: the same
+        errors from the detected ellipse centres (``uncorrected_*``), the bias subtracted
+        (``circle_bias_rms_px``, ``circle_bias_max_px``), the true bias and what is left of
+        it (:func:`circle_bias_truth`), and the rounds.
+
+    Raises
+    ------
+    InputError, CalibrationError
+        Bad arguments, a board too big for the fields of view, too few usable views.
     """
     from lightscan._core.validation import as_rng
     from lightscan.patterns.registry import codec_from_name
