@@ -538,6 +538,11 @@ def test_records_and_runs_validate_and_round_trip_through_json() -> None:
     assert rec.value == 0.5 and type(rec.value) is float
     assert rec.extra == {"n": 7, "xy": [1.5, 2.0], "t": [1, 2]}  # as it reads back from the database
     assert MeasurementRun("x", None, "rig").measured_at.tzinfo is UTC
+    mine = {"ids": [1, 2], "fit": {"rms": 0.25}}
+    copied = MeasurementRecord("q", 1.0, extra=mine)
+    mine["ids"].append(3)
+    mine["fit"]["rms"] = 9.0
+    assert copied.extra == {"ids": [1, 2], "fit": {"rms": 0.25}}  # the record keeps its own copy
     with pytest.raises(InputError, match="value: expected a finite number"):
         MeasurementRecord("q", math.nan)
     with pytest.raises(InputError, match="uncertainty: expected a standard uncertainty >= 0"):
