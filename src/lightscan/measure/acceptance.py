@@ -1114,23 +1114,35 @@ def _records(report: AcceptanceReport) -> list[Any]:
 
 
 def _values_figure(report: AcceptanceReport) -> Any:
+    """One panel per parameter: its value per pose (bars), what noise alone gives (P_F, F: black ticks;
+    P_S, SD: 3-sigma error bars), the limits (red)."""
     from lightscan.measure.report import new_figure
 
     names = [p.name for p in report.parameters]
-    fig, axes = new_figure(len(names), width_in=3.2 * len(names), height_in=3.6)
+    fig, axes = new_figure(len(names), width_in=3.4, height_in=3.0)
     for ax, name in zip(axes, names, strict=True):
         kind = PARAMETERS[name]
-        values = [p.values_mm[name] for p in report.poses if p.kind == kind]
-        ax.bar(np.arange(1, len(values) + 1), values, color="#4a7ab0")
+        mine = [p for p in report.poses if p.kind == kind]
+        x = np.arange(1, len(mine) + 1)
+        values = np.array([p.values_mm[name] for p in mine])
+        if name in ("P_S", "SD"):
+            err = np.array([3.0 * p.uncertainties_mm.get(name, np.nan) for p in mine])
+            ax.bar(x, values, color="#4a7ab0", yerr=err, capsize=2, label="value, 3 sigma")
+        else:
+            ax.bar(x, values, color="#4a7ab0", label="value")
+            alone = np.array([np.nan if p.predicted_range_mm is None else p.predicted_range_mm for p in mine])
+            if np.any(np.isfinite(alone)):
+                ax.plot(x, alone, "k_", markersize=12, mew=2, label="noise alone")
         limit = report.limits.limit(name)
         if limit is not None:
-            ax.axhline(limit, color="#b00", lw=1)
+            ax.axhline(limit, color="#b00", lw=1, label="limit")
             if name in ("P_S", "SD"):
                 ax.axhline(-limit, color="#b00", lw=1)
         ax.axhline(0.0, color="#444", lw=0.5)
         ax.set_title(f"{name} per {kind} pose")
         ax.set_xlabel("pose")
         ax.set_ylabel("mm")
+        ax.legend(fontsize=7, loc="lower right")
     return fig
 
 
