@@ -6,19 +6,17 @@ Closed forms (weighted SVD) solve the plane and the line; the sphere, cylinder a
 start from an algebraic or minimal-sample solution and are refined by
 :func:`scipy.optimize.least_squares` (Levenberg-Marquardt).
 
-======================= ============================== =========================================
-function                residual of a point ``p``       parameters (``std`` / ``covariance`` names)
-======================= ============================== =========================================
-:func:`fit_plane`       ``normal . (p - point_mm)``     ``normal_x, normal_y, normal_z, offset_mm``
-:func:`fit_sphere`      ``|p - c| - R``                 ``centre_x_mm, centre_y_mm, centre_z_mm,
+==================== ================================== ================================================
+function             residual of a point ``p``          parameters (``std`` / ``covariance`` names)
+==================== ================================== ================================================
+:func:`fit_plane`    ``normal . (p - point_mm)``        ``normal_{x,y,z}, offset_mm``
+:func:`fit_sphere`   ``|p - c| - R``                    ``centre_{x,y,z}_mm, radius_mm``
+:func:`fit_cylinder` distance to the axis ``- R``       ``axis_point_{x,y,z}_mm, axis_direction_{x,y,z},
                                                         radius_mm``
-:func:`fit_cylinder`    distance to the axis ``- R``    ``axis_point_{x,y,z}_mm,
-                                                        axis_direction_{x,y,z}, radius_mm``
-:func:`fit_circle`      in-plane radial distance ``- R`` ``centre_{x,y[,z]}_mm[, normal_{x,y,z}],
-                                                        radius_mm``
-:func:`fit_line`        perpendicular distance          ``point_{x,y[,z]}_mm,
-                        (signed in 2-D)                 direction_{x,y[,z]}``
-======================= ============================== =========================================
+:func:`fit_circle`   in-plane radial distance ``- R``   ``centre_{x,y[,z]}_mm[, normal_{x,y,z}], radius_mm``
+:func:`fit_line`     perpendicular distance (signed     ``point_{x,y[,z]}_mm, direction_{x,y[,z]}``
+                     in 2-D)
+==================== ================================== ================================================
 
 Uncertainty
 -----------
@@ -35,9 +33,11 @@ singular along the vector: it has one constraint).
   A ``chi2_reduced`` well above 1 says the stated sigma is too small (or the shape does not
   fit); multiply the covariance by it for the a-posteriori figure.
 
-Both assume independent residuals. Noise correlated between neighbouring points (camera
-blur, the projector's fringe width) makes the true uncertainty larger than this covariance
-says.
+Both assume independent residuals and describe the noise only. Noise correlated between
+neighbouring points would make the true scatter larger than this covariance says (on the
+virtual rig the camera noise is white and the covariance matches the scatter of repeated
+scans); systematic errors (calibration, triangulation tables, decoding bias on curved or
+blurred surfaces) are not in it: add them for trueness.
 
 ``sigma_mm`` is the standard deviation along the measurement direction (the camera ray). By
 default it is used as the standard deviation of each point's geometric residual: exact for a
