@@ -12,7 +12,16 @@ import sys
 import typer
 
 from lightscan import __version__
-from lightscan.cli import acceptance_cmd, bench_cmd, calibrate_cmd, cloud_cmd, devices_cmd, results_cmd, scan_cmd
+from lightscan.cli import (
+    acceptance_cmd,
+    bench_cmd,
+    calibrate_cmd,
+    cloud_cmd,
+    devices_cmd,
+    measure_cmd,
+    results_cmd,
+    scan_cmd,
+)
 from lightscan.cli._common import console, err_console
 
 app = typer.Typer(
@@ -29,6 +38,7 @@ bench_cmd.register(app)
 cloud_cmd.register(app)
 results_cmd.register(app)
 acceptance_cmd.register(app)
+measure_cmd.register(app)
 
 
 @app.command()
