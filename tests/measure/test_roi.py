@@ -146,6 +146,7 @@ def test_string_forms(scan, tmp_path):
     assert isinstance(combined, AndROI) and combined.select(scan).sum() == 8
     mask_roi = roi_from_string(f"mask:{png}")
     assert isinstance(mask_roi, MaskROI) and mask_roi.to_dict()["path"] == str(png)
+    assert np.array_equal(MaskROI(png).mask, mask > 0)  # a path given as the mask is read
     for bad, match in [
         ("", "expected a string"),
         ("circle:1,2,3", "expected one of box"),
@@ -169,6 +170,7 @@ def test_load_scan_points(tmp_path):
     assert pts.frame == "world" and pts.source.endswith("cam0/pointmap.npz")
     assert pts.sigma_mm is not None and pts.sigma_mm.shape == pts.shape
     assert pts.valid.sum() > 100
+    assert pts.viewpoint_mm is not None and np.array_equal(pts.viewpoint_mm, np.zeros(3))  # camera 0: the origin
     # a camera the scan does not have, a folder that is not there, a folder without a manifest
     with pytest.raises(MissingFileError, match=r"camera 3 .*cameras with point maps: \[0\]"):
         load_scan_points(summary.folder, camera_index=3)
@@ -179,3 +181,14 @@ def test_load_scan_points(tmp_path):
         load_scan_points(tmp_path / "empty")
     with pytest.raises(InputError, match="camera_index"):
         load_scan_points(summary.folder, camera_index=-1)
+
+
+def test_load_scan_points_of_a_second_camera(tmp_path):
+    summary = scan_virtual(tmp_path / "s2", scene="plane", codec="phase", rig_scale=0.125, rng=0, n_cameras=2)
+    cam1 = load_scan_points(summary.folder, camera_index=1)
+    # the default rig's second camera sits at x = 2 x baseline = 300 mm (world = camera 0's frame)
+    assert cam1.viewpoint_mm is not None and np.allclose(cam1.viewpoint_mm, [300.0, 0.0, 0.0], atol=1e-9)
+    assert cam1.sigma_mm is not None and np.isfinite(cam1.sigma_mm[cam1.valid]).all()
+    # its points are in the world frame: a plane fit with the right viewpoint finds the plane z = 500
+    fit = fit_plane(cam1.points(require_sigma=True), sigma_mm=cam1.sigma(), viewpoint_mm=cam1.viewpoint_mm)
+    assert abs(fit.offset_mm - 500.0) < 0.05 and abs(fit.normal[2] + 1) < 1e-3

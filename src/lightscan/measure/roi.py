@@ -56,6 +56,7 @@ from matplotlib.path import Path as PolygonPath
 
 from lightscan._core.errors import FileFormatError, InputError, MissingFileError, ShapeError
 from lightscan._core.images import read_image
+from lightscan.calibrate.rig_file import load_rig_calibration
 from lightscan.geometry.pointmap import PointMap
 from lightscan.measure.fit import FitResult, fit_from_dict
 from lightscan.scan.folder import ScanFolder
@@ -101,6 +102,9 @@ class ScanPoints:
         Coordinate frame of the points (a scan's point maps are in ``"world"`` = camera 0's frame).
     source : str
         Where the points come from (a file path, or a free description).
+    viewpoint_mm : (3,) float64 or None
+        The centre of the camera that measured the points, in ``frame`` (mm), when known: pass
+        it to the fits as ``viewpoint_mm`` with ``sigma_mm`` (see :mod:`lightscan.measure.fit`).
     """
 
     points_mm: np.ndarray
@@ -108,6 +112,7 @@ class ScanPoints:
     sigma_mm: np.ndarray | None = None
     frame: str = "world"
     source: str = ""
+    viewpoint_mm: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         valid = np.asarray(self.valid)
@@ -125,6 +130,8 @@ class ScanPoints:
             object.__setattr__(self, "sigma_mm", sigma)
         if not isinstance(self.frame, str) or not isinstance(self.source, str):
             raise InputError("ScanPoints.frame, ScanPoints.source: expected strings")
+        if self.viewpoint_mm is not None:
+            object.__setattr__(self, "viewpoint_mm", _finite_vector(self.viewpoint_mm, 3, "ScanPoints.viewpoint_mm"))
 
     @classmethod
     def from_pointmap(cls, pointmap: PointMap, sigma_mm: np.ndarray | None = None, source: str = "") -> ScanPoints:
@@ -191,7 +198,8 @@ def load_scan_points(scan_dir: PathLike, camera_index: int = 0) -> ScanPoints:
     Returns
     -------
     ScanPoints
-        ``frame`` ``"world"`` (camera 0's frame), ``sigma_mm`` when the scan stored it.
+        ``frame`` ``"world"`` (camera 0's frame), ``sigma_mm`` when the scan stored it,
+        ``viewpoint_mm`` the camera's centre from the scan's ``rig.json`` (``None`` without one).
 
     Raises
     ------
@@ -230,9 +238,24 @@ def load_scan_points(scan_dir: PathLike, camera_index: int = 0) -> ScanPoints:
             maps.get("sigma_mm"),
             "world",
             str(path),
+            _camera_centre(folder, int(camera_index)),
         )
     except InputError as exc:
         raise FileFormatError(f"point map {str(path)!r}: {exc}") from None
+
+
+def _camera_centre(folder: ScanFolder, camera_index: int) -> np.ndarray | None:
+    """Camera ``camera_index``'s centre in the world frame from the scan's ``rig.json``, if it has one."""
+    rig_path = folder.path_of("rig.json")
+    if not rig_path.is_file():
+        return None
+    model = load_rig_calibration(rig_path).model
+    if camera_index >= len(model.cams_from_world):
+        raise FileFormatError(
+            f"rig.json of {str(folder.path)!r}: it has {len(model.cams_from_world)} cameras, "
+            f"the point map is of camera {camera_index}"
+        )
+    return np.asarray(model.cams_from_world[camera_index].inverse().translation_mm, dtype=np.float64)
 
 
 # =========================================================================== ROIs
@@ -415,7 +438,8 @@ class MaskROI(ROI):
 
     Attributes
     ----------
-    mask : (H, W) bool
+    mask : (H, W) bool, or a path
+        The mask, or a mask image to read (as :meth:`from_file`).
     path : str or None
         The mask image it was read from (:meth:`from_file`); ``to_dict`` then stores the path,
         else the mask itself (bit-packed, base64).
@@ -427,6 +451,10 @@ class MaskROI(ROI):
     kind: ClassVar[str] = "mask"
 
     def __post_init__(self) -> None:
+        if isinstance(self.mask, str | os.PathLike):
+            read = MaskROI.from_file(self.mask)
+            object.__setattr__(self, "mask", read.mask)
+            object.__setattr__(self, "path", read.path)
         m = np.asarray(self.mask)
         if m.ndim != 2:
             raise ShapeError(f"MaskROI.mask: expected an (H, W) array, got shape {m.shape}")
