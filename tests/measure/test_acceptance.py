@@ -48,6 +48,7 @@ from lightscan.measure.acceptance import (
 from lightscan.patterns.registry import codec_from_name
 from lightscan.sim.artefacts import acceptance_poses, measuring_volume
 from lightscan.sim.default_rig import scaled_rig_model
+from lightscan.sim.parts import bench_rig_model
 from lightscan.sim.renderer import RenderSettings
 
 RIG_SCALE = 0.25
@@ -313,6 +314,20 @@ def test_run_acceptance_small_rig(tmp_path) -> None:
     assert "P_F" in html and "FAIL" in html and (tmp_path / "acc" / "results.json").is_file()
     with pytest.raises(FileFormatError, match="version"):
         AcceptanceReport.from_dict({**report.to_dict(), "version": 99})
+
+
+def test_run_acceptance_on_a_given_rig() -> None:
+    """Any rig model: the volume, the artefacts and the report follow its geometry."""
+    rig = bench_rig_model(0.125)
+    report = run_acceptance(rig, kinds=("plane",), rng=2)
+    assert [p.name for p in report.parameters] == ["F"] and len(report.poses) == 6
+    assert report.volume.diagonal_mm == pytest.approx(measuring_volume(rig).diagonal_mm)
+    assert report.settings["rig"] == "given rig model (virtual devices)"
+    assert any("plane width" in d for d in report.settings["guideline_departures"])
+    f = report.parameter("F")
+    assert f.predicted_mm is not None and 1 / RANGE_FACTOR <= f.max_abs_mm / f.predicted_mm <= RANGE_FACTOR
+    with pytest.raises(InputError, match="rig_scale"):
+        run_acceptance(rig, rig_scale=0.5)
 
 
 def test_run_acceptance_errors() -> None:

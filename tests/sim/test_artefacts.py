@@ -17,12 +17,14 @@ import pytest
 from lightscan._core.errors import FileFormatError, InputError
 from lightscan.geometry.pose import Pose
 from lightscan.sim.artefacts import (
+    ArtefactPose,
     Artefacts,
     MeasuringVolume,
     acceptance_poses,
     measuring_volume,
 )
 from lightscan.sim.default_rig import default_rig_model, scaled_rig_model
+from lightscan.sim.parts import bench_rig_model
 from lightscan.sim.renderer import Renderer
 from lightscan.sim.scene import Box, Cylinder, Sphere
 
@@ -180,6 +182,37 @@ def test_every_pose_is_seen_and_lit() -> None:
             mine = truth.object_index == k
             assert mine.sum() >= MIN_PIXELS, (p.label, k, int(mine.sum()))
             assert (truth.lit & mine).sum() / mine.sum() >= MIN_LIT_FRACTION, p.label
+
+
+def test_pose_round_trip(poses) -> None:
+    model = scaled_rig_model(0.125)
+    for p in poses:
+        again = ArtefactPose.from_dict(p.to_dict())
+        d1, d2 = p.to_dict(), again.to_dict()
+        assert d1.keys() == d2.keys(), p.label
+        for key, value in d1.items():
+            if isinstance(value, str):
+                assert d2[key] == value
+            else:
+                assert np.allclose(d2[key], value, rtol=0, atol=1e-9), (p.label, key)
+        # the rebuilt scene renders the same geometry
+        a, b = Renderer(p.scene, model).truth, Renderer(again.scene, model).truth
+        assert np.array_equal(a.object_index, b.object_index), p.label
+        assert np.allclose(a.depth_mm[a.hit], b.depth_mm[b.hit], atol=1e-9), p.label
+    with pytest.raises(FileFormatError, match="ArtefactPose"):
+        ArtefactPose.from_dict({"kind": "sphere", "label": "x"})
+    with pytest.raises(FileFormatError, match="kind"):
+        ArtefactPose.from_dict({**poses[0].to_dict(), "kind": "cube"})
+
+
+def test_small_volume_gets_a_narrower_plate_reported() -> None:
+    """A bench rig's 67 x 53 x 30 mm volume has no room for a 50 mm wide plate along its diagonals."""
+    small = measuring_volume(bench_rig_model(0.125))
+    art = Artefacts.for_volume(small)
+    assert art.plane_width_mm == pytest.approx(0.2 * small.diagonal_mm)
+    assert any("plane width" in p for p in art.check_guideline(small))
+    kinds = [p.kind for p in acceptance_poses(small, art)]
+    assert kinds.count("plane") == 6
 
 
 def test_pose_errors(volume) -> None:

@@ -216,7 +216,8 @@ class PoseResult:
     rms_mm : float
         RMS residual of the final fit(s).
     measured : dict
-        Measured dimensions (``diameter_mm``, ``distance_mm``, ``radii_mm``, ``normal`` ...).
+        Measured dimensions (``diameter_mm``, ``distance_mm``, ``diameters_mm``, ``normal`` ...) and
+        ``nominal``: the artefact pose's calibrated geometry (:meth:`ArtefactPose.to_dict`).
     noise_sigma_mm : float or None
         RMS of the points' predicted standard deviation along the surface normal (from the
         scan's per-point sigma), when known.
@@ -759,6 +760,7 @@ def evaluate_pose(
                 "diameter_mm": 2.0 * s.radius_mm,
                 "centre_mm": s.centre_mm.tolist(),
                 "calibrated_diameter_mm": 2.0 * pose.radius_mm,
+                "nominal": pose.to_dict(),
             },
             noise,
             predicted,
@@ -781,6 +783,7 @@ def evaluate_pose(
         rms,
         {
             "distance_mm": distance,
+            "nominal": pose.to_dict(),
             "calibrated_distance_mm": pose.distance_mm,
             "diameters_mm": [2.0 * s.radius_mm for s in spheres],
             "form_mm": [float(np.ptp(s.residuals_mm)) for s in spheres],
@@ -835,7 +838,7 @@ def _evaluate_plane(
         final.n_removed,
         int((~keep).sum()),
         plane.rms_mm,
-        {"normal": plane.normal.tolist(), "angle_to_nominal_deg": angle},
+        {"normal": plane.normal.tolist(), "angle_to_nominal_deg": angle, "nominal": pose.to_dict()},
         noise,
         predicted,
     )

@@ -57,6 +57,7 @@ __all__ = [
     "Artefacts",
     "DEPTH_FRACTION",
     "FIELD_MARGIN",
+    "MAX_PLATE_WIDTH_FRACTION",
     "MeasuringVolume",
     "acceptance_poses",
     "measuring_volume",
@@ -73,6 +74,8 @@ _SHRINK = 0.995
 MAX_PLATE_TILT_RAD = np.deg2rad(35.0)
 #: Artefacts stay this fraction of L0 inside the volume's faces (placement clearance).
 _CLEARANCE = 0.01
+#: A plate is at most this fraction of the volume's smaller lateral side wide (it must fit along the diagonals).
+MAX_PLATE_WIDTH_FRACTION = 0.35
 #: Grey albedo of every artefact (a matte white-grey coating).
 ARTEFACT_ALBEDO = 0.8
 
@@ -340,16 +343,24 @@ class Artefacts:
 
     @classmethod
     def for_volume(cls, volume: MeasuringVolume) -> Artefacts:
-        """The guideline's proportions for a measuring volume (see the module docstring)."""
+        """The guideline's proportions for a measuring volume (see the module docstring).
+
+        In a volume too small for a 50 mm wide plate in every pose (50 mm above
+        :data:`MAX_PLATE_WIDTH_FRACTION` of its smaller lateral side) the plate is 0.2 L0 wide;
+        :meth:`check_guideline` reports it.
+        """
         l0 = volume.diagonal_mm
         d_dumbbell = 0.12 * l0
+        wide = max(50.0, 0.2 * l0)
+        if wide > MAX_PLATE_WIDTH_FRACTION * float(min(volume.size_mm[:2])):
+            wide = 0.2 * l0
         return cls(
             sphere_diameter_mm=0.15 * l0,
             dumbbell_diameter_mm=d_dumbbell,
             dumbbell_distance_mm=0.35 * l0,
             dumbbell_bar_radius_mm=0.1 * d_dumbbell,
             plane_length_mm=0.6 * l0,
-            plane_width_mm=max(50.0, 0.2 * l0),
+            plane_width_mm=wide,
             plane_thickness_mm=0.03 * l0,
         )
 
@@ -420,6 +431,10 @@ class ArtefactPose:
         Unit vectors along the face's length and width.
     plane_size_mm : tuple of float or None
         ``(length, width)`` of the face.
+    plate_thickness_mm : float or None
+        The plate's thickness.
+    albedo : float
+        Grey albedo of the artefact's surface.
     """
 
     kind: Literal["sphere", "dumbbell", "plane"]
@@ -433,6 +448,8 @@ class ArtefactPose:
     plane_normal: np.ndarray | None = None
     plane_axes: np.ndarray | None = None
     plane_size_mm: tuple[float, float] | None = None
+    plate_thickness_mm: float | None = None
+    albedo: float = ARTEFACT_ALBEDO
 
     def __post_init__(self) -> None:
         if self.kind not in ARTEFACT_KINDS:
@@ -452,9 +469,14 @@ class ArtefactPose:
             raise InputError("ArtefactPose.plane_point_mm/plane_normal: expected the face of the plate, got None")
 
     def to_dict(self) -> dict[str, Any]:
-        """The pose's geometry, JSON-ready (the scene itself is not serialized)."""
-        data: dict[str, Any] = {"kind": self.kind, "label": self.label, "centres_mm": self.centres_mm.tolist()}
-        for name in ("radius_mm", "distance_mm", "bar_radius_mm"):
+        """The pose's geometry, JSON-ready (:meth:`from_dict` rebuilds the scene from it)."""
+        data: dict[str, Any] = {
+            "kind": self.kind,
+            "label": self.label,
+            "centres_mm": self.centres_mm.tolist(),
+            "albedo": self.albedo,
+        }
+        for name in ("radius_mm", "distance_mm", "bar_radius_mm", "plate_thickness_mm"):
             if getattr(self, name) is not None:
                 data[name] = float(getattr(self, name))
         if self.kind == "plane":
@@ -467,38 +489,92 @@ class ArtefactPose:
                 data["plane_size_mm"] = list(self.plane_size_mm)
         return data
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ArtefactPose:
+        """Inverse of :meth:`to_dict`: the pose with its scene rebuilt.
+
+        Raises
+        ------
+        FileFormatError
+            A key is missing or malformed.
+        """
+        try:
+            kind, label, albedo = str(data["kind"]), str(data["label"]), float(data["albedo"])
+            centres = np.asarray(data["centres_mm"], dtype=np.float64).reshape(-1, 3)
+            if kind == "sphere":
+                return _sphere_pose(label, centres[0], float(data["radius_mm"]), albedo)
+            if kind == "dumbbell":
+                axis = centres[1] - centres[0]
+                return _dumbbell_pose(
+                    label,
+                    0.5 * (centres[0] + centres[1]),
+                    axis / np.linalg.norm(axis),
+                    float(data["radius_mm"]),
+                    float(data["distance_mm"]),
+                    float(data["bar_radius_mm"]),
+                    albedo,
+                )
+            if kind == "plane":
+                axes = np.asarray(data["plane_axes"], dtype=np.float64)
+                length, width = (float(x) for x in data["plane_size_mm"])
+                return _plate_pose(
+                    label,
+                    np.asarray(data["plane_point_mm"], dtype=np.float64),
+                    axes[0],
+                    np.asarray(data["plane_normal"], dtype=np.float64),
+                    (length, width, float(data["plate_thickness_mm"])),
+                    albedo,
+                )
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            raise FileFormatError(f"ArtefactPose: malformed description ({exc!r})") from None
+        raise FileFormatError(f"ArtefactPose: expected kind one of {ARTEFACT_KINDS}, got {kind!r}")
+
 
 def _sphere_pose(label: str, centre: np.ndarray, radius: float, albedo: float) -> ArtefactPose:
-    return ArtefactPose("sphere", label, Scene((Sphere(centre, radius, albedo),)), centre[None, :], radius_mm=radius)
+    return ArtefactPose(
+        "sphere", label, Scene((Sphere(centre, radius, albedo),)), centre[None, :], radius_mm=radius, albedo=albedo
+    )
 
 
-def _dumbbell_pose(label: str, centre: np.ndarray, axis: np.ndarray, art: Artefacts) -> ArtefactPose:
-    r = 0.5 * art.dumbbell_diameter_mm
-    gap = art.dumbbell_distance_mm - 2 * r
-    a, b, bar = dumbbell(centre, r, gap, art.dumbbell_bar_radius_mm, axis=axis, albedo=art.albedo)
+def _dumbbell_pose(
+    label: str,
+    centre: np.ndarray,
+    axis: np.ndarray,
+    radius: float,
+    distance: float,
+    bar_radius: float,
+    albedo: float,
+) -> ArtefactPose:
+    a, b, bar = dumbbell(centre, radius, distance - 2 * radius, bar_radius, axis=axis, albedo=albedo)
     return ArtefactPose(
         "dumbbell",
         label,
         Scene((a, b, bar)),
         np.stack([a.center_mm, b.center_mm]),
-        radius_mm=r,
-        distance_mm=art.dumbbell_distance_mm,
-        bar_radius_mm=art.dumbbell_bar_radius_mm,
+        radius_mm=radius,
+        distance_mm=distance,
+        bar_radius_mm=bar_radius,
+        albedo=albedo,
     )
 
 
 def _plate_pose(
-    label: str, face_centre: np.ndarray, length_axis: np.ndarray, normal: np.ndarray, art: Artefacts
+    label: str,
+    face_centre: np.ndarray,
+    length_axis: np.ndarray,
+    normal: np.ndarray,
+    size: tuple[float, float, float],
+    albedo: float,
 ) -> ArtefactPose:
     """A plate whose front face (centre ``face_centre``, unit ``normal`` toward the camera) is the plane."""
     n = normal / np.linalg.norm(normal)
     e1 = length_axis - n * (length_axis @ n)
     e1 /= np.linalg.norm(e1)
     e2 = np.cross(n, e1)
-    t = art.plane_thickness_mm
+    length, width, t = size
     # box frame: x along the length, y along the width, z along the normal; +z face is the front face
     world_from_box = Pose(np.column_stack([e1, e2, n]), face_centre - 0.5 * t * n)
-    box = Box(np.array([art.plane_length_mm, art.plane_width_mm, t]), world_from_box, art.albedo)
+    box = Box(np.array([length, width, t]), world_from_box, albedo)
     return ArtefactPose(
         "plane",
         label,
@@ -507,7 +583,9 @@ def _plate_pose(
         plane_point_mm=face_centre,
         plane_normal=n,
         plane_axes=np.stack([e1, e2]),
-        plane_size_mm=(art.plane_length_mm, art.plane_width_mm),
+        plane_size_mm=(length, width),
+        plate_thickness_mm=t,
+        albedo=albedo,
     )
 
 
@@ -606,7 +684,15 @@ def acceptance_poses(volume: MeasuringVolume, artefacts: Artefacts | None = None
     centre_world = to_world.apply(centre)
     for k, (name, axis) in enumerate(axes_cam, start=1):
         u = to_world.apply_direction(axis / np.linalg.norm(axis))
-        pose = _dumbbell_pose(f"dumbbell {k}: {name}", centre_world, u, art)
+        pose = _dumbbell_pose(
+            f"dumbbell {k}: {name}",
+            centre_world,
+            u,
+            0.5 * art.dumbbell_diameter_mm,
+            art.dumbbell_distance_mm,
+            art.dumbbell_bar_radius_mm,
+            art.albedo,
+        )
         rd = 0.5 * art.dumbbell_diameter_mm
         ends = np.vstack([_sphere_extremes(c, rd + clearance, to_world) for c in pose.centres_mm])
         _check_fits(volume, ends, f"{art.dumbbell_distance_mm:.1f} mm dumbbell", name)
@@ -643,7 +729,8 @@ def acceptance_poses(volume: MeasuringVolume, artefacts: Artefacts | None = None
             to_world.apply(c),
             to_world.apply_direction(axis),
             to_world.apply_direction(normal),
-            art,
+            (art.plane_length_mm, art.plane_width_mm, t),
+            art.albedo,
         )
         box = pose.scene.objects[0]
         signs = np.array([[(i >> 2 & 1) * 2 - 1, (i >> 1 & 1) * 2 - 1, (i & 1) * 2 - 1] for i in range(8)], float)
