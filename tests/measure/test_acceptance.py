@@ -277,6 +277,27 @@ def test_evaluate_errors(poses) -> None:
         evaluate_pose("sphere", np.zeros((10, 3)))  # type: ignore[arg-type]
 
 
+def test_noise_floor_without_sigma_maps(poses) -> None:
+    """Without per-point sigmas the noise floor is the RMS of the plane fits (weighted by their points)."""
+    from lightscan.measure.acceptance import _noise_floor
+
+    rng = np.random.default_rng(4)
+    plates = [p for p in poses if p.kind == "plane"][:2]
+    results = []
+    for pose, sigma in zip(plates, (0.01, 0.03), strict=True):
+        e1, e2 = pose.plane_axes
+        uv = rng.uniform(-0.4, 0.4, (5000, 2)) * np.array(pose.plane_size_mm)
+        pts = (
+            pose.plane_point_mm + uv[:, :1] * e1 + uv[:, 1:] * e2 + rng.normal(0, sigma, (5000, 1)) * pose.plane_normal
+        )
+        results.append(evaluate_pose(pose, pts))
+    assert all(r.noise_sigma_mm is None and r.predicted_range_mm is None for r in results)
+    sigma, source = _noise_floor(results)
+    assert sigma == pytest.approx(math.sqrt((0.01**2 + 0.03**2) / 2), rel=0.03)
+    assert "plane fits" in source
+    assert results[1].values_mm["F"] == pytest.approx(_homoscedastic_range(0.03), rel=0.1)
+
+
 def test_limits() -> None:
     lim = AcceptanceLimits(p_f_mm=0.1, sd_mm=0.2)
     assert lim.limit("P_F") == 0.1 and lim.limit("P_S") is None
