@@ -1011,7 +1011,9 @@ def run_acceptance(
         Registered codec name.
     codec_params : mapping, optional
         Its parameters besides the projector size; default :data:`DEFAULT_CODEC_PARAMS` for the
-        default codec, the registry's defaults for another.
+        default codec, the registry's defaults for another. The phase codecs also get the virtual
+        camera's noise model (:func:`camera_noise_params`) unless given, so that their per-pixel
+        uncertainty -- and the sigma maps and noise floor built on it -- is the camera's.
     limits : AcceptanceLimits, optional
         MPEs; default: report only.
     rig_scale : float
