@@ -42,7 +42,7 @@ def acceptance(
     db: Annotated[
         str | None,
         typer.Option(
-            help="Results database URL (default: the results store's default, when lightscan[db] is installed)."
+            help="Results database URL (default: the results store's default, when SQLAlchemy, the db extra, is installed)."
         ),
     ] = None,
     no_db: Annotated[bool, typer.Option("--no-db", help="Do not record the run in a results database.")] = False,
@@ -100,9 +100,11 @@ def _open_store(db: str | None) -> Any:
     except ImportError:
         if db is not None:
             raise InputError(
-                "--db: the results store needs lightscan[db] (SQLAlchemy), which is not installed"
+                "--db: the results store needs SQLAlchemy (the db extra), which is not installed"
             ) from None
-        err_console.print("note: not recorded (the results store needs lightscan[db]); use --no-db to silence this")
+        err_console.print(
+            "note: not recorded (the results store needs SQLAlchemy, the db extra); use --no-db to silence this"
+        )
         return None
     return ResultsStore(db)
 
