@@ -89,6 +89,10 @@ def test_volume_round_trip_and_errors(volume) -> None:
         measuring_volume(default_rig_model(), near_mm=500.0, far_mm=450.0)
     with pytest.raises(InputError, match="model"):
         measuring_volume("rig")  # type: ignore[arg-type]
+    with pytest.raises(InputError, match="seen by camera and projector"):
+        measuring_volume(default_rig_model(), near_mm=10.0, far_mm=20.0)  # in front of the projector's field
+    deep = measuring_volume(default_rig_model(), near_mm=400.0, far_mm=700.0)
+    assert deep.size_mm[2] == pytest.approx(300.0) and np.all(_seen(default_rig_model(), deep.corners_mm()))
 
 
 def test_artefact_proportions(volume) -> None:

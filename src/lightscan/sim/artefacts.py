@@ -272,6 +272,10 @@ def measuring_volume(
     ok_y = np.ones(ys.size, bool)
     for z in (near, far):
         ok_y &= seen(np.column_stack([np.full_like(ys, x_mid), ys, np.full_like(ys, z)]))
+    if not ok_y.any():
+        raise InputError(
+            f"near_mm/far_mm: no point between {near:.1f} and {far:.1f} mm is seen by camera and projector"
+        )
     y_lo, y_hi = float(ys[ok_y].min()), float(ys[ok_y].max())
     y_mid = 0.5 * (y_lo + y_hi)
     hx, hy = 0.5 * (x_hi - x_lo), 0.5 * (y_hi - y_lo)
