@@ -211,3 +211,12 @@ def test_bad_input_gives_one_line_and_no_report(scans, tmp_path: Path) -> None:
     assert "--overwrite" in again.output and (done / "results.json").read_text() == before
     both = _run("measure", "plane", str(scans["parts"]), "--db", "sqlite://", "--no-db")
     assert both.exit_code != 0 and "--no-db" in both.output
+
+
+@pytest.mark.parametrize("scene", ["pcb", "step_gauge"])
+def test_scan_command_offers_the_part_scenes(tmp_path: Path, scene: str) -> None:
+    out = tmp_path / scene
+    result = _run("scan", "--scene", scene, "--rig-scale", "0.125", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert scene in manifest["notes"] and manifest["stats"]["valid_pixels"] > 0

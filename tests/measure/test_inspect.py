@@ -25,7 +25,7 @@ from lightscan.measure.inspect import (
     step_height,
     volume_above,
 )
-from lightscan.measure.roi import ScanPoints
+from lightscan.measure.roi import BoxROI, ScanPoints
 from lightscan.patterns.registry import codec_from_name
 from lightscan.rig.sequencer import Sequencer
 from lightscan.scan.workflow import captures_to_maps
@@ -232,6 +232,8 @@ def test_bad_inputs() -> None:
         volume_above(np.zeros((10, 3)), plane, method="footprint")
     with pytest.raises(InputError, match="tolerance_mm"):
         pin_coplanarity(None, [np.zeros((20, 3))] * 3, tolerance_mm=0.0)
+    with pytest.raises(InputError, match="scan_points"):
+        detect_pins(np.zeros((10, 10, 3)))  # type: ignore[arg-type]
     with pytest.raises(InputError, match="at least 3 pins"):
         pin_coplanarity(None, [np.zeros((20, 3))] * 2, tolerance_mm=0.1)
 
@@ -331,6 +333,9 @@ def test_block_volume_within_the_edge_tolerance() -> None:
         region = v & (np.abs(x) < 10) & (np.abs(y) < 8)
     ref = fit_plane(p[ring])
     vol = volume_above(scan, ref, region=region)
+    # the same region as an ROI of the scan's frame gives the same pixels
+    box = BoxROI(np.array([-10.0, -8.0, 0.0]), np.array([10.0, 8.0, 1000.0]))
+    assert volume_above(scan, ref, region=box).value == pytest.approx(vol.value, rel=1e-3)
     # tolerance: the edge pixels mix the top and the table (blur, partial pixels): each edge is known to
     # about a quarter of a pixel footprint, over the perimeter, times the height; plus 3 standard uncertainties
     edge_mm3 = truth.perimeter_mm * truth.height_mm * PIXEL_FOOTPRINT_MM / 4

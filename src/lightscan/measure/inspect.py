@@ -5,22 +5,23 @@ Pure functions on point sets (``(N, 3)``, mm), scan point maps and fit results
 its standard ``uncertainty`` (k = 1, ``None`` where no model gives one), the ``unit``,
 the fits it used and ``to_dict`` / ``records`` (rows for the results store).
 
-==================== ============================================================== ======
-function             value                                                          unit
-==================== ============================================================== ======
-:func:`step_height`  distance of the top region's centroid from the base plane       mm
-                     (positive when the top is nearer the camera), and the angle
-                     between the two planes
-:func:`distance`     distance between two features (point, plane, line, sphere or    mm
-                     circle centre, cylinder axis)
-:func:`angle`        angle between two features' directions (plane and circle        rad
-                     normals, lines, cylinder axes)
-:func:`flatness`     range of the residuals to the least-squares plane, optionally   mm
-                     after discarding the 0.3 % largest (VDI/VDE 2634-2)
-:func:`volume_above` volume between a reference plane and the surface, integrated    mm^3
-                     over a gridded height map on that plane
-:func:`pin_coplanarity` max - min of the pin tops' distances to their common plane   mm
-==================== ============================================================== ======
+======================== ============================================================ ======
+function                 value                                                        unit
+======================== ============================================================ ======
+:func:`step_height`      distance of the top region's centroid from the base plane     mm
+                         (positive when the top is nearer the camera), and the angle
+                         between the two planes
+:func:`distance`         distance between two features (point, plane, line, sphere or  mm
+                         circle centre, cylinder axis)
+:func:`angle`            angle between two features' directions (plane and circle      rad
+                         normals, lines, cylinder axes)
+:func:`flatness`         range of the residuals to the least-squares plane, optionally mm
+                         after discarding the 0.3 % largest (VDI/VDE 2634-2)
+:func:`volume_above`     volume between a reference plane and the surface: each        mm^3
+                         pixel's footprint on the plane, or a gridded height map
+:func:`pin_coplanarity`  max - min of the pin tops' distances to their common plane;   mm
+                         pins found by :func:`detect_pins` or given as regions
+======================== ============================================================ ======
 
 Uncertainties propagate the fits' covariances (:mod:`lightscan.measure.fit`: from the
 residual scatter, or from per-point ``sigma_mm``) through each value by its Jacobian
@@ -45,7 +46,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, Protocol
+from typing import Any, Literal
 
 import numpy as np
 from scipy import ndimage
@@ -54,6 +55,7 @@ from scipy.spatial import cKDTree
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.validation import check_choice, check_positive, check_range
 from lightscan.measure.fit import CircleFit, CylinderFit, FitResult, LineFit, PlaneFit, SphereFit, fit_plane
+from lightscan.measure.roi import ROI, ScanPoints
 
 __all__ = [
     "DEFAULT_EXCLUDE_FRACTION",
@@ -85,23 +87,6 @@ PARALLEL_RAD = 1e-6
 MIN_REGION_POINTS = 3
 
 Feature = Any  # PlaneFit | SphereFit | CylinderFit | CircleFit | LineFit | (3,) point
-
-
-class PointsWithMap(Protocol):
-    """A scan's point map as :class:`lightscan.measure.roi.ScanPoints` carries it."""
-
-    @property
-    def points_mm(self) -> np.ndarray: ...
-    @property
-    def valid(self) -> np.ndarray: ...
-    @property
-    def sigma_mm(self) -> np.ndarray | None: ...
-
-
-class Selector(Protocol):
-    """A region of interest: ``select(scan_points) -> (H, W) bool``."""
-
-    def select(self, scan_points: Any) -> np.ndarray: ...
 
 
 # =========================================================================== results
@@ -827,7 +812,7 @@ def _in_plane_axes(n: np.ndarray) -> np.ndarray:
 def _region_mask(scan_points: Any, region: Any, valid: np.ndarray) -> np.ndarray:
     if region is None:
         return valid
-    mask = np.asarray(region.select(scan_points) if hasattr(region, "select") else region)
+    mask = np.asarray(region.select(scan_points) if isinstance(region, ROI) else region)
     if mask.dtype != np.bool_ or mask.shape != valid.shape:
         raise ShapeError(
             f"region: expected an ROI or a bool mask of shape {valid.shape}, got {mask.dtype} {mask.shape}"
@@ -942,7 +927,7 @@ def volume_above(
     if not isinstance(reference_plane, PlaneFit):
         raise InputError(f"reference_plane: expected a PlaneFit, got {type(reference_plane).__name__}")
     check_choice(method, ("auto", "footprint", "grid"), "method")
-    is_scan = hasattr(points, "points_mm") and hasattr(points, "valid")
+    is_scan = isinstance(points, ScanPoints)
     how = ("footprint" if is_scan else "grid") if method == "auto" else method
     if how == "footprint" and not is_scan:
         raise InputError("method: 'footprint' needs a scan's point map (ScanPoints), got a point set; use 'grid'")
@@ -1093,11 +1078,10 @@ class PinDetection:
 
 
 def _scan_map(scan_points: Any, name: str) -> tuple[np.ndarray, np.ndarray]:
-    pts = np.asarray(scan_points.points_mm, dtype=np.float64)
-    valid = np.asarray(scan_points.valid, dtype=bool)
-    if valid.ndim != 2 or pts.shape != (*valid.shape, 3):
-        raise ShapeError(f"{name}: expected points_mm (H, W, 3) and valid (H, W), got {pts.shape} and {valid.shape}")
-    return pts, valid & np.all(np.isfinite(pts), axis=-1)
+    """The point map and valid mask of a ScanPoints (its own checks hold the shapes)."""
+    if not isinstance(scan_points, ScanPoints):
+        raise InputError(f"{name}: expected a ScanPoints (lightscan.measure.roi), got {type(scan_points).__name__}")
+    return scan_points.points_mm, scan_points.valid
 
 
 def _pixel_pitch_mm(pts: np.ndarray, valid: np.ndarray) -> float:
@@ -1122,7 +1106,7 @@ def _row_major(centres: np.ndarray, size_px: float) -> np.ndarray:
 
 
 def detect_pins(
-    scan_points: PointsWithMap,
+    scan_points: ScanPoints,
     *,
     min_height_mm: float = 0.3,
     max_pin_size_mm: float = 4.0,
@@ -1217,10 +1201,10 @@ def _pin_points(
         pts, valid = _scan_map(scan_points, "scan_points")
     for i, pin in enumerate(pins):
         name = f"pins[{i}]"
-        if hasattr(pin, "select") or (isinstance(pin, np.ndarray) and pin.dtype == np.bool_):
+        if isinstance(pin, ROI) or (isinstance(pin, np.ndarray) and pin.dtype == np.bool_):
             if pts is None or valid is None:
                 raise InputError(f"{name}: a region needs scan_points to select from")
-            mask = np.asarray(pin.select(scan_points) if hasattr(pin, "select") else pin, dtype=bool)
+            mask = np.asarray(pin.select(scan_points) if isinstance(pin, ROI) else pin, dtype=bool)
             if mask.shape != valid.shape:
                 raise ShapeError(f"{name}: expected a mask of shape {valid.shape}, got {mask.shape}")
             mask = mask & valid
@@ -1236,7 +1220,7 @@ def _pin_points(
 
 
 def pin_coplanarity(
-    scan_points: PointsWithMap | None,
+    scan_points: ScanPoints | None,
     pins: Sequence[Any] | PinDetection | None = None,
     *,
     tolerance_mm: float,
