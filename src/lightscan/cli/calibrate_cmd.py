@@ -175,14 +175,16 @@ def camera_cmd(
     pattern: PatternOpt = "*.png",
     report_format: FormatOpt = ReportFormat.markdown,
     overwrite: OverwriteOpt = False,
+    circle_correction: CircleCorrectionOpt = True,
 ) -> None:
     """Calibrate a camera's intrinsics (Zhang's method) from board images."""
     from lightscan.calibrate.workflow import calibrate_camera_folder
 
     try:
         options = _options(
-            board, columns, rows, pitch_mm, marker_mm, camera_lens, LensPreset.standard, Refinement.joint, min_views
-        )
+            board, columns, rows, pitch_mm, marker_mm, camera_lens, LensPreset.standard, Refinement.joint, min_views,
+            circle_correction,
+        )  # fmt: skip
         with progress() as report:
             run = calibrate_camera_folder(
                 folder,
