@@ -390,7 +390,8 @@ def deviation_figure(
     overlays : sequence of Overlay
         Fitted elements in the same two coordinates (mm).
     axes : (int, int)
-        The coordinates to project on (0 = x, 1 = y, 2 = z).
+        The coordinates to project on (0 = x, 1 = y, 2 = z); a y axis points down, as in
+        the camera image (a scan's points are in camera 0's frame).
     max_points : int
         At most this many points are drawn (a random subset, ``rng``).
 
@@ -436,6 +437,8 @@ def deviation_figure(
         if ov.label:
             ax.annotate(ov.label, tuple(ov.xy_mm[0]), fontsize=7, xytext=(3, 3), textcoords="offset points")
     ax.set_aspect("equal", adjustable="datalim")
+    if b == 1:
+        ax.invert_yaxis()  # y down, as the camera (whose frame a scan's points are in) sees them
     ax.set_xlabel(f"{names[a]} (mm)")
     ax.set_ylabel(f"{names[b]} (mm)")
     ax.set_title(title)
