@@ -352,17 +352,27 @@ def _record_of(quantity: str, value: float, unit: str = "mm", u: float | None = 
 
 
 # =========================================================================== fits
-def _fit(kind: str, pts: np.ndarray, sigma: np.ndarray | None, method: Method, threshold: float | None) -> Any:
+def _fit(
+    kind: str,
+    pts: np.ndarray,
+    sigma: np.ndarray | None,
+    method: Method,
+    threshold: float | None,
+    viewpoint: np.ndarray | None = None,
+) -> Any:
+    """The fit of ``kind``; surface fits project an along-ray sigma onto the normals from the camera's ``viewpoint``."""
     from lightscan.measure import fit as fits
 
-    fn = {
-        "plane": fits.fit_plane,
-        "sphere": fits.fit_sphere,
-        "cylinder": fits.fit_cylinder,
-        "circle": fits.fit_circle,
-        "line": fits.fit_line,
-    }[kind]
-    return fn(pts, sigma_mm=sigma, method=method.value, threshold_mm=threshold)  # type: ignore[operator]
+    kw: dict[str, Any] = {"sigma_mm": sigma, "method": method.value, "threshold_mm": threshold}
+    if kind == "plane":
+        return fits.fit_plane(pts, viewpoint_mm=viewpoint if sigma is not None else None, **kw)
+    if kind == "sphere":
+        return fits.fit_sphere(pts, viewpoint_mm=viewpoint if sigma is not None else None, **kw)
+    if kind == "cylinder":
+        return fits.fit_cylinder(pts, viewpoint_mm=viewpoint if sigma is not None else None, **kw)
+    if kind == "circle":
+        return fits.fit_circle(pts, **kw)
+    return fits.fit_line(pts, **kw)
 
 
 def _sigma_of(scan: Any, mask: np.ndarray) -> np.ndarray | None:
@@ -393,7 +403,7 @@ def _overlays(kind: str, fit: Any, pts: np.ndarray) -> list[Any]:
 def _fit_outcome(kind: str, scan_dir: Path, camera: int, roi: str | None, method: Method, threshold: float | None):
     def compute(scan: Any) -> Outcome:
         pts, mask = _select(scan, roi, "--roi", MIN_POINTS[kind], f"{kind} fit")
-        fit = _fit(kind, pts, _sigma_of(scan, mask), method, threshold)
+        fit = _fit(kind, pts, _sigma_of(scan, mask), method, threshold, scan.viewpoint_mm)
         std = fit.std
         feature = roi or "all points"
         form = _form_range(fit)
@@ -685,7 +695,7 @@ def _feature(scan: Any, kind: FeatureKind, roi: str | None, point: str | None, o
             raise InputError(f"--point-{option}: expected x,y,z in mm, got {point!r}")
         return xyz
     pts, mask = _select(scan, roi, f"--roi-{option}", MIN_POINTS[kind.value], f"{kind.value} fit")
-    return _fit(kind.value, pts, _sigma_of(scan, mask), method, None)
+    return _fit(kind.value, pts, _sigma_of(scan, mask), method, None, scan.viewpoint_mm)
 
 
 def distance(
@@ -760,7 +770,7 @@ def _scan_inspection(
             return {"flatness": flatness(pts, exclude_fraction=0.003)}
         name = kind.value
         pts, mask = _select(scan, roi, "--roi", MIN_POINTS[name], f"{name} fit")
-        fit = _fit(name, pts, _sigma_of(scan, mask), method, None)
+        fit = _fit(name, pts, _sigma_of(scan, mask), method, None, scan.viewpoint_mm)
         if name == "plane":
             return {"plane_offset": InspectionResult(
                 quantity="plane_offset", value=fit.offset_mm, uncertainty=fit.std["offset_mm"], unit="mm", fits=(fit,)

@@ -1286,7 +1286,10 @@ def pin_coplanarity(
             raise InputError(
                 f"pins[{i}]: expected at least min_points={min_points} points on the pin top, got {len(p)}"
             )
-        fits.append(_fit_region(p, f"pins[{i}]", "lsq", None, rng, sigma_mm=s, trim_sigma=pin_trim_sigma))
+        vp = None if s is None or scan_points is None else scan_points.viewpoint_mm
+        fits.append(
+            _fit_region(p, f"pins[{i}]", "lsq", None, rng, sigma_mm=s, trim_sigma=pin_trim_sigma, viewpoint_mm=vp)
+        )
     centres = np.array([f.point_mm for f in fits])
     u_pins = np.array([math.sqrt(_plane_height_var(f, f.point_mm)) for f in fits])
     thr = threshold_mm if threshold_mm is not None else (tol / 2 if method == "ransac" else None)
