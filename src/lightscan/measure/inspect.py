@@ -24,7 +24,8 @@ function                 value                                                  
 ======================== ============================================================ ======
 
 Uncertainties propagate the fits' covariances (:mod:`lightscan.measure.fit`: from the
-residual scatter, or from per-point ``sigma_mm``) through each value by its Jacobian
+residual scatter, or from per-point ``sigma_mm``, scaled by the fit's ``chi2_reduced``
+when the scatter is larger than that sigma says) through each value by its Jacobian
 (numerical central differences on the fits' parameter vectors). They are the noise part
 only: noise correlated between neighbouring pixels (blur, fringe width) makes the true
 uncertainty larger, and calibration errors are not in them.
@@ -454,10 +455,16 @@ def _fit_region(
         raise InputError(f"{name}: {exc}") from None
 
 
+def _cov(fit: FitResult) -> np.ndarray:
+    """The fit's covariance, scaled by ``chi2_reduced`` when that exceeds 1 (a stated sigma too small for the scatter)."""
+    chi2 = fit.chi2_reduced
+    return fit.covariance * max(1.0, chi2) if chi2 is not None else fit.covariance
+
+
 def _plane_height_var(plane: PlaneFit, at_mm: np.ndarray) -> float:
     """Variance of the plane's signed height ``normal . x + offset`` at the point ``at_mm`` (mm^2)."""
     g = np.array([*at_mm, 1.0])
-    return float(g @ plane.covariance @ g)
+    return float(g @ _cov(plane) @ g)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -490,27 +497,27 @@ def _element(x: Feature, name: str, want: Literal["location", "direction"]) -> _
             nrm, off = v[:3] / norm, v[3] / norm
             return centroid - (float(nrm @ centroid) + off) * nrm, nrm
 
-        return _Element("plane", np.array([*x.normal, x.offset_mm]), x.covariance, plane_build, x)
+        return _Element("plane", np.array([*x.normal, x.offset_mm]), _cov(x), plane_build, x)
     if isinstance(x, LineFit):
         if x.point_mm.shape != (3,):
             raise InputError(f"{name}: expected a 3-D line, got a 2-D LineFit")
-        return _Element("line", np.array([*x.point_mm, *x.direction]), x.covariance, lambda v: (v[:3], _unit(v[3:])), x)
+        return _Element("line", np.array([*x.point_mm, *x.direction]), _cov(x), lambda v: (v[:3], _unit(v[3:])), x)
     if isinstance(x, CylinderFit):
-        cov = x.covariance[:6, :6]
+        cov = _cov(x)[:6, :6]
         vec = np.array([*x.axis_point_mm, *x.axis_direction])
         return _Element("line", vec, cov, lambda v: (v[:3], _unit(v[3:6])), x)
     if isinstance(x, SphereFit):
         if want == "direction":
             raise InputError(f"{name}: a sphere has no direction to measure an angle to")
-        return _Element("point", x.centre_mm.copy(), x.covariance[:3, :3], lambda v: (v[:3], zero), x)
+        return _Element("point", x.centre_mm.copy(), _cov(x)[:3, :3], lambda v: (v[:3], zero), x)
     if isinstance(x, CircleFit):
         if x.normal is None:
             raise InputError(f"{name}: expected a 3-D circle, got a 2-D CircleFit")
         if want == "direction":
             # the circle's plane: its normal through its centre
             vec = np.array([*x.centre_mm, *x.normal])
-            return _Element("plane", vec, x.covariance[:6, :6], lambda v: (v[:3], _unit(v[3:6])), x)
-        return _Element("point", x.centre_mm.copy(), x.covariance[:3, :3], lambda v: (v[:3], zero), x)
+            return _Element("plane", vec, _cov(x)[:6, :6], lambda v: (v[:3], _unit(v[3:6])), x)
+        return _Element("point", x.centre_mm.copy(), _cov(x)[:3, :3], lambda v: (v[:3], zero), x)
     if isinstance(x, FitResult):
         raise InputError(f"{name}: unsupported fit {type(x).__name__}")
     try:
@@ -979,7 +986,7 @@ def _volume_footprint(
     below = float(-np.sum(np.clip(h, None, 0) * area))
     s = _noise_sigma(sig, sigma_mm, plane, len(h))
     g = np.array([*(area[:, None] * p).sum(axis=0), float(area.sum())])
-    u = math.sqrt(float(np.sum((area * s) ** 2)) + float(g @ plane.covariance @ g))
+    u = math.sqrt(float(np.sum((area * s) ** 2)) + float(g @ _cov(plane) @ g))
     hmap = np.full(mask.shape, np.nan)
     hmap[mask] = h
     return VolumeResult(
@@ -1029,7 +1036,7 @@ def _volume_grid(
     centres_uv = (np.column_stack(np.unravel_index(np.flatnonzero(filled), shape)) + 0.5) * cell + lo
     centres = plane.point_mm + centres_uv @ axes
     g = area * np.array([*centres.sum(axis=0), float(len(centres))])
-    u = math.sqrt(area * area * float(var_cells.sum()) + float(g @ plane.covariance @ g))
+    u = math.sqrt(area * area * float(var_cells.sum()) + float(g @ _cov(plane) @ g))
     return VolumeResult(
         quantity="volume",
         value=above - below,
