@@ -4,8 +4,9 @@ Layout (paths relative to the scan folder; ``<i>`` is the camera index)::
 
     manifest.json                 ScanManifest: format, version, codec, rig, cameras, outputs, stats
     cam<i>/captures/frame_000.png  the captured frames, lossless PNG (uint8 or uint16), grey or RGB, in pattern order
-    cam<i>/decoded.npz            decoded maps: u_proj, v_proj, valid, contrast (what the codec gives)
-    cam<i>/pointmap.npz           points_mm (H, W, 3), valid (H, W) [, residual_mm]
+    cam<i>/decoded.npz            decoded maps: u_proj, v_proj, valid, contrast, uncertainty_px (what the codec gives)
+    cam<i>/pointmap.npz           points_mm (H, W, 3), valid (H, W) [, residual_mm] [, sigma_mm: each point's
+                                  standard deviation along its camera ray, when the codec gives uncertainty_px]
     cloud.ply                     the point cloud, binary PLY, mm (several cameras: all their points, world frame)
     cloud.xyz                     the same points, ASCII "x y z" lines, mm
     depth.png                     colour-mapped depth picture of camera 0 (invalid pixels black)
