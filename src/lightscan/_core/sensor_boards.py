@@ -10,7 +10,7 @@ Board coordinates: origin at the board's top-left corner, ``x`` along the width 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -59,7 +59,7 @@ class SensorBoard:
     board_id: int
     width_mm: float
     height_mm: float
-    sensors_mm: np.ndarray = field(default=None)  # type: ignore[assignment]
+    sensors_mm: np.ndarray = None  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         b = self.board_id
