@@ -5,7 +5,8 @@ sensors, :mod:`lightscan.correct`) and the virtual rig (which places boards and 
 what their sensors read, :mod:`lightscan.sim.sensor_boards`).
 
 Board coordinates: origin at the board's top-left corner, ``x`` along the width (mm),
-``y`` along the height (mm), ``z`` out of the lit face.
+``y`` along the height (mm), ``z`` into the board: the lit face looks along ``-z``, so that seen
+from the projector ``x`` runs right and ``y`` down, as image coordinates do.
 """
 
 from __future__ import annotations
