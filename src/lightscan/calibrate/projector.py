@@ -75,11 +75,14 @@ __all__ = [
     "DEFAULT_WINDOW_PX",
     "JointObservation",
     "JointResult",
+    "POSE_PARAMETER_NAMES",
+    "ParameterCovariance",
     "ProjectorCorners",
     "ProjectorView",
     "StereoCalibration",
     "ViewErrors",
     "calibrate_projector_camera",
+    "joint_parameter_names",
     "joint_refine",
     "projector_corners",
 ]
@@ -315,6 +318,17 @@ class JointResult:
     cost_rms_px : float
         RMS over every point of every device (px).
     n_iterations : int
+    covariance : (P, P) ndarray or None
+        Covariance of every estimated parameter at the solution, ``(JᵀJ)⁺ · SSE / (m - n)``,
+        in the order of ``parameter_names`` (units: px, mm, rad, unitless distortion).
+    parameter_names : tuple of str
+        Name of each parameter of the bundle adjustment: ``"<device>.<intrinsic>"``
+        (``device`` is ``projector`` or ``camera<i>``), ``"camera<i>.cam_from_proj.<rx|ry|rz|tx|ty|tz>"``
+        and ``"view<k>.proj_from_board.<rx|...|tz>"``.
+    sigma2_px2 : float
+        Residual variance per coordinate, ``SSE / (m - n)`` (px²).
+    parameters : (P,) ndarray or None
+        The parameter vector at the solution, in the order of ``parameter_names``.
     """
 
     models: tuple[CameraModel, ...]
@@ -325,6 +339,26 @@ class JointResult:
     pose_std: tuple[np.ndarray, ...]
     cost_rms_px: float
     n_iterations: int
+    covariance: np.ndarray | None = None
+    parameter_names: tuple[str, ...] = ()
+    sigma2_px2: float = float("nan")
+    parameters: np.ndarray | None = None
+
+
+#: Names of the six pose parameters of the bundle adjustment (rotation vector in rad, translation in mm).
+POSE_PARAMETER_NAMES = ("rx", "ry", "rz", "tx", "ty", "tz")
+
+
+def _device_name(device: int) -> str:
+    return "projector" if device == 0 else f"camera{device - 1}"
+
+
+def joint_parameter_names(lens_models: Sequence[LensModel], n_views: int) -> tuple[str, ...]:
+    """Names of the parameters of :func:`joint_refine` in its order (see :attr:`JointResult.parameter_names`)."""
+    names = [f"{_device_name(d)}.{p}" for d, lm in enumerate(lens_models) for p in lm.parameter_names()]
+    names += [f"{_device_name(d)}.cam_from_proj.{p}" for d in range(1, len(lens_models)) for p in POSE_PARAMETER_NAMES]
+    names += [f"view{k}.proj_from_board.{p}" for k in range(n_views) for p in POSE_PARAMETER_NAMES]
+    return tuple(names)
 
 
 def _pose_vec(p: Pose) -> np.ndarray:
@@ -511,10 +545,12 @@ def joint_refine(
     jac = np.asarray(sol.jac)
     dof = max(m - start, 1)
     sigma2 = float(res @ res) / dof
+    cov: np.ndarray | None
     try:
         cov = np.linalg.pinv(jac.T @ jac) * sigma2
         std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
+        cov = None
         std = np.full(start, np.nan)
     param_std = tuple(
         dict(zip(lens_models[d].parameter_names(), (float(s) for s in std[intr_slices[d]]), strict=True))
@@ -522,7 +558,10 @@ def joint_refine(
     )
     pose_std = tuple(np.zeros(6) if pose_slices[d] is None else std[pose_slices[d]] for d in range(n_dev))  # type: ignore[index]
     all_res = np.concatenate(per_obs) if per_obs else np.zeros((0, 2))
-    return JointResult(new_models, new_poses, boards, per_obs, param_std, pose_std, _rms(all_res), int(sol.nfev))
+    return JointResult(
+        new_models, new_poses, boards, per_obs, param_std, pose_std, _rms(all_res), int(sol.nfev),
+        cov, joint_parameter_names(lens_models, n_views), sigma2, np.array(x),
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------------------------------
@@ -585,6 +624,94 @@ class ViewErrors:
 
 
 @dataclass(frozen=True, eq=False)
+class ParameterCovariance:
+    """The covariance of a camera-projector calibration's rig parameters, from the joint bundle adjustment.
+
+    The board poses are marginalized out (this is the block of the full covariance that
+    belongs to the rig parameters), so the matrix describes what every later measurement
+    with this calibration shares.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameter names in order: the projector's intrinsics (``projector.fx`` ...), the
+        camera's (``camera0.fx`` ...), then ``camera0.cam_from_proj.rx .. tz`` (rad, mm).
+    values : (P,) ndarray
+        The parameter values at the solution, in the same order.
+    matrix : (P, P) ndarray
+        Covariance (units of the parameters squared), scaled by ``sigma2_px2``.
+    sigma2_px2 : float
+        Residual variance per image coordinate at the solution (px²).
+    n_residuals : int
+        Image coordinates in the adjustment (twice the number of observed points).
+    n_parameters : int
+        Parameters of the adjustment, board poses included.
+    """
+
+    names: tuple[str, ...]
+    values: np.ndarray
+    matrix: np.ndarray
+    sigma2_px2: float
+    n_residuals: int
+    n_parameters: int
+
+    def __post_init__(self) -> None:
+        names = tuple(str(n) for n in self.names)
+        vals = np.asarray(self.values, dtype=np.float64)
+        mat = np.asarray(self.matrix, dtype=np.float64)
+        p = len(names)
+        if vals.shape != (p,):
+            raise ShapeError(f"ParameterCovariance.values: expected shape ({p},), got {vals.shape}")
+        if mat.shape != (p, p):
+            raise ShapeError(f"ParameterCovariance.matrix: expected shape ({p}, {p}), got {mat.shape}")
+        if not (np.isfinite(self.sigma2_px2) and self.sigma2_px2 >= 0):
+            raise InputError(f"ParameterCovariance.sigma2_px2: expected a finite value >= 0, got {self.sigma2_px2!r}")
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "values", vals)
+        object.__setattr__(self, "matrix", 0.5 * (mat + mat.T))
+
+    @property
+    def std(self) -> dict[str, float]:
+        """Standard deviation of each parameter."""
+        return dict(zip(self.names, np.sqrt(np.clip(np.diag(self.matrix), 0, None)).tolist(), strict=True))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "names": list(self.names),
+            "values": self.values.tolist(),
+            "matrix": self.matrix.tolist(),
+            "sigma2_px2": self.sigma2_px2,
+            "n_residuals": self.n_residuals,
+            "n_parameters": self.n_parameters,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ParameterCovariance:
+        try:
+            return cls(
+                tuple(data["names"]), np.asarray(data["values"]), np.asarray(data["matrix"]),
+                float(data["sigma2_px2"]), int(data["n_residuals"]), int(data["n_parameters"]),
+            )  # fmt: skip
+        except KeyError as exc:
+            raise InputError(f"ParameterCovariance: missing key {exc}") from None
+
+
+def _rig_covariance(res: JointResult) -> ParameterCovariance | None:
+    """The rig block (everything but the board poses) of a joint refinement's covariance."""
+    if res.covariance is None:
+        return None
+    keep = [i for i, n in enumerate(res.parameter_names) if not n.startswith("view")]
+    names = tuple(res.parameter_names[i] for i in keep)
+    if res.parameters is None:
+        return None
+    vals = res.parameters[keep]
+    m = int(sum(2 * len(r) for r in res.residuals_px))
+    return ParameterCovariance(
+        names, vals, res.covariance[np.ix_(keep, keep)], res.sigma2_px2, m, len(res.parameter_names)
+    )
+
+
+@dataclass(frozen=True, eq=False)
 class StereoCalibration:
     """A calibrated camera-projector pair.
 
@@ -612,6 +739,8 @@ class StereoCalibration:
         ``{"camera": {...}, "projector": {...}, "proj_from_cam": {"rvec_rad": [...], "t_mm": [...]}}``.
     joint : bool
         Whether the joint refinement ran.
+    covariance : ParameterCovariance or None
+        Covariance of the rig parameters from the joint refinement (``None`` without it).
     """
 
     camera: CameraModel
@@ -634,6 +763,7 @@ class StereoCalibration:
     projector_lens: LensModel = field(default_factory=LensModel)
     parameter_std: dict[str, Any] = field(default_factory=dict)
     joint: bool = True
+    covariance: ParameterCovariance | None = None
 
     @property
     def baseline_mm(self) -> float:
@@ -668,6 +798,7 @@ class StereoCalibration:
             "projector_lens": self.projector_lens.to_dict(),
             "parameter_std": self.parameter_std,
             "joint": self.joint,
+            "covariance": None if self.covariance is None else self.covariance.to_dict(),
         }
 
 
@@ -864,6 +995,7 @@ def _refine_pair(
             "projector": res.parameter_std[0],
             "cam_from_proj": {"rvec_rad": res.pose_std[1][:3].tolist(), "t_mm": res.pose_std[1][3:].tolist()},
         }
+        covariance = _rig_covariance(res)
     else:
         from lightscan.calibrate.camera import reprojection_residuals
 
@@ -877,6 +1009,7 @@ def _refine_pair(
             for ob in obs
         )
         std = {}
+        covariance = None
     errs = []
     for k, v in enumerate(used):
         rc, rp = residuals[2 * k], residuals[2 * k + 1]
@@ -890,6 +1023,7 @@ def _refine_pair(
         "boards": boards,
         "view_errors": errs,
         "std": std,
+        "covariance": covariance,
     }
 
 
@@ -932,4 +1066,5 @@ def _stereo_result(
         projector_lens=proj_lens,
         parameter_std=result["std"],
         joint=joint,
+        covariance=result["covariance"],
     )
