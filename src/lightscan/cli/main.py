@@ -14,6 +14,7 @@ import typer
 from lightscan import __version__
 from lightscan.cli import (
     acceptance_cmd,
+    batch_cmd,
     bench_cmd,
     calibrate_cmd,
     cloud_cmd,
@@ -39,6 +40,7 @@ cloud_cmd.register(app)
 results_cmd.register(app)
 acceptance_cmd.register(app)
 measure_cmd.register(app)
+batch_cmd.register(app)
 
 
 @app.command()
