@@ -49,8 +49,8 @@ __all__ = [
 
 #: Gray-code frames per axis by default (±4 px of a 1024 px axis: 4 px stripes).
 DEFAULT_BITS = 8
-#: Phase-shift steps per axis when refining.
-DEFAULT_PHASE_STEPS = 4
+#: Phase-shift steps per axis when refining: phase noise sqrt(2/N) sigma_I / B = 0.5 sigma_I / B rad for N = 8.
+DEFAULT_PHASE_STEPS = 8
 #: Default fringe pitch in stripes of the Gray code: a sensor one stripe off still unwraps right.
 PITCH_IN_STRIPES = 4
 AXES = ("u", "v")
