@@ -9,7 +9,10 @@
 - ``residuals.png``: the reprojection residuals of every device (px), all views;
 - ``coverage.png``: where the board points of all views fall in each device's image
   (a calibration is only trustworthy where there were points);
-- ``view_errors.png``: the RMS error of each view, per device.
+- ``view_errors.png``: the RMS error of each view, per device;
+- further plots written by the caller and listed in ``images``, e.g.
+  ``uncertainty.png`` (:func:`plot_uncertainty_map`): the calibration uncertainty of a
+  point on depth slices of the volume the boards filled.
 
 Plots use matplotlib's object API with the Agg canvas (no display, no global state).
 """
@@ -21,7 +24,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -34,18 +37,25 @@ from lightscan.calibrate.projector import StereoCalibration
 from lightscan.geometry.camera import CameraModel
 from lightscan.geometry.pose import Pose
 
+if TYPE_CHECKING:
+    from lightscan.calibrate.trust import UncertaintyMap
+
 __all__ = [
     "PLOT_NAMES",
     "REPORT_FORMATS",
+    "UNCERTAINTY_PLOT",
     "DeviceSection",
     "ReportTable",
     "coverage_fraction",
+    "plot_uncertainty_map",
     "report_sections",
     "write_calibration_report",
 ]
 
 REPORT_FORMATS = ("markdown", "html")
 PLOT_NAMES = ("residuals.png", "coverage.png", "view_errors.png")
+#: File name of :func:`plot_uncertainty_map` in a calibration folder.
+UNCERTAINTY_PLOT = "uncertainty.png"
 
 
 @dataclass(frozen=True, eq=False)
@@ -263,6 +273,35 @@ def _plot_view_errors(sections: list[DeviceSection], path: Path, overwrite: bool
     _save(fig, path, overwrite)
 
 
+def plot_uncertainty_map(umap: UncertaintyMap, path: str | os.PathLike[str], overwrite: bool = False) -> Path:
+    """Plot the point uncertainty of each depth slice of an :class:`~lightscan.calibrate.trust.UncertaintyMap` (µm).
+
+    Raises
+    ------
+    OutputExistsError
+        ``path`` exists and ``overwrite`` is false.
+    """
+    n = len(umap.depths_mm)
+    fig, axes = _figure(n, 4.0, 3.6)
+    vmax = float(np.nanmax(umap.point_std_um))
+    vmin = float(np.nanmin(umap.point_std_um))
+    extent = (umap.x_mm[0], umap.x_mm[-1], umap.y_mm[-1], umap.y_mm[0])
+    im = None
+    for ax, z, std in zip(axes, umap.depths_mm, umap.point_std_um, strict=True):
+        im = ax.imshow(std, extent=extent, origin="upper", vmin=vmin, vmax=vmax, cmap="viridis")
+        ax.set_title(f"z = {z:.0f} mm")
+        ax.set_xlabel("x (mm)")
+        ax.set_ylabel("y (mm)")
+    if im is not None:
+        fig.colorbar(im, ax=axes, label="point uncertainty, sqrt(trace Cov) (µm)")
+    fig.suptitle(
+        f"Calibration uncertainty; worst-case length {umap.worst_length_std_um:.1f} µm ({umap.worst_length_mm:.0f} mm)"
+    )
+    out = Path(path)
+    _save(fig, out, overwrite)
+    return out
+
+
 def coverage_fraction(section: DeviceSection, grid: int = 8) -> float:
     """Fraction of a ``grid x grid`` partition of the image that holds at least one board point."""
     w, h = section.model.size.width, section.model.size.height
@@ -435,6 +474,7 @@ def write_calibration_report(
     fmt: Literal["markdown", "html"] = "markdown",
     overwrite: bool = False,
     tables: Sequence[ReportTable] = (),
+    images: Sequence[tuple[str, str]] = (),
 ) -> Path:
     """Write the report and its plots into ``folder`` (created if needed).
 
@@ -452,6 +492,8 @@ def write_calibration_report(
         Further figures to list (name to value).
     tables : sequence of ReportTable
         Further tables, each under its own heading after the further figures.
+    images : sequence of (file name, caption)
+        Further plots already written into ``folder``, shown after the standard plots.
     fmt : {"markdown", "html"}
     overwrite : bool
         Replace existing report files.
@@ -480,6 +522,7 @@ def write_calibration_report(
         if not isinstance(t, ReportTable):
             raise InputError(f"tables: expected ReportTable items, got {type(t).__name__}")
     blocks = _blocks(result, sections, title, board_text, missing, extra, tables)
+    blocks.extend(("img", (str(name), str(caption))) for name, caption in images)
     _plot_residuals(sections, root / PLOT_NAMES[0], overwrite)
     _plot_coverage(sections, root / PLOT_NAMES[1], overwrite)
     _plot_view_errors(sections, root / PLOT_NAMES[2], overwrite)

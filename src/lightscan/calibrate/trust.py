@@ -75,6 +75,7 @@ from lightscan.calibrate.boards import Board
 from lightscan.calibrate.projector import ProjectorView, StereoCalibration
 from lightscan.calibrate.report import ReportTable
 from lightscan.geometry.pose import Pose
+from lightscan.geometry.rig_model import RigModel
 from lightscan.geometry.triangulate import closest_point_rays
 
 __all__ = [
@@ -99,6 +100,7 @@ __all__ = [
     "check_board_points",
     "cross_validate",
     "self_check",
+    "synthetic_board_views",
     "triangulate_points",
 ]
 
@@ -209,6 +211,66 @@ def triangulate_points(calibration: StereoCalibration, uv_cam: np.ndarray, uv_pr
         raise ShapeError(f"uv_cam, uv_proj: expected two (N, 2) arrays, got {uc.shape} and {up.shape}")
     rp = _RigParameters(calibration)
     return rp.triangulate(rp.theta, uc, up)
+
+
+def synthetic_board_views(
+    rig: RigModel,
+    board: Board,
+    world_from_board: Sequence[Pose],
+    *,
+    noise_px: float = 0.0,
+    rng: np.random.Generator | int | None = None,
+    camera_index: int = 0,
+    prefix: str = "view",
+) -> list[ProjectorView]:
+    """Board views as a rig sees them, without rendering: the true pixels plus Gaussian noise.
+
+    Each board point is projected into camera ``camera_index`` and into the projector with the
+    rig's models (distortion included); ``noise_px`` is the standard deviation of the noise added
+    to each image coordinate in both devices (px). Points outside an image are NaN there.
+
+    Parameters
+    ----------
+    rig : RigModel
+    board : Board
+    world_from_board : sequence of Pose
+        Board poses (e.g. :func:`~lightscan.sim.board.random_board_poses`).
+    noise_px : float
+    rng : Generator, int or None
+    camera_index : int
+    prefix : str
+        Views are named ``f"{prefix}{k}"``.
+
+    Returns
+    -------
+    list of ProjectorView
+
+    Raises
+    ------
+    InputError
+        Negative noise or a bad camera index.
+    """
+    if not (np.isfinite(noise_px) and noise_px >= 0):
+        raise InputError(f"noise_px: expected a finite value >= 0 (px), got {noise_px!r}")
+    if not 0 <= camera_index < len(rig.cameras):
+        raise InputError(f"camera_index: expected 0..{len(rig.cameras) - 1}, got {camera_index!r}")
+    gen = as_rng(rng)
+    cam = rig.cameras[camera_index]
+    cam_from_world = rig.cams_from_world[camera_index]
+    proj_from_cam = rig.proj_from_cam(camera_index)
+    obj = board.object_points()
+    out = []
+    for k, pose in enumerate(world_from_board):
+        pts_cam = (cam_from_world @ pose).apply(obj)
+        views = []
+        for model, pts in ((cam, pts_cam), (rig.projector, proj_from_cam.apply(pts_cam))):
+            uv = model.project(pts) + gen.normal(0.0, noise_px, (len(obj), 2)) if noise_px > 0 else model.project(pts)
+            inside = (uv[:, 0] >= 0) & (uv[:, 0] <= model.size.width - 1) & (uv[:, 1] >= 0)
+            inside &= uv[:, 1] <= model.size.height - 1
+            uv[~inside] = np.nan
+            views.append(uv)
+        out.append(ProjectorView(f"{prefix}{k}", obj, views[0], views[1]))
+    return out
 
 
 # ---------------------------------------------------------------------------------------------------------------------

@@ -58,8 +58,9 @@ from lightscan.calibrate.projector import (
     calibrate_projector_camera,
     projector_corners,
 )
-from lightscan.calibrate.report import ReportTable, write_calibration_report
+from lightscan.calibrate.report import UNCERTAINTY_PLOT, ReportTable, plot_uncertainty_map, write_calibration_report
 from lightscan.calibrate.rig_file import save_rig_calibration
+from lightscan.calibrate.trust import TrustReport, assess_calibration
 from lightscan.geometry.rig_model import RigModel
 from lightscan.patterns._base import Codec
 
@@ -176,6 +177,10 @@ class CalibrationRun:
     views : tuple
         The board views the calibration started from (:class:`ProjectorView` or
         :class:`BoardView`), to re-run it with other options without decoding again.
+    trust : TrustReport or None
+        Camera-projector calibrations: the 3-D self-check, the cross-validation (when run),
+        the uncertainty map and the pose advice (:mod:`lightscan.calibrate.trust`);
+        written to ``trust.json`` beside the rig file.
     """
 
     result: CameraCalibration | StereoCalibration
@@ -184,6 +189,7 @@ class CalibrationRun:
     not_used: dict[str, str]
     extra: dict[str, Any] = field(default_factory=dict)
     views: tuple[Any, ...] = ()
+    trust: TrustReport | None = None
 
 
 # -- inputs ---------------------------------------------------------------------------------------------------------------
@@ -369,6 +375,29 @@ def _calibrate_board(
     return circ.result, circ, list(circ.views)
 
 
+def _assess(
+    result: StereoCalibration,
+    views: list[ProjectorView],
+    size: ImageSize,
+    projector_size: ImageSize,
+    options: CalibrationOptions,
+    cross_validate: bool,
+    advise: bool,
+    progress: Progress,
+) -> tuple[TrustReport, dict[str, Any]]:
+    """The trust report of a pair calibration (cross-validation re-runs :func:`_calibrate_pair`), and its headline figures."""
+    calibrate = partial(_calibrate_pair, size=size, projector_size=projector_size, options=options)
+    trust = assess_calibration(
+        result,
+        views,
+        board=options.board,
+        calibrate=calibrate if cross_validate else None,
+        advise=advise,
+        progress=lambda d, t: progress("cross-validation", d, t),
+    )
+    return trust, trust.summary()
+
+
 def _circle_extra(circ: CircleCalibration | CameraCircleCalibration | None) -> tuple[dict[str, Any], list[ReportTable]]:
     """Figures and a report table of the circle-centre correction."""
     if circ is None:
@@ -409,10 +438,18 @@ def _write_rig(
     overwrite: bool,
     fmt: Literal["markdown", "html"],
     tables: Sequence[ReportTable] = (),
+    trust: TrustReport | None = None,
 ) -> tuple[Path, Path]:
-    """Write ``rig.json`` and the report into ``out`` (a new or empty folder unless ``overwrite``)."""
+    """Write ``rig.json``, ``trust.json`` (with ``trust``) and the report into ``out`` (a new or empty folder unless ``overwrite``)."""
     ensure_new_dir(out, overwrite=overwrite)
     rig_path = save_rig_calibration(out / "rig.json", result.to_rig_calibration(source), overwrite=overwrite)
+    images: list[tuple[str, str]] = []
+    if trust is not None:
+        atomic_write_text(out / "trust.json", json.dumps(trust.to_dict(), indent=2) + "\n", overwrite=overwrite)
+        tables = [*tables, *trust.tables()]
+        if trust.uncertainty is not None:
+            plot_uncertainty_map(trust.uncertainty, out / UNCERTAINTY_PLOT, overwrite)
+            images.append((UNCERTAINTY_PLOT, "Calibration uncertainty of a point on depth slices of the board volume"))
     report = write_calibration_report(
         out,
         result,
@@ -423,6 +460,7 @@ def _write_rig(
         fmt=fmt,
         overwrite=overwrite,
         tables=tables,
+        images=images,
     )
     return rig_path, report
 
@@ -438,6 +476,8 @@ def calibrate_rig_folder(
     report_format: Literal["markdown", "html"] = "markdown",
     overwrite: bool = False,
     progress: Progress = _no_progress,
+    cross_validate: bool = True,
+    advise: bool = False,
 ) -> CalibrationRun:
     """Calibrate a camera and a projector from a folder of calibration sequences.
 
@@ -458,10 +498,19 @@ def calibrate_rig_folder(
     overwrite : bool
     progress : callable, optional
         ``progress(stage, done, total)``.
+    cross_validate : bool
+        Hold out each view in turn and measure it with the calibration of the others
+        (:func:`~lightscan.calibrate.trust.cross_validate`); a weakly constrained
+        calibration also gets pose advice.
+    advise : bool
+        Advise the board poses to add even when the calibration is not weakly constrained.
 
     Returns
     -------
     CalibrationRun
+        With the :class:`~lightscan.calibrate.trust.TrustReport` (3-D self-check of every
+        used view, cross-validation, uncertainty map, pose advice) in ``trust`` and its
+        headline figures in ``extra``.
 
     Raises
     ------
@@ -483,15 +532,19 @@ def calibrate_rig_folder(
     views, not_used, size, circle_views = _collect(
         sequences, codec, options, progress, keep_maps=options.corrects_circles
     )
-    result, circ, _corrected = _calibrate_board(views, circle_views, size, projector_size, options)
+    result, circ, corrected = _calibrate_board(views, circle_views, size, projector_size, options)
     extra, tables = _circle_extra(circ)
+    trust, trust_extra = _assess(result, corrected, size, projector_size, options, cross_validate, advise, progress)
+    extra.update(trust_extra)
     all_not_used = {**not_used, **result.rejected}
     used = ", ".join(v.name for v in result.views)
     source = f"lightscan calibrate rig: {Path(folder).name}, {options.board.describe()}, views {used}"
     if out is None:
-        return CalibrationRun(result, None, None, all_not_used, extra, tuple(views))
-    rig_path, report = _write_rig(Path(out), result, not_used, options, source, extra, overwrite, report_format, tables)
-    return CalibrationRun(result, rig_path, report, all_not_used, extra, tuple(views))
+        return CalibrationRun(result, None, None, all_not_used, extra, tuple(views), trust)
+    rig_path, report = _write_rig(
+        Path(out), result, not_used, options, source, extra, overwrite, report_format, tables, trust
+    )
+    return CalibrationRun(result, rig_path, report, all_not_used, extra, tuple(views), trust)
 
 
 def calibrate_camera_folder(
@@ -615,6 +668,8 @@ def calibrate_virtual(
     report_format: Literal["markdown", "html"] = "markdown",
     overwrite: bool = False,
     progress: Progress = _no_progress,
+    cross_validate: bool = False,
+    advise: bool = False,
 ) -> CalibrationRun:
     """Calibrate the virtual rig from board captures rendered live, and compare with its true parameters.
 
@@ -631,11 +686,16 @@ def calibrate_virtual(
         Patterns (default: Gray code on both axes with inverses).
     rng : Generator, int or None
         Poses and camera noise.
+    cross_validate : bool
+        Hold out each view in turn (off by default here: it re-runs the calibration once per view).
+    advise : bool
+        Advise the board poses to add.
 
     Returns
     -------
     CalibrationRun
-        ``extra`` holds the errors against the true rig (see :func:`truth_comparison`) and
+        ``trust`` holds the 3-D self-check (and cross-validation, uncertainty, advice), its
+        headline figures are in ``extra``. ``extra`` also holds the errors against the true rig (see :func:`truth_comparison`) and
         the error of the features against their true pixels (``corner_detection_rms_px``,
         ``projector_corner_rms_px``). For circle grids with the correction also: the same
         errors from the detected ellipse centres (``uncorrected_*``), the bias subtracted
@@ -676,12 +736,16 @@ def calibrate_virtual(
         extra["uncorrected_projector_corner_rms_px"] = before["projector_rms_px"]
         extra.update(circle_extra)
         extra.update(circle_bias_truth(circ, captures))
+    trust, trust_extra = _assess(result, corrected, size, rig.projector.size, options, cross_validate, advise, progress)
+    extra.update(trust_extra)
     all_not_used = {**not_used, **result.rejected}
     if out is None:
-        return CalibrationRun(result, None, None, all_not_used, extra, tuple(views))
+        return CalibrationRun(result, None, None, all_not_used, extra, tuple(views), trust)
     source = f"lightscan calibrate virtual: {n_views} rendered views, {options.board.describe()}, codec {codec.name}"
-    rig_path, report = _write_rig(Path(out), result, not_used, options, source, extra, overwrite, report_format, tables)
-    return CalibrationRun(result, rig_path, report, all_not_used, extra, tuple(views))
+    rig_path, report = _write_rig(
+        Path(out), result, not_used, options, source, extra, overwrite, report_format, tables, trust
+    )
+    return CalibrationRun(result, rig_path, report, all_not_used, extra, tuple(views), trust)
 
 
 def _truth_for(view: ProjectorView, truth: Any, camera_index: int = 0) -> tuple[np.ndarray, np.ndarray]:
