@@ -272,8 +272,8 @@ class FrameWarper:
         Returns
         -------
         (Hp, Wp) or (Hp, Wp, 3) uint8
-            The frame. Without ``out`` it is the warper's own buffer: copy it to keep it
-            beyond the next call.
+            The frame. Without ``out`` it is the warper's own buffer, reused by the next
+            call: copy it to keep it, and do not write into it.
 
         Raises
         ------
@@ -285,12 +285,16 @@ class FrameWarper:
         if out is None:
             if self._frame is None or self._frame.shape != shape:
                 self._frame = np.zeros(shape, np.uint8)
+            else:  # only the boards' boxes were ever written into the warper's own frame
+                for b in self.boards:
+                    x, y, w, h = b.box
+                    self._frame[y : y + h, x : x + w] = 0
             frame = self._frame
         else:
             if out.shape != shape or out.dtype != np.uint8:
                 raise ShapeError(f"out: expected a uint8 array of shape {shape}, got {out.dtype} {out.shape}")
             frame = out
-        frame.fill(0)
+            frame.fill(0)
         for b, img in zip(self.boards, chosen, strict=True):
             x, y, w, h = b.box
             if w == 0 or h == 0:
