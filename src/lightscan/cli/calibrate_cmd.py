@@ -68,6 +68,71 @@ CircleCorrectionOpt = Annotated[
 ]
 
 
+AdviseOpt = Annotated[
+    bool,
+    typer.Option(
+        "--advise",
+        help="Print the 3 board poses that would most reduce the worst-case length uncertainty "
+        "(always shown when the calibration is weakly constrained).",
+    ),
+]
+
+
+def _cross_validate_opt(default_text: str) -> Any:
+    return typer.Option(
+        "--cross-validate/--no-cross-validate",
+        help=f"Hold out each view in turn and measure it with the calibration of the others ({default_text}).",
+    )
+
+
+def _print_trust(run: Any) -> None:
+    """The self-check per view, the cross-validation verdict and the advised poses."""
+    trust = getattr(run, "trust", None)
+    if trust is None:
+        return
+    table = Table(
+        title="3-D self-check (corner RMS, scale error, flatness RMS; held-out: measured without the view)",
+        title_justify="left",
+    )
+    for h in ("view", "corner µm", "scale ppm", "flat µm", "held-out µm", "held-out ppm"):
+        table.add_column(h, no_wrap=True)
+    held: dict[str, Any] = (
+        {} if trust.cross_validation is None else {v.name: v.board for v in trust.cross_validation.views}
+    )
+    for b in trust.self_check.views:
+        out_b = held.get(b.name)
+        table.add_row(
+            b.name,
+            f"{b.corner_rms_um:.1f}",
+            f"{b.scale_error_ppm:+.0f}",
+            f"{b.flatness_rms_um:.1f}",
+            "" if out_b is None else f"{out_b.corner_rms_um:.1f}",
+            "" if out_b is None else f"{out_b.scale_error_ppm:+.0f}",
+        )
+    console.print(table)
+    cv = trust.cross_validation
+    if cv is not None:
+        if cv.weakly_constrained:
+            from rich.text import Text
+
+            console.print(Text.assemble(("weakly constrained: ", "yellow"), "; ".join(cv.reasons)))
+        else:
+            console.print(f"cross-validation ({cv.n_folds} folds): well constrained")
+    if trust.advice is not None:
+        adv = Table(
+            title=f"board poses to add (worst-case length uncertainty now "
+            f"{trust.advice.current_worst_length_std_um:.1f} µm)",
+            title_justify="left",
+        )
+        for h in ("rank", "pose", "then (µm)"):
+            adv.add_column(h)
+        for k, c in enumerate(trust.advice.advised):
+            adv.add_row(str(k + 1), c.describe(), f"{c.predicted_worst_length_std_um:.1f}")
+        console.print(adv)
+    for note in trust.notes:
+        console.print(note)
+
+
 def _options(
     board: BoardKind,
     columns: int,
@@ -218,6 +283,8 @@ def _rig(
     overwrite: bool,
     cameras: int | None = None,
     circle_correction: bool = True,
+    cross_validate: bool = True,
+    advise: bool = False,
 ) -> None:
     from lightscan.calibrate.multi_workflow import calibrate_multi_rig_folder, find_camera_folders
     from lightscan.calibrate.workflow import calibrate_rig_folder
@@ -229,7 +296,9 @@ def _rig(
         )
         multi = bool(find_camera_folders(folder, cameras))
         calibrate = calibrate_multi_rig_folder if multi else calibrate_rig_folder
-        kwargs: dict[str, Any] = {"n_cameras": cameras} if multi else {}
+        kwargs: dict[str, Any] = (
+            {"n_cameras": cameras} if multi else {"cross_validate": cross_validate, "advise": advise}
+        )
         with progress() as report:
             run = calibrate(
                 folder,
@@ -248,6 +317,7 @@ def _rig(
         _print_multi_run(run, f"multi-camera rig calibration from {folder}")
     else:
         _print_run(run, f"rig calibration from {folder}")
+        _print_trust(run)
 
 
 ProjectorSizeOpt = Annotated[
@@ -289,14 +359,19 @@ def rig_cmd(
     overwrite: OverwriteOpt = False,
     cameras: RigCamerasOpt = None,
     circle_correction: CircleCorrectionOpt = True,
+    cross_validate: Annotated[bool, _cross_validate_opt("default: on")] = True,
+    advise: AdviseOpt = False,
 ) -> None:
     """Calibrate the camera(s), the projector and their poses from phase-shift sequences (SLStudio layout).
 
     A folder with cam0/, cam1/, ... sub-folders (the same sequence names in each) is calibrated
-    as one rig: every camera and the projector in camera 0's frame.
+    as one rig: every camera and the projector in camera 0's frame. A single-camera rig is
+    checked in 3-D: every board triangulated and compared with the board, each view measured
+    by the calibration of the others, the uncertainty over the volume (trust.json, report).
     """
     _rig(folder, projector_size, out, board, columns, rows, pitch_mm, marker_mm, camera_lens, projector_lens,
-         refine, min_views, pattern, report_format, overwrite, cameras, circle_correction)  # fmt: skip
+         refine, min_views, pattern, report_format, overwrite, cameras, circle_correction, cross_validate,
+         advise)  # fmt: skip
 
 
 # The projector is calibrated as an inverse camera together with the camera that watched
@@ -390,6 +465,8 @@ def virtual_cmd(
             "calibration codec and the Gray code (same poses, same noise), against the truth; writes nothing.",
         ),
     ] = False,
+    cross_validate: Annotated[bool, _cross_validate_opt("default: off")] = False,
+    advise: AdviseOpt = False,
 ) -> None:
     """Calibrate the built-in virtual rig live (a board under Gray codes) and compare with the truth."""
     from lightscan._core.boards import Board
@@ -407,6 +484,7 @@ def virtual_cmd(
             circle_correction=circle_correction,
         )
         calibrate = calibrate_virtual if cameras == 1 else calibrate_virtual_multi
+        kwargs: dict[str, Any] = {"cross_validate": cross_validate, "advise": advise} if cameras == 1 else {}
         with progress() as report:
             run = calibrate(
                 out,
@@ -417,11 +495,13 @@ def virtual_cmd(
                 report_format=report_format.value,  # type: ignore[arg-type]
                 overwrite=overwrite,
                 progress=report,
+                **kwargs,
             )
     except LightscanError as exc:
         fail(exc)
     if cameras == 1:
         _print_run(run, "virtual rig calibration")
+        _print_trust(run)
     else:
         _print_multi_run(run, f"virtual {cameras}-camera rig calibration")
 
