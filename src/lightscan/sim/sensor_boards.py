@@ -50,6 +50,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
+from lightscan._core.colour import LUMA_WEIGHTS_RGB
 from lightscan._core.errors import InputError
 from lightscan._core.sensor_boards import SensorBoard
 from lightscan._core.validation import as_rng, check_positive, check_range
@@ -342,6 +343,8 @@ class VirtualSensorBoards:
         levels = np.arange(256, dtype=np.float64) / 255.0
         black = self.light.projector_black_level
         self._level_light = black + (1.0 - black) * levels**self.light.projector_gamma
+        self._light_of: np.ndarray | None = None
+        self._light = np.zeros(rig.projector.size.shape)
 
     @property
     def board_ids(self) -> tuple[int, ...]:
@@ -395,11 +398,19 @@ class VirtualSensorBoards:
     def relative_light(self, board_id: int) -> np.ndarray:
         """``(K,)`` projector light at each sensor under the current image (fraction of white, before fall-off)."""
         self.placement(board_id)
-        image = self.projector.current
-        if image.ndim == 3:
-            image = np.rint(image.astype(np.float64) @ np.array([0.299, 0.587, 0.114])).astype(np.uint8)
-        light = self._level_light[image]
+        light = self._current_light()
         return np.array([self._integrate(light, uv) for uv in self._geometry[board_id]["uv"]])
+
+    def _current_light(self) -> np.ndarray:
+        """Relative light of every projector pixel of the current image (computed once per image shown)."""
+        image = self.projector.current
+        if self._light_of is not image:
+            grey = image
+            if image.ndim == 3:
+                grey = np.rint(image.astype(np.float64) @ np.asarray(LUMA_WEIGHTS_RGB)).astype(np.uint8)
+            self._light = self._level_light[grey]
+            self._light_of = image
+        return self._light
 
     def _integrate(self, light: np.ndarray, uv: np.ndarray) -> float:
         """Light of square pixels blurred by a Gaussian, integrated at ``uv`` (0 outside the image)."""
