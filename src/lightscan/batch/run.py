@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -317,7 +318,11 @@ def process_item(
         had = store.entry(key) is not None
         return _result(key, "skipped" if had else "recorded", store.record(key), stored, t0)
     partial = store.new_partial(key)
-    figures, run = _run_pipeline(the_item, the_pipeline, partial, key, str(store.scan_path(key)))
+    try:
+        figures, run = _run_pipeline(the_item, the_pipeline, partial, key, str(store.scan_path(key)))
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
     stored = store.publish(partial, key, item=the_item.to_dict(), pipeline=the_pipeline.to_dict(), summary=figures,
                            run=run)  # fmt: skip
     return _result(key, "done", store.record(key), stored, t0)
