@@ -70,6 +70,7 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
+from numba import njit
 
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
@@ -340,7 +341,7 @@ class LedRig:
     red: LedArray = field(default_factory=lambda: _default_array("red", 1))
     crosstalk: tuple[tuple[float, float, float], ...] = DEFAULT_LED_CROSSTALK
     ambient_rgb: tuple[float, float, float] = (0.01, 0.01, 0.01)
-    exposure: float = 600.0
+    exposure: float = 440.0
     read_noise_dn: float = 0.5
     shot_noise: bool = True
     full_well_electrons: float = 10_000.0
@@ -541,107 +542,180 @@ def _check_scene(rig: LedRig, scene: LedScene) -> None:
 
 
 def _normals(height: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Unit normals ``(nx, ny, nz)`` (float32) of a height map, central differences in mm."""
+    """Unit normals ``(nx, ny, nz)`` (float64) of a height map, central differences in mm."""
     if height.shape[0] > 1 and height.shape[1] > 1:
         dzdy, dzdx = np.gradient(height, pixel_mm)
     else:
         dzdy = dzdx = np.zeros_like(height)
     inv = 1.0 / np.sqrt(1.0 + dzdx * dzdx + dzdy * dzdy)
-    return (
-        (-dzdx * inv).astype(np.float32),
-        (-dzdy * inv).astype(np.float32),
-        inv.astype(np.float32),
-    )
+    return (-dzdx * inv, -dzdy * inv, inv)
 
 
-def _lit_fraction(array: LedArray, x_mm: np.ndarray, height: np.ndarray) -> np.ndarray:
-    """``(H, W)`` float32 fraction of the array's axis lines that each point sees (row planes).
+@njit(cache=True, error_model="numpy")
+def _row_normals(h: np.ndarray, r: int, inv_p: float, nx: np.ndarray, ny: np.ndarray, nz: np.ndarray) -> None:
+    """Unit normals of row ``r`` from slopes as ``numpy.gradient`` (central, one-sided at the borders)."""
+    hh, ww = h.shape
+    r0 = max(r - 1, 0)
+    r1 = min(r + 1, hh - 1)
+    fy = inv_p / (r1 - r0) if r1 > r0 else 0.0
+    for c in range(ww):
+        c0 = max(c - 1, 0)
+        c1 = min(c + 1, ww - 1)
+        sx = (h[r, c1] - h[r, c0]) * inv_p / (c1 - c0) if c1 > c0 else 0.0
+        sy = (h[r1, c] - h[r0, c]) * fy
+        inv_n = 1.0 / np.sqrt(1.0 + sx * sx + sy * sy)
+        nx[c] = -sx * inv_n
+        ny[c] = -sy * inv_n
+        nz[c] = inv_n
 
-    From a line at ``(X, Z)`` the surface point ``x`` is seen at the angle whose tangent is
-    ``g(x) = (h(x) - Z) / |x - X|``; a point is lit iff no point between it and the light
-    is seen higher, i.e. ``g(x)`` is the running maximum of ``g`` walking away from the light.
+
+@njit(cache=True, error_model="numpy")
+def _row_lit(h: np.ndarray, r: int, x: np.ndarray, lines: np.ndarray, walk: int, lit: np.ndarray) -> None:
+    """Fraction of the axis ``lines`` (x, z) each point of row ``r`` sees (running maximum of elevation)."""
+    ww = h.shape[1]
+    nl = lines.shape[0]
+    for c in range(ww):
+        lit[c] = 0.0
+    for k in range(nl):
+        lx, lz = lines[k, 0], lines[k, 1]
+        best = -np.inf
+        for j in range(ww):
+            c = j if walk > 0 else ww - 1 - j
+            g = (h[r, c] - lz) / abs(x[c] - lx)
+            if g >= best:
+                best = g
+                lit[c] += 1.0
+    for c in range(ww):
+        lit[c] /= nl
+
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def _row_irradiance(
+    h: np.ndarray,
+    r: int,
+    x: np.ndarray,
+    yr: float,
+    emitters: np.ndarray,
+    led_normal: np.ndarray,
+    exponent: float,
+    nx: np.ndarray,
+    ny: np.ndarray,
+    nz: np.ndarray,
+    acc: np.ndarray,
+) -> None:
+    """``acc[c] = sum_e cos_led**m * max(0, n . l) / r**2`` over the emitters, for row ``r``."""
+    ww = h.shape[1]
+    anx, any_, anz = led_normal[0], led_normal[1], led_normal[2]
+    for c in range(ww):
+        acc[c] = 0.0
+    for e in range(emitters.shape[0]):
+        ex, ey, ez = emitters[e, 0], emitters[e, 1], emitters[e, 2]
+        dy = ey - yr
+        if exponent == 1.0:  # Lambertian diffuser: cos_led * cos_s / r**2 = (a . d)(n . d) / r**4
+            for c in range(ww):
+                dx = ex - x[c]
+                dz = ez - h[r, c]
+                ndl = max(nx[c] * dx + ny[c] * dy + nz[c] * dz, 0.0)
+                cl = max(-(anx * dx + any_ * dy + anz * dz), 0.0)
+                r2 = dx * dx + dy * dy + dz * dz
+                acc[c] += cl * ndl / (r2 * r2)
+        else:
+            for c in range(ww):
+                dx = ex - x[c]
+                dz = ez - h[r, c]
+                ndl = max(nx[c] * dx + ny[c] * dy + nz[c] * dz, 0.0)
+                cl = max(-(anx * dx + any_ * dy + anz * dz), 0.0)
+                r2 = dx * dx + dy * dy + dz * dz
+                inv_r = 1.0 / np.sqrt(r2)
+                acc[c] += (cl * inv_r) ** exponent * ndl * inv_r * inv_r * inv_r
+
+
+@njit(cache=True, error_model="numpy")
+def _array_irradiance_kernel(
+    h: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    pixel_mm: float,
+    emitters: np.ndarray,
+    led_normal: np.ndarray,
+    exponent: float,
+    lines: np.ndarray,
+    walk: int,
+    shadows: bool,
+    irradiance: np.ndarray,
+    lit: np.ndarray,
+) -> None:
+    """Diffuse irradiance per unit emitter weight and lit fraction of one array (row by row).
+
+    ``irradiance[r, c] = lit * sum_e cos_led**m * max(0, n . l) / r**2`` over the emitters;
+    ``lit[r, c]`` the fraction of the array's axis ``lines`` (x, z) that the point sees in its
+    row's vertical plane (1 without shadows). ``walk`` is +1 when the array is on the ``-x``
+    side (rows are walked away from the light), -1 otherwise.
     """
-    lines = array.axis_lines_xz()
-    lit = np.zeros(height.shape, np.float32)
-    step = 1 if array.side < 0 else -1  # walk away from the light
-    h = height[:, ::step]
-    xs = x_mm[::step]
-    for lx, lz in lines:
-        g = (h - lz) / np.abs(xs - lx)[None, :]
-        running = np.maximum.accumulate(g, axis=1)
-        # a point exactly on the horizon counts as lit (tolerance for rounding of g)
-        tol = 1e-9 * np.maximum(1.0, np.abs(running))
-        lit += (g >= running - tol).astype(np.float32)
-    lit /= len(lines)
-    return np.ascontiguousarray(lit[:, ::step])
+    hh, ww = h.shape
+    inv_p = 1.0 / pixel_mm
+    nx = np.empty(ww)
+    ny = np.empty(ww)
+    nz = np.empty(ww)
+    acc = np.empty(ww)
+    row_lit = np.ones(ww)
+    for r in range(hh):
+        _row_normals(h, r, inv_p, nx, ny, nz)
+        if shadows:
+            _row_lit(h, r, x, lines, walk, row_lit)
+        _row_irradiance(h, r, x, y[r], emitters, led_normal, exponent, nx, ny, nz, acc)
+        for c in range(ww):
+            lit[r, c] = row_lit[c]
+            irradiance[r, c] = acc[c] * row_lit[c]
 
 
-def _array_light(
-    rig: LedRig, array: LedArray, scene: LedScene, normals: tuple[np.ndarray, np.ndarray, np.ndarray], shadows: bool
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """Diffuse irradiance ``(H, W)`` and glossy radiance factor ``(M,)`` (gloss pixels) of one array."""
+def _array_light(rig: LedRig, array: LedArray, scene: LedScene, shadows: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """Diffuse irradiance ``(H, W)`` float32 and glossy radiance factor ``(M,)`` (gloss pixels) of one array."""
     x64, y64 = rig.ground_xy_mm()
-    x = x64.astype(np.float32)[None, :]
-    y = y64.astype(np.float32)[:, None]
-    h = scene.height_mm.astype(np.float32)
-    nx, ny, nz = normals
+    h = scene.height_mm
     emitters = array.emitters_mm()
-    weight = np.float32(array.power / len(emitters) * REFERENCE_DISTANCE_MM**2)
-    an = array.normal.astype(np.float32)
-    m = array.pattern_exponent
-    irradiance = np.zeros(h.shape, np.float32)
-
-    gloss_idx = np.flatnonzero(scene.gloss > 0)
-    spec: np.ndarray | None = None
-    if gloss_idx.size:
-        rows, cols = np.unravel_index(gloss_idx, h.shape)
-        gx, gy, gz = x64[cols], y64[rows], scene.height_mm.ravel()[gloss_idx]
-        gnx, gny, gnz = (c.ravel()[gloss_idx].astype(np.float64) for c in normals)
-        vx, vy, vz = -gx, -gy, rig.camera_height_mm - gz
-        vn = np.sqrt(vx * vx + vy * vy + vz * vz)
-        vx, vy, vz = vx / vn, vy / vn, vz / vn
-        shin = scene.shininess
-        spec = np.zeros(gloss_idx.size)
-
-    for ex, ey, ez in emitters:
-        dx = np.float32(ex) - x  # (1, W)
-        dy = np.float32(ey) - y  # (H, 1)
-        dz = np.float32(ez) - h  # (H, W)
-        r2 = dz * dz
-        r2 += dx * dx + dy * dy
-        inv_r = 1.0 / np.sqrt(r2)
-        cos_led = (-an[0] * dx - an[1] * dy) - an[2] * dz
-        cos_led *= inv_r
-        np.maximum(cos_led, 0.0, out=cos_led)
-        if m != 1.0:
-            cos_led **= np.float32(m)
-        cos_s = nx * dx
-        cos_s += ny * dy
-        cos_s += nz * dz
-        cos_s *= inv_r
-        np.maximum(cos_s, 0.0, out=cos_s)
-        cos_s *= cos_led
-        cos_s *= inv_r * inv_r
-        irradiance += cos_s
-        if spec is not None:
-            lx, ly, lz = ex - gx, ey - gy, ez - gz
-            lr = np.sqrt(lx * lx + ly * ly + lz * lz)
-            lx, ly, lz = lx / lr, ly / lr, lz / lr
-            cl = np.maximum(-(array.normal[0] * lx + array.normal[2] * lz), 0.0) ** m
-            ndl = gnx * lx + gny * ly + gnz * lz
-            hx, hy, hz = lx + vx, ly + vy, lz + vz
-            hn = np.sqrt(hx * hx + hy * hy + hz * hz)
-            ndh = np.maximum((gnx * hx + gny * hy + gnz * hz) / hn, 0.0)
-            spec += np.where(ndl > 0, cl * ndh**shin / (lr * lr), 0.0)
+    weight = array.power / len(emitters) * REFERENCE_DISTANCE_MM**2
+    irradiance = np.empty(h.shape, np.float64)
+    lit = np.empty(h.shape, np.float64)
+    _array_irradiance_kernel(
+        h,
+        x64,
+        y64,
+        float(scene.pixel_mm),
+        emitters,
+        array.normal,
+        float(array.pattern_exponent),
+        np.ascontiguousarray(array.axis_lines_xz()),
+        1 if array.side < 0 else -1,
+        bool(shadows),
+        irradiance,
+        lit,
+    )
     irradiance *= weight
-    if spec is not None:
-        spec *= float(weight) * (scene.shininess + 8.0) / 8.0 * scene.gloss.ravel()[gloss_idx]
-    if shadows:
-        lit = _lit_fraction(array, x64, scene.height_mm)
-        irradiance *= lit
-        if spec is not None:
-            spec *= lit.ravel()[gloss_idx]
-    return irradiance, spec
+    gloss_idx = np.flatnonzero(scene.gloss > 0)
+    if not gloss_idx.size:
+        return irradiance.astype(np.float32), None
+    rows, cols = np.unravel_index(gloss_idx, h.shape)
+    gx, gy, gz = x64[cols], y64[rows], h.ravel()[gloss_idx]
+    gnx, gny, gnz = (c.ravel()[gloss_idx] for c in _normals(h, scene.pixel_mm))
+    vx, vy, vz = -gx, -gy, rig.camera_height_mm - gz
+    vn = np.sqrt(vx * vx + vy * vy + vz * vz)
+    vx, vy, vz = vx / vn, vy / vn, vz / vn
+    shin = scene.shininess
+    an = array.normal
+    spec = np.zeros(gloss_idx.size)
+    for ex, ey, ez in emitters:
+        lx, ly, lz = ex - gx, ey - gy, ez - gz
+        lr = np.sqrt(lx * lx + ly * ly + lz * lz)
+        lx, ly, lz = lx / lr, ly / lr, lz / lr
+        cl = np.maximum(-(an[0] * lx + an[1] * ly + an[2] * lz), 0.0) ** array.pattern_exponent
+        ndl = gnx * lx + gny * ly + gnz * lz
+        hx, hy, hz = lx + vx, ly + vy, lz + vz
+        hn = np.sqrt(hx * hx + hy * hy + hz * hz)
+        ndh = np.maximum((gnx * hx + gny * hy + gnz * hz) / hn, 0.0)
+        spec += np.where(ndl > 0, cl * ndh**shin / (lr * lr), 0.0)
+    spec *= weight * (shin + 8.0) / 8.0 * scene.gloss.ravel()[gloss_idx] * lit.ravel()[gloss_idx]
+    return irradiance.astype(np.float32), spec
 
 
 def led_frame_signal(
@@ -686,23 +760,48 @@ def led_frame_signal(
         raise InputError(f"lights: expected each of 'red', 'blue' at most once, got {names!r}")
     if not isinstance(shadows, (bool, np.bool_)):
         raise InputError(f"shadows: expected True or False, got {shadows!r}")
-    normals = _normals(scene.height_mm, scene.pixel_mm)
-    albedo = scene.albedo_rgb.astype(np.float32)
-    radiance = albedo * np.asarray(rig.ambient_rgb, np.float32)
     gloss_idx = np.flatnonzero(scene.gloss > 0)
-    flat = radiance.reshape(-1, 3)
-    for name in names:
-        arr = rig.array(name)
-        if arr.power == 0.0:
-            continue
-        irradiance, spec = _array_light(rig, arr, scene, normals, bool(shadows))
-        emission = np.asarray(arr.emission_rgb, np.float32)
-        radiance += albedo * (irradiance[..., None] * emission)
+    on = [rig.array(name) for name in names if rig.array(name).power > 0.0]
+    irradiance = np.zeros((len(on), *scene.shape), np.float32)
+    emission = np.zeros((len(on), 3))
+    spec_rgb = np.zeros((gloss_idx.size, 3))
+    for i, arr in enumerate(on):
+        irr, spec = _array_light(rig, arr, scene, bool(shadows))
+        irradiance[i] = irr
+        emission[i] = arr.emission_rgb
         if spec is not None:
-            flat[gloss_idx] += spec[:, None].astype(np.float32) * emission
-    response = np.float32(rig.exposure) * np.asarray(rig.crosstalk, np.float32)
-    signal = radiance.reshape(-1, 3) @ response.T
-    return np.ascontiguousarray(signal.reshape(radiance.shape), dtype=np.float32)
+            spec_rgb += spec[:, None] * np.asarray(arr.emission_rgb)
+    response = rig.exposure * np.asarray(rig.crosstalk)
+    signal = np.empty((*scene.shape, 3), np.float32)
+    _signal_kernel(scene.albedo_rgb, irradiance, emission, np.asarray(rig.ambient_rgb), response, signal)
+    if gloss_idx.size:
+        flat = signal.reshape(-1, 3)
+        flat[gloss_idx] += (spec_rgb @ response.T).astype(np.float32)
+    return signal
+
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def _signal_kernel(
+    albedo: np.ndarray,
+    irradiance: np.ndarray,
+    emission: np.ndarray,
+    ambient: np.ndarray,
+    response: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """``out[r, c] = response @ (albedo[r, c] * (ambient + sum_a irradiance[a, r, c] * emission[a]))``."""
+    na = irradiance.shape[0]
+    hh, ww = albedo.shape[0], albedo.shape[1]
+    band = np.empty(3)
+    for r in range(hh):
+        for c in range(ww):
+            for k in range(3):
+                v = ambient[k]
+                for a in range(na):
+                    v += irradiance[a, r, c] * emission[a, k]
+                band[k] = albedo[r, c, k] * v
+            for ch in range(3):
+                out[r, c, ch] = response[ch, 0] * band[0] + response[ch, 1] * band[1] + response[ch, 2] * band[2]
 
 
 def render_led_frame(
@@ -752,11 +851,22 @@ def render_led_frame(
     """
     gen = as_rng(rng)
     image = led_frame_signal(rig, scene, lights=lights, shadows=shadows)
-    variance = np.full(image.shape, np.float32(rig.read_noise_dn**2), np.float32)
-    if rig.shot_noise:
-        variance += np.maximum(image, 0.0) * np.float32(rig.max_dn / rig.full_well_electrons)
-    if rig.shot_noise or rig.read_noise_dn > 0:
-        image += np.sqrt(variance) * gen.standard_normal(image.shape, dtype=np.float32)
-    np.rint(image, out=image)
-    np.clip(image, 0, rig.max_dn, out=image)
-    return image.astype(rig.dtype)
+    noise = gen.standard_normal(image.shape, dtype=np.float32)
+    out = np.empty(image.shape, rig.dtype)
+    gain = rig.max_dn / rig.full_well_electrons if rig.shot_noise else 0.0
+    _quantise_kernel(image, noise, float(rig.read_noise_dn**2), gain, float(rig.max_dn), out)
+    return out
+
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def _quantise_kernel(
+    signal: np.ndarray, noise: np.ndarray, read_var: float, gain: float, max_dn: float, out: np.ndarray
+) -> None:
+    """``out = clip(rint(signal + sqrt(read_var + gain * signal) * noise), 0, max_dn)`` (shot + read noise)."""
+    flat_s = signal.reshape(-1)
+    flat_n = noise.reshape(-1)
+    flat_o = out.reshape(-1)
+    for i in range(flat_s.size):
+        s = flat_s[i]
+        v = s + np.sqrt(read_var + gain * max(s, 0.0)) * flat_n[i]
+        flat_o[i] = min(max(np.rint(v), 0.0), max_dn)

@@ -16,8 +16,9 @@ bump        a 1.9 cm rock-like bump (an irregular rounded mound, ``0.05 W`` radi
 potholes    four potholes 8-25 mm deep, elliptical, with smooth walls (slopes <= 0.55)
 cracks      three meandering V-shaped cracks, 3-8 mm wide and 2-5 mm deep
 paint       red and blue paint marks on the flat road
-wet         wet spots (gloss 1, darker albedo) on the flat road, two on each array's mirror
-            line (where the camera sees the array reflected: they saturate) and two between
+wet         six wet spots (gloss 1, darker albedo) on the flat road, two on each array's
+            mirror line (where the camera sees the array reflected) and two near the axis;
+            their highlights saturate the camera
 =========== =================================================================================
 
 ``W`` is the width of the rig's field at the reference plane; lateral sizes are fractions
@@ -52,8 +53,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
-from scipy import ndimage
 
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.validation import as_rng, check_choice, check_positive, check_range
@@ -228,23 +229,22 @@ class _Lattice:
         self.rng = rng
         x, y = rig.ground_xy_mm()
         half = (self.n - 1) / 2.0
-        self._cols = np.clip(x / _LATTICE_MM + half, 0, self.n - 1.000001)
-        self._rows = np.clip(y / _LATTICE_MM + half, 0, self.n - 1.000001)
+        cols = (x / _LATTICE_MM + half).astype(np.float32)
+        rows = (y / _LATTICE_MM + half).astype(np.float32)
+        self._map_x = np.ascontiguousarray(np.broadcast_to(cols[None, :], (rows.size, cols.size)))
+        self._map_y = np.ascontiguousarray(np.broadcast_to(rows[:, None], (rows.size, cols.size)))
 
     def field(self, sigma_mm: float) -> np.ndarray:
         """A zero-mean, unit-RMS Gaussian-correlated field ``(H, W)`` (one draw from ``rng``)."""
-        white = self.rng.standard_normal((self.n, self.n))
-        smooth = ndimage.gaussian_filter(white, sigma_mm / _LATTICE_MM, mode="wrap")
+        white = self.rng.standard_normal((self.n, self.n)).astype(np.float32)
+        smooth = np.asarray(
+            cv2.GaussianBlur(white, (0, 0), sigma_mm / _LATTICE_MM, borderType=cv2.BORDER_REFLECT), np.float32
+        )
+        smooth -= smooth.mean()
         smooth /= smooth.std()
-        return self._sample(smooth)
-
-    def _sample(self, grid: np.ndarray) -> np.ndarray:
-        c0 = np.floor(self._cols).astype(np.intp)
-        wc = self._cols - c0
-        rows_lin = grid[:, c0] * (1.0 - wc) + grid[:, c0 + 1] * wc
-        r0 = np.floor(self._rows).astype(np.intp)
-        wr = (self._rows - r0)[:, None]
-        return rows_lin[r0] * (1.0 - wr) + rows_lin[r0 + 1] * wr
+        # bilinear sampling at the pixel centres (the lattice is finer than every preset's pixels)
+        sampled = cv2.remap(smooth, self._map_x, self._map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        return np.asarray(sampled, dtype=np.float64)
 
 
 @dataclass
@@ -266,7 +266,8 @@ def _road(rig: LedRig, width_mm: float, rng: np.random.Generator) -> _Road:
 
 
 def _round_edges(height: np.ndarray, pixel_mm: float) -> np.ndarray:
-    return np.asarray(ndimage.gaussian_filter(height, _EDGE_ROUNDING_MM / pixel_mm, mode="nearest"))
+    sigma = _EDGE_ROUNDING_MM / pixel_mm
+    return np.asarray(cv2.GaussianBlur(height, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE), dtype=np.float64)
 
 
 # --- the objects ---------------------------------------------------------------------
@@ -334,9 +335,11 @@ def _polyline_distance(x: np.ndarray, y: np.ndarray, pts: np.ndarray, reach: flo
         rows = np.flatnonzero((y >= min(ay, by) - reach) & (y <= max(ay, by) + reach))
         if cols.size == 0 or rows.size == 0:
             continue
+        sx, sy = bx - ax, by - ay
+        if sx * sx + sy * sy < 1e-12:  # a repeated vertex (clipped at the border)
+            continue
         px = x[cols][None, :] - ax
         py = y[rows][:, None] - ay
-        sx, sy = bx - ax, by - ay
         t = np.clip((px * sx + py * sy) / (sx * sx + sy * sy), 0.0, 1.0)
         d = np.hypot(px - t * sx, py - t * sy)
         block = np.ix_(rows, cols)
