@@ -116,6 +116,7 @@ class _LinkStats:
     request_bytes: int = 0
     reply_bytes: int = 0
     n_requests: int = 0
+    n_replies: int = 0
     n_timeouts: int = 0
 
 
@@ -178,6 +179,7 @@ class _Controller:
                     self._send(Request(kind, b, retry_seq, arg))  # type: ignore[arg-type]
                 continue
             self.stats.reply_bytes += len(line) + 1
+            self.stats.n_replies += 1
             try:
                 reply = parse_reply(line)
             except GarbledLine:
@@ -318,6 +320,7 @@ def detect_boards(
         request_bytes=ctl.stats.request_bytes,
         reply_bytes=ctl.stats.reply_bytes,
         n_requests=ctl.stats.n_requests,
+        n_replies=ctl.stats.n_replies,
         n_timeouts=ctl.stats.n_timeouts,
     )
     return DetectionResult(tuple(detections), projector.size, n_shown, duration)

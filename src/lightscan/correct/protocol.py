@@ -320,18 +320,22 @@ class LinkTiming:
     ===================== ======= ==================================================================
     baud                  bit/s   serial rate between the controller and the base station
     bits_per_byte         --      10 for 8N1 framing
-    request_latency_s     s       per request: radio transfer, the boards' sampling, radio back
+    request_latency_s     s       per request: radio transfer and the boards' sampling
+    reply_slot_s          s       per reply line: the boards answer one after the other (the
+                                  reference firmware staggers them 1 ms apart)
     reply_timeout_s       s       how long the controller waits for missing replies
     frame_rate_hz         Hz      projector frame rate (each frame shown costs one period)
     ===================== ======= ==================================================================
 
-    ``duration = frames / frame_rate + sum(request_latency + line bytes * bits_per_byte / baud)
-    + timeouts * reply_timeout``: sequential, nothing overlapped (an upper bound of a real run).
+    ``duration = frames / frame_rate + requests * request_latency + replies * reply_slot
+    + line bytes * bits_per_byte / baud + timeouts * reply_timeout``: sequential, nothing
+    overlapped (an upper bound of a real run).
     """
 
     baud: float = 115200.0
     bits_per_byte: int = 10
     request_latency_s: float = 0.002
+    reply_slot_s: float = 0.001
     reply_timeout_s: float = 0.05
     frame_rate_hz: float = 60.0
 
@@ -340,6 +344,7 @@ class LinkTiming:
         if not isinstance(self.bits_per_byte, int) or self.bits_per_byte < 8:
             raise InputError(f"LinkTiming.bits_per_byte: expected an integer >= 8, got {self.bits_per_byte!r}")
         check_positive(self.request_latency_s, "LinkTiming.request_latency_s", allow_zero=True)
+        check_positive(self.reply_slot_s, "LinkTiming.reply_slot_s", allow_zero=True)
         check_positive(self.reply_timeout_s, "LinkTiming.reply_timeout_s")
         check_positive(self.frame_rate_hz, "LinkTiming.frame_rate_hz")
 
@@ -348,10 +353,10 @@ class LinkTiming:
         return len(line) * self.bits_per_byte / self.baud
 
     def duration_s(
-        self, *, n_frames: int, request_bytes: int, reply_bytes: int, n_requests: int, n_timeouts: int
+        self, *, n_frames: int, request_bytes: int, reply_bytes: int, n_requests: int, n_replies: int, n_timeouts: int
     ) -> float:
         """The modelled duration of a run (s)."""
         link = (request_bytes + reply_bytes) * self.bits_per_byte / self.baud
-        total = n_frames / self.frame_rate_hz + n_requests * self.request_latency_s + link
-        total += n_timeouts * self.reply_timeout_s
+        total = n_frames / self.frame_rate_hz + n_requests * self.request_latency_s + n_replies * self.reply_slot_s
+        total += link + n_timeouts * self.reply_timeout_s
         return float(total) if math.isfinite(total) else math.inf
