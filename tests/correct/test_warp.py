@@ -167,3 +167,35 @@ def test_bad_inputs() -> None:
         FrameWarper([h], PROJECTOR, ImageSize(64, 48), fit="crop")  # type: ignore[arg-type]
     with pytest.raises(InputError, match="black"):
         measure_corners(np.zeros((10, 10), np.float32))
+
+
+@pytest.mark.parametrize("refine", [False, True])
+def test_end_to_end_through_the_sensor_boards(refine: bool) -> None:
+    from lightscan.correct.detect import detect_boards
+    from lightscan.correct.homography import homographies_from_detection
+    from lightscan.correct.live import default_virtual_boards
+    from lightscan.correct.transport import InProcessTransport
+    from lightscan.sim import VirtualProjector
+    from lightscan.sim.sensor_boards import VirtualSensorBoards
+
+    placed = default_virtual_boards(MODEL)
+    projector = VirtualProjector(PROJECTOR)
+    virtual = VirtualSensorBoards(MODEL, projector, placed, rng=11)
+    boards = [p.board for p in placed]
+    result = detect_boards(boards, InProcessTransport.for_virtual_boards(virtual), projector, refine=refine)
+    assert [b.status for b in result.boards] == ["ok", "ok"]
+    # content in the rectangle of the corner sensors (5 mm inside the board's edges), measured on
+    # the physical boards only: light meant for the neighbouring board does not count
+    homs = homographies_from_detection(result)
+    source = ImageSize(640, 480)
+    frame = prewarp(np.full(source.shape, 255, np.uint8), homs, PROJECTOR)
+    means = []
+    for p, h in zip(placed, homs, strict=True):
+        physical = (0.0, 0.0, p.board.width_mm, p.board.height_mm)
+        want = intended_corners(h, source)
+        err = corner_misplacement_mm(frame, MODEL, p.world_from_board, want, mm_per_px=VIEW_MM, board_mm=physical)
+        means.append(err.mean())
+    print(
+        f"sensor boards {'with' if refine else 'without'} phase refinement: mean corner misplacement {np.round(means, 3)} mm"
+    )
+    assert max(means) < TARGET_MEAN_MM

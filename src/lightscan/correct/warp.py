@@ -355,6 +355,7 @@ def board_view(
     region_mm: tuple[float, float, float, float],
     *,
     mm_per_px: float = 0.1,
+    board_mm: tuple[float, float, float, float] | None = None,
 ) -> np.ndarray:
     """What ``frame`` puts on a board of the virtual rig, as an image in board coordinates.
 
@@ -376,6 +377,9 @@ def board_view(
         The part of the board to render (mm).
     mm_per_px : float
         Texel size (mm).
+    board_mm : (x_min, y_min, x_max, y_max), optional
+        The physical board: texels outside it get no light (by default the board's plane
+        extends without end, so light meant for neighbouring boards shows too).
 
     Returns
     -------
@@ -400,6 +404,9 @@ def board_view(
     proj_from_board = model.proj_from_world @ world_from_board
     uv = proj.project(proj_from_board.apply(pts))
     ok = np.all(np.isfinite(uv), axis=1) & proj.contains(uv)
+    if board_mm is not None:
+        bx0, by0, bx1, by1 = check_region(board_mm, "board_mm")
+        ok &= (pts[:, 0] >= bx0) & (pts[:, 0] <= bx1) & (pts[:, 1] >= by0) & (pts[:, 1] <= by1)
     map_u = np.where(ok, uv[:, 0], _OUTSIDE).reshape(ny, nx).astype(np.float32)
     map_v = np.where(ok, uv[:, 1], _OUTSIDE).reshape(ny, nx).astype(np.float32)
     src = f.astype(np.float32)
@@ -490,6 +497,7 @@ def corner_misplacement_mm(
     *,
     mm_per_px: float = 0.1,
     margin_mm: float = 10.0,
+    board_mm: tuple[float, float, float, float] | None = None,
 ) -> np.ndarray:
     """How far each corner of the projected content landed from where it was meant to be (board mm).
 
@@ -501,6 +509,10 @@ def corner_misplacement_mm(
     ----------
     intended_corners_mm : (4, 2)
         Top-left, top-right, bottom-right, bottom-left corners of the content as meant (mm).
+    board_mm : (x_min, y_min, x_max, y_max), optional
+        The physical board (see :func:`board_view`): with several boards, light meant for a
+        neighbour then does not count. The content should lie inside it with some margin,
+        or a corner spilling over the edge is not seen.
 
     Returns
     -------
@@ -520,7 +532,7 @@ def corner_misplacement_mm(
     lo = want.min(axis=0) - margin_mm
     hi = want.max(axis=0) + margin_mm
     step = check_positive(mm_per_px, "mm_per_px")
-    view = board_view(frame, model, world_from_board, (lo[0], lo[1], hi[0], hi[1]), mm_per_px=step)
+    view = board_view(frame, model, world_from_board, (lo[0], lo[1], hi[0], hi[1]), mm_per_px=step, board_mm=board_mm)
     found_px = measure_corners(view)
     found_mm = lo + (found_px + 0.5) * step
     return np.linalg.norm(found_mm - want, axis=1)
