@@ -17,6 +17,7 @@ from lightscan.sim.sensor_boards import (
     PlacedBoard,
     SensorLightModel,
     VirtualSensorBoards,
+    board_grid,
     board_pose,
     random_board_placements,
 )
@@ -103,13 +104,18 @@ def test_untilted_board_is_seen_upright_with_x_right_and_y_down(rig):
     assert bl[1] > tl[1] and abs(bl[0] - tl[0]) < 1.0  # y downward
 
 
-def test_random_placements_keep_every_board_in_its_band(rig):
-    boards = [SensorBoard(1, 120.0, 90.0), SensorBoard(2, 80.0, 60.0), SensorBoard(3, 60.0, 60.0)]
+def test_random_placements_keep_every_board_in_its_cell(rig):
+    boards = [SensorBoard(i + 1, 60.0 + 10 * (i % 3), 45.0) for i in range(5)]
     placed = random_board_placements(rig, boards, max_tilt_rad=math.radians(60), distance_mm=DISTANCE_MM, rng=3)
-    band = PROJECTOR.width / 3
+    cols, rows = board_grid(5, PROJECTOR.width, PROJECTOR.height)
+    assert (cols, rows) == (3, 2)
+    cell_w, cell_h = PROJECTOR.width / cols, PROJECTOR.height / rows
     for i, p in enumerate(placed):
+        row, col = divmod(i, cols)
         uv = rig.projector.project(rig.proj_from_world.apply(p.corners_world_mm()))
-        assert uv[:, 0].min() >= i * band and uv[:, 0].max() <= (i + 1) * band
+        assert uv[:, 0].min() >= col * cell_w and uv[:, 0].max() <= (col + 1) * cell_w
+        assert uv[:, 1].min() >= row * cell_h and uv[:, 1].max() <= (row + 1) * cell_h
+    assert board_grid(2, 1024, 768) == (2, 1) and board_grid(10, 1024, 768) == (4, 3)
     with pytest.raises(InputError, match="does not fit"):
         random_board_placements(rig, [SensorBoard(9, 600.0, 400.0)], max_tilt_rad=0.1, distance_mm=DISTANCE_MM, rng=0)
 

@@ -63,6 +63,7 @@ __all__ = [
     "PlacedBoard",
     "SensorLightModel",
     "VirtualSensorBoards",
+    "board_grid",
     "board_pose",
     "random_board_placements",
 ]
@@ -219,29 +220,41 @@ def random_board_placements(
     margin_px: float = 8.0,
     max_tries: int = 200,
 ) -> tuple[PlacedBoard, ...]:
-    """Boards side by side across the projector's image at random tilts up to ``max_tilt_rad``.
+    """Boards side by side over the projector's image at random tilts up to ``max_tilt_rad``.
 
-    The image is cut into ``len(boards)`` vertical bands; each board is centred in its band
-    at a random height, tilted by a random angle in ``[-max_tilt_rad, max_tilt_rad]`` about a
-    random in-plane axis and spun by up to 0.3 rad; a draw whose sensors or corners leave the
-    band (less ``margin_px``) is drawn again.
+    The image is cut into a grid of about square cells, one per board (``ceil(sqrt(n W / H))``
+    columns, filled row by row); each board's centre is drawn near its cell's centre (within
+    15 % of the cell), it is tilted by a random angle in ``[-max_tilt_rad, max_tilt_rad]``
+    about a random in-plane axis and spun by up to 0.3 rad. A draw whose corners leave the
+    cell (less ``margin_px``) is drawn again.
+
+    Returns
+    -------
+    tuple of PlacedBoard
+        In the order of ``boards``.
 
     Raises
     ------
     InputError
-        No boards, or no draw fits after ``max_tries`` (boards too large for their band).
+        No boards, or no draw fits after ``max_tries`` (boards too large for their cell).
     """
     items = tuple(boards)
     if not items:
         raise InputError("boards: expected at least one SensorBoard, got none")
     gen = as_rng(rng)
     size = rig.projector.size
-    band = size.width / len(items)
+    cols, rows = board_grid(len(items), size.width, size.height)
+    cell_w, cell_h = size.width / cols, size.height / rows
     out: list[PlacedBoard] = []
     for i, board in enumerate(items):
-        lo_u, hi_u = i * band + margin_px, (i + 1) * band - margin_px
+        row, col = divmod(i, cols)
+        lo_u, hi_u = col * cell_w + margin_px, (col + 1) * cell_w - margin_px
+        lo_v, hi_v = row * cell_h + margin_px, (row + 1) * cell_h - margin_px
         for _ in range(max_tries):
-            centre = ((lo_u + hi_u) / 2, gen.uniform(0.35, 0.65) * (size.height - 1))
+            centre = (
+                (col + 0.5 + gen.uniform(-0.15, 0.15)) * cell_w - 0.5,
+                (row + 0.5 + gen.uniform(-0.15, 0.15)) * cell_h - 0.5,
+            )
             pose = board_pose(
                 rig,
                 board,
@@ -257,17 +270,23 @@ def random_board_placements(
                 np.isfinite(uv).all()
                 and uv[:, 0].min() >= lo_u
                 and uv[:, 0].max() <= hi_u
-                and uv[:, 1].min() >= margin_px
-                and uv[:, 1].max() <= size.height - 1 - margin_px
+                and uv[:, 1].min() >= lo_v
+                and uv[:, 1].max() <= hi_v
             ):
                 out.append(placed)
                 break
         else:
             raise InputError(
                 f"boards: board {board.board_id} ({board.width_mm} x {board.height_mm} mm) does not fit its "
-                f"{band:.0f} px band at {distance_mm} mm after {max_tries} draws"
+                f"{cell_w:.0f} x {cell_h:.0f} px cell at {distance_mm} mm after {max_tries} draws"
             )
     return tuple(out)
+
+
+def board_grid(n: int, width: float, height: float) -> tuple[int, int]:
+    """``(columns, rows)`` of about square cells for ``n`` boards on a ``width`` x ``height`` image."""
+    cols = max(1, min(n, math.ceil(math.sqrt(n * width / height))))
+    return cols, math.ceil(n / cols)
 
 
 class VirtualSensorBoards:
