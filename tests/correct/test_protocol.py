@@ -71,7 +71,14 @@ def test_bad_replies_are_garbled(payload):
 
 
 def test_lines_without_checksum_or_too_long_are_garbled():
-    for bad in ("R 1 2 3", "R 1 2 3 *", "R 1 2 3 *ZZ", b"R 1 2 \xff *00", "R 1 2 " + "9" * 200 + " *00"):
+    for bad in (
+        "R 1 2 3",
+        "R 1 2 3 *",
+        "R 1 2 3 *ZZ",
+        b"R 1 2 \xff *00",
+        "R 1 2 \ufffd *00",
+        "R 1 2 " + "9" * 200 + " *00",
+    ):
         with pytest.raises(GarbledLine):
             decode_line(bad)
     with pytest.raises(InputError, match="at most"):

@@ -135,8 +135,8 @@ def decode_line(line: str | bytes) -> list[str]:
         except UnicodeDecodeError:
             raise GarbledLine(f"line: expected ASCII, got {line!r}") from None
     text = line.rstrip("\r\n")
-    if len(text) > MAX_LINE or not text.isprintable():
-        raise GarbledLine(f"line: expected at most {MAX_LINE} printable characters, got {text[:40]!r}...")
+    if len(text) > MAX_LINE or not text.isascii() or not text.isprintable():
+        raise GarbledLine(f"line: expected at most {MAX_LINE} printable ASCII characters, got {text[:40]!r}")
     payload, sep, check = text.rpartition(" *")
     if not sep or len(check) != 2:
         raise GarbledLine(f"line: expected '<fields> *<crc8 hex>', got {text!r}")
