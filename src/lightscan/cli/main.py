@@ -18,6 +18,7 @@ from lightscan.cli import (
     bench_cmd,
     calibrate_cmd,
     cloud_cmd,
+    correct_cmd,
     devices_cmd,
     measure_cmd,
     results_cmd,
@@ -40,6 +41,7 @@ cloud_cmd.register(app)
 results_cmd.register(app)
 acceptance_cmd.register(app)
 measure_cmd.register(app)
+correct_cmd.register(app)
 batch_cmd.register(app)
 
 

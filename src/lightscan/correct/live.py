@@ -10,6 +10,9 @@ dropped (not shown late) and counted. :meth:`LiveCorrector.request_detection` as
 new detection, run between two frames by the ``detect`` callable given (boards moved);
 the warp tables are rebuilt from its result and the boards that failed stop being lit.
 
+:func:`warp_file` pre-warps an image or a whole video into files (what ``lightscan correct
+warp`` runs); :class:`VirtualDetector` runs the detection on the virtual sensor boards.
+
 :func:`default_virtual_boards` is the default virtual scene: two boards of different
 sizes at different poses in front of the rig.
 """
@@ -45,7 +48,10 @@ __all__ = [
     "SyntheticSource",
     "VideoFileSource",
     "VideoSource",
+    "VirtualDetector",
+    "WarpSummary",
     "default_virtual_boards",
+    "warp_file",
 ]
 
 #: The default virtual scene's boards: a 200 x 150 mm and a 120 x 90 mm board.
@@ -181,6 +187,11 @@ class VideoFileSource:
         if not ok or bgr is None:
             return None
         return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+    @property
+    def frame_count(self) -> int:
+        """Frames the file declares (0 when it does not say)."""
+        return max(0, int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT)))
 
     def close(self) -> None:
         self._cap.release()
@@ -383,3 +394,178 @@ class LiveCorrector:
             duration_s=max(0.0, self._clock() - start),
             fps=self.fps,
         )
+
+
+# -- the virtual detection and warping files ------------------------------------------------------------------------------
+class VirtualDetector:
+    """The default virtual scene's sensor boards read through the in-process transport.
+
+    Parameters
+    ----------
+    model : RigModel
+        The virtual rig (its projector).
+    placed : sequence of PlacedBoard, optional
+        The boards; default :func:`default_virtual_boards`.
+    bits : int
+        Gray-code frames per axis.
+    refine : bool
+        Add the phase-shift frames (sub-pixel coordinates).
+    rng : numpy.random.Generator or int or None
+        Sensor noise.
+
+    Attributes
+    ----------
+    projector : VirtualProjector
+        The projector the sensors read (show frames on it).
+    """
+
+    def __init__(
+        self,
+        model: RigModel,
+        placed: tuple[PlacedBoard, ...] | None = None,
+        *,
+        bits: int = 8,
+        refine: bool = False,
+        rng: np.random.Generator | int | None = None,
+    ) -> None:
+        from lightscan.sim.devices import VirtualProjector
+        from lightscan.sim.sensor_boards import VirtualSensorBoards
+
+        if not isinstance(model, RigModel):
+            raise InputError(f"model: expected a RigModel, got {type(model).__name__}")
+        self.model = model
+        self.placed = default_virtual_boards(model) if placed is None else tuple(placed)
+        self.projector = VirtualProjector(model.projector.size)
+        self._virtual = VirtualSensorBoards(model, self.projector, self.placed, rng=rng)
+        self.bits = bits
+        self.refine = refine
+
+    @property
+    def boards(self) -> tuple[SensorBoard, ...]:
+        return tuple(p.board for p in self.placed)
+
+    def detect(self, progress: Callable[[int, int], None] | None = None) -> DetectionResult:
+        """One detection run of every board (see :func:`lightscan.correct.detect.detect_boards`)."""
+        from lightscan.correct.detect import detect_boards
+        from lightscan.correct.transport import InProcessTransport
+
+        return detect_boards(
+            self.boards,
+            InProcessTransport.for_virtual_boards(self._virtual),
+            self.projector,
+            bits=self.bits,
+            refine=self.refine,
+            progress=progress,
+        )
+
+    def true_proj_px(self, board_id: int) -> np.ndarray:
+        """``(K, 2)`` true projector px of the sensors of board ``board_id``."""
+        return self._virtual.true_proj_px(board_id)
+
+
+VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".webm", ".m4v")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
+_FOURCC = {".avi": "MJPG", ".mp4": "mp4v", ".mov": "mp4v", ".mkv": "MJPG", ".m4v": "mp4v"}
+
+
+@dataclass(frozen=True)
+class WarpSummary:
+    """What :func:`warp_file` wrote: ``frames`` frames, ``boards`` boards lit, to ``out``."""
+
+    out: Path
+    frames: int
+    boards: int
+    kind: str  # "image", "frames" (a folder of PNG files) or "video"
+
+
+def warp_file(
+    source: str | Path,
+    detection: DetectionResult,
+    out: str | Path,
+    *,
+    boards: tuple[SensorBoard, ...] | None = None,
+    fit: str = "letterbox",
+    overwrite: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> WarpSummary:
+    """Pre-warp an image or a video for the boards of ``detection`` into files.
+
+    An image (PNG, JPEG, TIFF, BMP) gives one PNG projector frame at ``out`` (``.png``).
+    A video (any file OpenCV reads) gives a video file when ``out`` ends in a video suffix
+    (``.avi`` Motion-JPEG, ``.mp4`` MPEG-4), else a folder ``out`` of PNG frames
+    ``frame_000000.png``, ... Everything is written under a temporary name and renamed at
+    the end: an error leaves no partial output.
+
+    Raises
+    ------
+    InputError
+        No usable board in ``detection``, an unreadable source, a bad ``out`` suffix.
+    MissingFileError
+        ``source`` does not exist.
+    OutputExistsError
+        ``out`` exists and ``overwrite`` is false.
+    """
+    import shutil
+
+    from lightscan._core.errors import OutputExistsError
+    from lightscan._core.files import atomic_path, atomic_write_bytes, temporary_name
+    from lightscan._core.images import encode_image, read_image
+
+    src, dst = Path(source), Path(out)
+    if not src.is_file():
+        raise MissingFileError(f"source: the file {str(src)!r} does not exist")
+    homs = homographies_from_detection(detection, boards)
+    if not homs:
+        raise InputError("detection: expected at least one board with status 'ok' (every board failed)")
+    size = detection.projector_size
+    if src.suffix.lower() in IMAGE_SUFFIXES:
+        if dst.suffix.lower() != ".png":
+            raise InputError(f"out: expected a .png file for an image, got {str(dst)!r}")
+        image = read_image(src, colour=True)
+        if image.dtype != np.uint8:
+            raise InputError(f"source: expected an 8-bit image, got {image.dtype}")
+        frame = FrameWarper(homs, size, ImageSize(image.shape[1], image.shape[0]), fit=fit).warp(image)  # type: ignore[arg-type]
+        atomic_write_bytes(dst, encode_image(frame, ".png"), overwrite=overwrite)
+        return WarpSummary(dst, 1, len(homs), "image")
+    video = VideoFileSource(src)
+    total = video.frame_count
+    warper = FrameWarper(homs, size, video.size, fit=fit)  # type: ignore[arg-type]
+    n = 0
+    try:
+        if dst.suffix.lower() in VIDEO_SUFFIXES:
+            fourcc = _FOURCC.get(dst.suffix.lower(), "MJPG")
+            fps = video.fps if video.fps > 0 else 30.0
+            with atomic_path(dst, overwrite=overwrite) as tmp:
+                writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter.fourcc(*fourcc), fps, (size.width, size.height))
+                if not writer.isOpened():
+                    raise InputError(f"out: OpenCV cannot write a {dst.suffix} video here ({str(dst)!r})")
+                try:
+                    for frame in video:
+                        writer.write(cv2.cvtColor(warper.warp(frame), cv2.COLOR_RGB2BGR))
+                        n += 1
+                        if progress is not None:
+                            progress(n, max(total, n))
+                finally:
+                    writer.release()
+            return WarpSummary(dst, n, len(homs), "video")
+        if dst.suffix:
+            raise InputError(f"out: expected a video file ({', '.join(VIDEO_SUFFIXES)}) or a folder, got {str(dst)!r}")
+        if dst.exists() and (not dst.is_dir() or (any(dst.iterdir()) and not overwrite)):
+            raise OutputExistsError(f"out: {str(dst)!r} exists; pass overwrite to replace it")
+        tmp_dir = temporary_name(dst)
+        tmp_dir.mkdir(parents=True)
+        try:
+            for frame in video:
+                (tmp_dir / f"frame_{n:06d}.png").write_bytes(encode_image(warper.warp(frame), ".png"))
+                n += 1
+                if progress is not None:
+                    progress(n, max(total, n))
+            if dst.exists():
+                shutil.rmtree(dst)
+            tmp_dir.rename(dst)
+        except BaseException:
+            shutil.rmtree(tmp_dir, ignore_errors=True)
+            raise
+        return WarpSummary(dst, n, len(homs), "frames")
+    finally:
+        video.close()
