@@ -4,6 +4,7 @@ Run (from the repository root)::
 
     .venv/bin/python -m benchmarks.bench_warp                   # 1920x1080 video, 1024x768 projector
     .venv/bin/python -m benchmarks.bench_warp --projector 1920x1080 --frames 120 --repeat 5
+    .venv/bin/python -m benchmarks.bench_warp --figure docs/images/correct_before_after.png
 
 What is measured, in one run, on the same clip (``--frames`` synthetic RGB frames of
 ``--video`` size, in memory: reading a video file is not timed) and the same two boards
@@ -44,7 +45,7 @@ from lightscan.correct.live import SyntheticSource, default_virtual_boards
 from lightscan.correct.warp import FrameWarper
 from lightscan.sim import default_rig_model
 
-__all__ = ["TARGET_FPS", "main", "run"]
+__all__ = ["TARGET_FPS", "before_after_figure", "main", "run"]
 
 TARGET_FPS = 60.0
 
@@ -126,7 +127,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--projector", default="1024x768", help="projector size WxH (default 1024x768)")
     parser.add_argument("--frames", type=int, default=60, help="frames in the clip (default 60)")
     parser.add_argument("--repeat", type=int, default=5, help="passes over the clip, best kept (default 5)")
+    parser.add_argument("--figure", type=Path, default=None, help="also write the before/after picture here (PNG)")
     args = parser.parse_args(argv)
+    if args.figure is not None:
+        print(f"before/after picture written to {before_after_figure(args.figure)}")
     video, projector = _size(args.video), _size(args.projector)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(
@@ -149,3 +153,74 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def before_after_figure(path: Path, *, seed: int = 0) -> Path:
+    """Render the default two-board scene seen by a virtual colour camera: the image shown as is, and pre-warped.
+
+    Detection runs on the virtual sensor boards (8 Gray-code frames per axis with the phase
+    refinement); the same test card is then projected unwarped (letterboxed over the whole
+    projector frame) and pre-warped for both boards. Written as a small PNG.
+    """
+    import math
+
+    from lightscan.correct.homography import homographies_from_detection
+    from lightscan.correct.live import VirtualDetector
+    from lightscan.correct.warp import prewarp
+    from lightscan.geometry.camera import CameraModel
+    from lightscan.geometry.pose import Pose
+    from lightscan.geometry.rig_model import RigModel
+    from lightscan.sim import Box, CameraColour, Plane, Renderer, RenderSettings, Scene
+
+    base = default_rig_model(projector_size=ImageSize(1024, 768))
+    camera = CameraModel.from_fov(ImageSize(640, 480), fov_x_rad=2 * math.atan(300 / 500))
+    model = RigModel(
+        base.projector,
+        (camera,),
+        base.proj_from_world,
+        (Pose.look_at((0.0, 0.0, 0.0), (-10.0, 10.0, 500.0)).inverse(),),
+    )
+    detector = VirtualDetector(model, bits=8, refine=True, rng=seed)
+    detection = detector.detect()
+    homs = homographies_from_detection(detection, detector.boards)
+    objects: list[object] = [Plane((0.0, 0.0, 700.0), (0.0, 0.0, -1.0), albedo=0.35)]
+    for p in detector.placed:
+        b = p.board
+        centre = p.world_from_board.apply(np.array([[b.width_mm / 2, b.height_mm / 2, 1.0]]))[0]
+        objects.append(Box((b.width_mm, b.height_mm, 2.0), Pose(p.world_from_board.rotation, centre), albedo=0.9))
+    settings = RenderSettings(colour=CameraColour(), ambient=0.05, noise=False, shading="lambert")
+    renderer = Renderer(Scene(tuple(objects)), model, 0, settings)
+
+    card = np.zeros((300, 400, 3), np.uint8)
+    card[:] = (30, 90, 200)
+    for k in range(0, 400, 50):
+        card[:, k : k + 3] = 255
+    for k in range(0, 300, 50):
+        card[k : k + 3, :] = 255
+    card[:, -3:] = 255
+    card[-3:, :] = 255
+    cv2.putText(card, "lightscan", (70, 170), cv2.FONT_HERSHEY_SIMPLEX, 1.6, (255, 220, 40), 4)
+    plain = prewarp(card, [_full_frame(projector_size=model.projector.size)], model.projector.size)
+    warped = prewarp(card, homs, model.projector.size)
+    views = [renderer.render(f, rng=seed) for f in (plain, warped)]
+    labelled = []
+    for view, text in zip(views, ("as is", "pre-warped"), strict=True):
+        img = np.ascontiguousarray(view)
+        cv2.putText(img, text, (12, 34), cv2.FONT_HERSHEY_SIMPLEX, 1.0, (255, 255, 255), 2)
+        labelled.append(img)
+    figure = np.concatenate([labelled[0], np.full((480, 8, 3), 255, np.uint8), labelled[1]], axis=1)
+    from lightscan._core.files import atomic_write_bytes
+    from lightscan._core.images import encode_image
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, encode_image(figure, ".png"), overwrite=True)
+    return path
+
+
+def _full_frame(projector_size: ImageSize):  # type: ignore[no-untyped-def]
+    """A homography that maps a board region onto the whole projector frame (content shown as is)."""
+    from lightscan.correct.homography import fit_homography
+
+    w, h = projector_size.width, projector_size.height
+    corners = np.array([[-0.5, -0.5], [w - 0.5, -0.5], [w - 0.5, h - 0.5], [-0.5, h - 0.5]])
+    return fit_homography(corners, corners, board_id=0)
