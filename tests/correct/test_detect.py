@@ -226,3 +226,39 @@ def test_bad_input_is_rejected(rig):
         BoardDetection(1, np.zeros((4, 2)), np.zeros((4, 2)), np.ones(4, bool), "maybe", None)
     with pytest.raises(InputError, match="reason"):
         BoardDetection(1, np.zeros((4, 2)), np.full((4, 2), np.nan), np.zeros(4, bool), "failed", None)
+
+
+def test_a_dark_sensor_is_reported_and_progress_is_told_per_frame():
+    projector = VirtualProjector(PROJECTOR)
+    fw = BoardFirmware(
+        1, 4, lambda: np.array([0, 500, 500, 500]) if projector.current.max() else np.array([0, 60, 60, 60])
+    )
+    seen = []
+    result = detect_boards(
+        [SensorBoard(1, 80.0, 60.0)], InProcessTransport([fw]), projector, progress=lambda i, n: seen.append((i, n))
+    )
+    det = result.boards[0]
+    assert det.status == "failed" and det.ok.tolist()[0] is False
+    assert det.reason.startswith("sensor 0: dark (white reads 0 counts")
+    assert seen == [(i, 18) for i in range(1, 19)]
+
+
+def test_public_names_of_correct_stay():
+    import lightscan.correct as correct
+
+    for name in (
+        "SensorBoard",
+        "BoardDetection",
+        "DetectionResult",
+        "DetectionSettings",
+        "detect_boards",
+        "CorrectionPatterns",
+        "PatternParams",
+        "InProcessTransport",
+        "SerialTransport",
+        "Transport",
+        "LinkFaults",
+        "LinkTiming",
+        "PROTOCOL_VERSION",
+    ):
+        assert name in correct.__all__ and hasattr(correct, name)

@@ -76,6 +76,10 @@ def test_sensors_without_contrast_fail_with_the_reason():
     samples[3] = 60.0 + 0.2 * samples[3]  # contrast 51: fine
     decoded = pats.decode(samples, min_contrast=30.0, shadow_contrast=12.0)
     assert decoded.ok.tolist() == [True, False, False, True]
+    samples[2] = 2.0  # not even room light
+    assert pats.decode(samples, min_contrast=30.0, shadow_contrast=12.0, dark_level=9.0).reasons[2] == (
+        "sensor 2: dark (white reads 2 counts: covered or not connected)"
+    )
     assert decoded.reasons[0] is None and decoded.reasons[3] is None
     assert "sensor 1: contrast too low (12.8 < 30 counts)" == decoded.reasons[1]
     assert decoded.reasons[2].startswith("sensor 2: shadowed or outside the image")

@@ -27,9 +27,11 @@ from lightscan.sim.sensor_boards import VirtualSensorBoards, random_board_placem
 
 PROJECTOR = ImageSize(1024, 768)
 GRAY_BOUND_PX = 4.0  # 8 bits on 1024 px: 4 px stripes (see test_detect.py)
-#: The simulated device drops every DROP_EVERY-th reply line and corrupts every CORRUPT_EVERY-th.
+#: The simulated device drops every DROP_EVERY-th reply line, corrupts every CORRUPT_EVERY-th and
+#: holds every LATE_EVERY-th back until the next request has come (it then carries an old sequence number).
 DROP_EVERY = 7
 CORRUPT_EVERY = 5
+LATE_EVERY = 11
 
 
 def _firmware(values=(1, 2, 3, 4), board_id=1):
@@ -107,7 +109,8 @@ class _SerialBoards(threading.Thread):
         self.master_fd = master_fd
         self.firmwares = firmwares
         self.stop = threading.Event()
-        self.replies = self.dropped = self.corrupted = 0
+        self.replies = self.dropped = self.corrupted = self.late = 0
+        self.held: list[str] = []
         self.rng = np.random.default_rng(0)
 
     def run(self) -> None:
@@ -122,6 +125,9 @@ class _SerialBoards(threading.Thread):
                 return
             while b"\n" in buffer:
                 line, buffer = buffer.split(b"\n", 1)
+                for old in self.held:
+                    os.write(self.master_fd, old.encode("ascii"))
+                self.held = []
                 for fw in self.firmwares:
                     for reply in fw.handle(line + b"\n"):
                         self.replies += 1
@@ -131,6 +137,10 @@ class _SerialBoards(threading.Thread):
                         if self.replies % CORRUPT_EVERY == 0:
                             self.corrupted += 1
                             reply = corrupt_line(reply, self.rng)
+                        if self.replies % LATE_EVERY == 0:
+                            self.late += 1
+                            self.held.append(reply)
+                            continue
                         os.write(self.master_fd, reply.encode("ascii"))
 
 
@@ -153,15 +163,15 @@ def test_detection_over_a_serial_port_with_dropped_and_corrupted_lines():
         device.join(2.0)
         os.close(slave)
         os.close(master)
-    assert device.dropped > 0 and device.corrupted > 0
+    assert device.dropped > 0 and device.corrupted > 0 and device.late > 0
     assert [b.status for b in result.boards] == ["ok", "ok"], [b.reason for b in result.boards]
     retries = sum(b.retries for b in result.boards)
-    assert retries >= device.dropped + device.corrupted - 1  # every lost or garbled reply asked again (the
-    # last one may be a retry's duplicate that was no longer needed)
+    assert retries >= device.dropped  # every lost reply was asked again (garbled and late ones too, unless
+    # a duplicate answer to an earlier retry arrived first)
     for b in result.boards:
         assert np.abs(b.proj_px - virtual.true_proj_px(b.board_id)).max() <= GRAY_BOUND_PX
     assert result.n_frames == projector.frames_shown == 18
     print(
-        f"\nserial pty: {device.replies} replies, {device.dropped} dropped, {device.corrupted} corrupted, "
+        f"\nserial pty: {device.replies} replies, {device.dropped} dropped, {device.corrupted} corrupted, {device.late} late, "
         f"{retries} retries, all {len(boards)} boards within {GRAY_BOUND_PX} px"
     )

@@ -20,7 +20,8 @@ The contrast limits are in sensor counts. The defaults suit the reference firmwa
 readings with a few counts of noise (``SensorLightModel``'s 3 counts): 30 counts is 10 noise
 standard deviations, so that no Gray-code bit of an accepted sensor is classified by noise;
 12 counts (4 standard deviations) separates "no projector light at all" (shadow, outside the
-image) from "too little".
+image) from "too little"; a white reading below 9 counts (3 standard deviations above zero)
+is "dark": the sensor sees not even the room's light.
 """
 
 from __future__ import annotations
@@ -50,6 +51,7 @@ from lightscan.correct.transport import Transport
 from lightscan.rig.devices import Projector
 
 __all__ = [
+    "DEFAULT_DARK_COUNTS",
     "DEFAULT_MIN_CONTRAST_COUNTS",
     "DEFAULT_SHADOW_CONTRAST_COUNTS",
     "DetectionSettings",
@@ -60,6 +62,8 @@ __all__ = [
 DEFAULT_MIN_CONTRAST_COUNTS = 30.0
 #: Below this white - black (counts) a sensor gets no projector light (4 standard deviations).
 DEFAULT_SHADOW_CONTRAST_COUNTS = 12.0
+#: A white reading below this (counts) sees no light at all, not even the room's (3 standard deviations).
+DEFAULT_DARK_COUNTS = 9.0
 
 
 @dataclass(frozen=True)
@@ -71,6 +75,7 @@ class DetectionSettings:
     ====================== ======= ==================================================================
     min_contrast_counts    counts  smallest accepted white - black of a sensor
     shadow_contrast_counts counts  below it: shadowed or outside the image
+    dark_counts            counts  a white reading below it: dark (covered or not connected)
     max_retries            --      times a board is asked again per request before it fails
     settle_s               s       wait after showing a frame before sampling (real projectors)
     timing                 --      the link's time model (:class:`LinkTiming`) for the duration
@@ -84,6 +89,7 @@ class DetectionSettings:
 
     min_contrast_counts: float = DEFAULT_MIN_CONTRAST_COUNTS
     shadow_contrast_counts: float = DEFAULT_SHADOW_CONTRAST_COUNTS
+    dark_counts: float = DEFAULT_DARK_COUNTS
     max_retries: int = 3
     settle_s: float = 0.0
     timing: LinkTiming = field(default_factory=LinkTiming)
@@ -95,6 +101,7 @@ class DetectionSettings:
             raise InputError(
                 f"shadow_contrast_counts: expected at most min_contrast_counts = {hi}, got {self.shadow_contrast_counts}"
             )
+        check_positive(self.dark_counts, "dark_counts", allow_zero=True)
         r = self.max_retries
         if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 0:
             raise InputError(f"max_retries: expected an integer >= 0, got {r!r}")
@@ -346,6 +353,7 @@ def _board_detection(
         state.samples,
         min_contrast=settings.min_contrast_counts,
         shadow_contrast=settings.shadow_contrast_counts,
+        dark_level=settings.dark_counts,
     )
     reasons = [r for r in decoded.reasons if r is not None]
     return BoardDetection(

@@ -273,7 +273,9 @@ class CorrectionPatterns:
                 frames[index] = line[np.newaxis, :] if axis == "u" else line[:, np.newaxis]
         return frames
 
-    def decode(self, samples: np.ndarray, *, min_contrast: float, shadow_contrast: float = 0.0) -> SensorDecode:
+    def decode(
+        self, samples: np.ndarray, *, min_contrast: float, shadow_contrast: float = 0.0, dark_level: float = 0.0
+    ) -> SensorDecode:
         """Projector coordinates of K sensors from their readings under every frame.
 
         Parameters
@@ -287,6 +289,9 @@ class CorrectionPatterns:
         shadow_contrast : float
             Below this ``white - black`` (counts) the sensor gets no projector light at all:
             "shadowed or outside the image" (must not exceed ``min_contrast``).
+        dark_level : float
+            A white reading below this (counts) means the sensor sees no light at all, not even
+            the room's: "dark" (covered or not connected).
 
         Returns
         -------
@@ -304,6 +309,8 @@ class CorrectionPatterns:
             raise ShapeError(f"samples: expected shape (K, {self.n_frames}), got {s.shape}")
         if not np.isfinite(s).all():
             raise InputError("samples: expected finite readings, got NaN or inf")
+        if not np.isfinite(dark_level) or dark_level < 0:
+            raise InputError(f"dark_level: expected a finite number >= 0 (counts), got {dark_level!r}")
         if not (np.isfinite(min_contrast) and 0 < min_contrast and 0 <= shadow_contrast <= min_contrast):
             raise InputError(
                 f"min_contrast, shadow_contrast: expected 0 <= shadow_contrast <= min_contrast, min_contrast > 0, "
@@ -316,7 +323,9 @@ class CorrectionPatterns:
         reasons: list[str | None] = [None] * k
         proj = np.full((k, 2), np.nan)
         for i in range(k):
-            if contrast[i] < shadow_contrast:
+            if white[i] < dark_level:
+                reasons[i] = f"sensor {i}: dark (white reads {white[i]:.0f} counts: covered or not connected)"
+            elif contrast[i] < shadow_contrast:
                 reasons[i] = (
                     f"sensor {i}: shadowed or outside the image (white - black = {contrast[i]:.1f} counts, "
                     f"no projector light)"

@@ -324,10 +324,9 @@ class LinkTiming:
     reply_slot_s          s       per reply line: the boards answer one after the other (the
                                   reference firmware staggers them 1 ms apart)
     reply_timeout_s       s       how long the controller waits for missing replies
-    frame_rate_hz         Hz      projector frame rate (each frame shown costs one period)
     ===================== ======= ==================================================================
 
-    ``duration = frames / frame_rate + requests * request_latency + replies * reply_slot
+    ``duration = frames / frame_rate_hz + requests * request_latency + replies * reply_slot
     + line bytes * bits_per_byte / baud + timeouts * reply_timeout``: sequential, nothing
     overlapped (an upper bound of a real run).
     """
@@ -337,7 +336,6 @@ class LinkTiming:
     request_latency_s: float = 0.002
     reply_slot_s: float = 0.001
     reply_timeout_s: float = 0.05
-    frame_rate_hz: float = 60.0
 
     def __post_init__(self) -> None:
         check_positive(self.baud, "LinkTiming.baud")
@@ -346,17 +344,28 @@ class LinkTiming:
         check_positive(self.request_latency_s, "LinkTiming.request_latency_s", allow_zero=True)
         check_positive(self.reply_slot_s, "LinkTiming.reply_slot_s", allow_zero=True)
         check_positive(self.reply_timeout_s, "LinkTiming.reply_timeout_s")
-        check_positive(self.frame_rate_hz, "LinkTiming.frame_rate_hz")
 
     def line_s(self, line: str) -> float:
         """Time to carry one line over the serial link (s)."""
         return len(line) * self.bits_per_byte / self.baud
 
     def duration_s(
-        self, *, n_frames: int, request_bytes: int, reply_bytes: int, n_requests: int, n_replies: int, n_timeouts: int
+        self,
+        *,
+        n_frames: int,
+        request_bytes: int,
+        reply_bytes: int,
+        n_requests: int,
+        n_replies: int,
+        n_timeouts: int,
+        frame_rate_hz: float = 60.0,
     ) -> float:
-        """The modelled duration of a run (s)."""
+        """The modelled duration of a run (s) with a projector at ``frame_rate_hz`` (each frame one period)."""
         link = (request_bytes + reply_bytes) * self.bits_per_byte / self.baud
-        total = n_frames / self.frame_rate_hz + n_requests * self.request_latency_s + n_replies * self.reply_slot_s
+        total = (
+            n_frames / check_positive(frame_rate_hz, "frame_rate_hz")
+            + n_requests * self.request_latency_s
+            + n_replies * self.reply_slot_s
+        )
         total += link + n_timeouts * self.reply_timeout_s
         return float(total) if math.isfinite(total) else math.inf
