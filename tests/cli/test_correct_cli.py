@@ -117,3 +117,20 @@ def test_live_runs_and_redetects(app) -> None:
     assert "frames shown" in result.output and "boards warped" in result.output
     line = next(x for x in result.output.splitlines() if "detections" in x)
     assert int(line.split()[-2]) >= 2
+
+
+def test_live_through_a_projector_window(app, monkeypatch) -> None:
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setenv("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    pygame = pytest.importorskip("pygame")
+    pygame.display.quit()
+    try:
+        args = ["correct", "live", "--seconds", "0.3", "--window", "preview", "--projector-size", SIZE]
+        result = runner.invoke(app, args)
+        assert result.exit_code == 0, result.output
+        assert "frames shown" in result.output
+        # a full-screen window has the display's size (1024x768 with SDL's dummy driver): it must match
+        result = runner.invoke(app, ["correct", "live", "--seconds", "0.3", "--window", "0", "--projector-size", SIZE])
+        assert result.exit_code == 1 and "--projector-size 1024x768" in result.output
+    finally:
+        pygame.display.quit()

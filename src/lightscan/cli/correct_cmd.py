@@ -204,6 +204,12 @@ def live(
 
             shown = open_projector(window, size=model.projector.size)
             opened.append(shown)
+            if shown.size != model.projector.size:
+                from lightscan._core.errors import InputError
+
+                raise InputError(
+                    f"window: display {window} is {shown.size}; pass --projector-size {shown.size} to match it"
+                )
             target = _Tee(detector.projector, shown)
         corrector = LiveCorrector(target, detector.detect, source, fps=fps)
         t_end = time.monotonic() + seconds
@@ -249,8 +255,7 @@ class _Tee:
 
     def show(self, image: Any) -> None:
         self.first.show(image)
-        if image.shape[:2] == self.second.size.shape:
-            self.second.show(image)
+        self.second.show(image)
 
 
 def register(app: typer.Typer) -> None:

@@ -30,7 +30,7 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 
-from lightscan._core.errors import DeviceError, InputError, MissingFileError
+from lightscan._core.errors import InputError, MissingFileError
 from lightscan._core.sensor_boards import SensorBoard
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_positive
@@ -375,10 +375,7 @@ class LiveCorrector:
             wait = start + tick * period - self._clock()
             if wait > 0:
                 self._sleep(wait)
-            try:
-                self.projector.show(out)
-            except DeviceError:
-                raise
+            self.projector.show(out)
             shown += 1
             tick += 1
             if on_frame is not None:

@@ -327,9 +327,7 @@ def prewarp(
     """
     homs = tuple(homographies)
     if isinstance(images, np.ndarray):
-        sizes: ImageSize | list[ImageSize] = (
-            ImageSize(images.shape[1], images.shape[0]) if images.ndim >= 2 else ImageSize(1, 1)
-        )
+        sizes: ImageSize | list[ImageSize] = _size_of(images, 0)
     elif isinstance(images, Mapping):
         sizes = [_size_of(images.get(h.board_id), h.board_id) for h in homs]
     else:
@@ -342,7 +340,7 @@ def _size_of(image: np.ndarray | None, name: int) -> ImageSize:
     if image is None:
         raise InputError(f"images: expected an image for board {name!r}, got none")
     a = np.asarray(image)
-    if a.ndim not in (2, 3):
+    if a.ndim not in (2, 3) or min(a.shape[:2], default=0) < 1:
         raise ShapeError(f"images[{name!r}]: expected (H, W) or (H, W, 3), got {a.shape}")
     return ImageSize(int(a.shape[1]), int(a.shape[0]))
 
