@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from lightscan._core.boards import Board
-from lightscan._core.errors import CalibrationError, InputError
+from lightscan._core.errors import CalibrationError, FileFormatError, InputError, MissingFileError
 from lightscan.calibrate import trust
 from lightscan.calibrate.projector import calibrate_projector_camera
 from lightscan.calibrate.workflow import CalibrationOptions, calibrate_virtual
@@ -123,3 +123,12 @@ def test_rig_workflow_writes_the_trust_report(tmp_path: Path) -> None:
     for key in ("board_corner_rms_um", "board_scale_error_ppm", "held_out_max_abs_scale_error_ppm"):
         assert np.isfinite(run.extra[key])
     print({k: run.extra[k] for k in run.extra if k.startswith(("board", "held", "worst"))})
+    # the measuring code reads the uncertainty back from the folder
+    loaded = trust.RigUncertainty.load(tmp_path / "rig")
+    p, q = np.array([0.0, 0.0, 450.0]), np.array([40.0, 10.0, 470.0])
+    assert loaded.length_std_mm(p, q) == pytest.approx(trust.RigUncertainty(run.result).length_std_mm(p, q), rel=1e-6)
+    (tmp_path / "rig" / "trust.json").write_text(json.dumps({**doc, "rig_parameters": None}))
+    with pytest.raises(FileFormatError, match="rig parameters"):
+        trust.RigUncertainty.load(tmp_path / "rig")
+    with pytest.raises(MissingFileError, match=r"trust\.json"):
+        trust.RigUncertainty.load(tmp_path)

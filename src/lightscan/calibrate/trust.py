@@ -61,19 +61,24 @@ is the one that leaves the smallest worst-case length uncertainty.
 
 from __future__ import annotations
 
+import json
+import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
-from lightscan._core.errors import CalibrationError, InputError, ShapeError
+from lightscan._core.errors import CalibrationError, FileFormatError, InputError, MissingFileError, ShapeError
 from lightscan._core.validation import as_rng
 from lightscan.calibrate.boards import Board
-from lightscan.calibrate.projector import ProjectorView, StereoCalibration
+from lightscan.calibrate.camera import LensModel
+from lightscan.calibrate.projector import ParameterCovariance, ProjectorView, StereoCalibration
 from lightscan.calibrate.report import ReportTable
+from lightscan.geometry.camera import CameraModel
 from lightscan.geometry.pose import Pose
 from lightscan.geometry.rig_model import RigModel
 from lightscan.geometry.triangulate import closest_point_rays
@@ -124,10 +129,22 @@ _PPM = 1e6
 # ---------------------------------------------------------------------------------------------------------------------
 # the rig as a parameter vector
 # ---------------------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class _RigState:
+    """What the uncertainty needs of a calibration (a :class:`StereoCalibration` has the same attributes)."""
+
+    camera: CameraModel
+    projector: CameraModel
+    proj_from_cam: Pose
+    camera_lens: LensModel
+    projector_lens: LensModel
+    covariance: ParameterCovariance | None
+
+
 class _RigParameters:
     """The rig parameters of a calibration in the order of its covariance, and what depends on them."""
 
-    def __init__(self, cal: StereoCalibration) -> None:
+    def __init__(self, cal: StereoCalibration | _RigState) -> None:
         self.cal = cal
         self.n_proj = cal.projector_lens.n_intrinsics
         self.n_cam = cal.camera_lens.n_intrinsics
@@ -675,7 +692,8 @@ class RigUncertainty:
     Parameters
     ----------
     calibration : StereoCalibration
-        A jointly refined calibration (it carries the parameter covariance).
+        A jointly refined calibration (it carries the parameter covariance). A calibration
+        folder written by the workflows is read with :meth:`load`.
 
     Raises
     ------
@@ -689,7 +707,7 @@ class RigUncertainty:
     >>> unc.length_std_mm([0, 0, 500], [100, 0, 500])           # doctest: +SKIP
     """
 
-    def __init__(self, calibration: StereoCalibration) -> None:
+    def __init__(self, calibration: StereoCalibration | _RigState) -> None:
         if calibration.covariance is None:
             raise CalibrationError(
                 "calibration: expected a jointly refined calibration with a parameter covariance, got one without "
@@ -706,6 +724,51 @@ class RigUncertainty:
         self.parameter_names = cov.names
         std = np.sqrt(np.clip(np.diag(cov.matrix), 0.0, None))
         self._steps = np.where(std > 0, JACOBIAN_STEP_STD * std, 1e-9 * (1 + np.abs(self._rig.theta)))
+
+    @classmethod
+    def load(cls, folder: str | os.PathLike[str]) -> RigUncertainty:
+        """The uncertainty of a calibration folder: its ``rig.json`` and ``trust.json``.
+
+        Raises
+        ------
+        MissingFileError
+            Either file is missing.
+        FileFormatError
+            ``trust.json`` holds no rig parameters (a calibration without the joint
+            refinement), or they do not belong to ``rig.json``.
+        """
+        from lightscan.calibrate.rig_file import load_rig_calibration
+
+        root = Path(folder)
+        trust_path = root / "trust.json"
+        if not trust_path.is_file():
+            raise MissingFileError(f"folder: expected {str(trust_path)!r} (written by the rig calibration), not found")
+        rig = load_rig_calibration(root / "rig.json").model
+        try:
+            doc = json.loads(trust_path.read_text())
+        except json.JSONDecodeError as exc:
+            raise FileFormatError(f"{trust_path}: not valid JSON ({exc})") from None
+        params = doc.get("rig_parameters") if isinstance(doc, dict) else None
+        if not params:
+            raise FileFormatError(
+                f"{trust_path}: expected the rig parameters and their covariance, got none "
+                "(the calibration ran without the joint refinement)"
+            )
+        state = _RigState(
+            rig.cameras[0],
+            rig.projector,
+            rig.proj_from_cam(0),
+            LensModel.from_dict(params["camera_lens"]),
+            LensModel.from_dict(params["projector_lens"]),
+            ParameterCovariance.from_dict(params["covariance"]),
+        )
+        theta = _RigParameters(state).theta
+        assert state.covariance is not None
+        if theta.shape != state.covariance.values.shape or not np.allclose(
+            theta, state.covariance.values, rtol=1e-9, atol=1e-9
+        ):
+            raise FileFormatError(f"{trust_path}: the covariance's parameter values do not match {root / 'rig.json'}")
+        return cls(state)
 
     def point_jacobian(self, points_world: np.ndarray) -> np.ndarray:
         """``∂X/∂θ`` of points (camera frame = world frame, mm), ``(N, 3, P)``.
@@ -1037,6 +1100,7 @@ class TrustReport:
     uncertainty: UncertaintyMap | None = None
     advice: PoseAdvice | None = None
     notes: tuple[str, ...] = field(default_factory=tuple)
+    rig_parameters: dict[str, Any] | None = None
 
     @property
     def weakly_constrained(self) -> bool:
@@ -1052,6 +1116,7 @@ class TrustReport:
             "advice": None if self.advice is None else self.advice.to_dict(),
             "weakly_constrained": self.weakly_constrained,
             "notes": list(self.notes),
+            "rig_parameters": self.rig_parameters,
         }
 
     def summary(self) -> dict[str, Any]:
@@ -1184,7 +1249,13 @@ def assess_calibration(
         cv = cross_validate(used, calibrate, calibration, progress=progress)
     unc_map = None
     advice = None
+    params = None
     if calibration.covariance is not None:
+        params = {
+            "camera_lens": calibration.camera_lens.to_dict(),
+            "projector_lens": calibration.projector_lens.to_dict(),
+            "covariance": calibration.covariance.to_dict(),
+        }
         box = board_volume(calibration, used)
         unc_map = RigUncertainty(calibration).volume_map(*box)
         if board is not None and (advise or (cv is not None and cv.weakly_constrained)):
@@ -1194,4 +1265,4 @@ def assess_calibration(
                 notes.append(f"no pose advice: {exc}")
     else:
         notes.append("no uncertainty: the joint refinement did not run")
-    return TrustReport(check, cv, unc_map, advice, tuple(notes))
+    return TrustReport(check, cv, unc_map, advice, tuple(notes), params)
