@@ -115,3 +115,23 @@ def test_dask_batch_killed_and_restarted(tmp_path: Path) -> None:
     again = run_batch(spec, serial=True)
     assert Counter(r.status for r in again.items) == Counter({"skipped": 12})
     _check_one_result_per_scan(spec)
+
+
+def test_lost_and_damaged_scans_are_made_again(tmp_path: Path) -> None:
+    import shutil
+
+    spec = _spec(tmp_path, 3)
+    first = run_batch(spec, serial=True)
+    keys = [r.key for r in first.items]
+    root = Path(spec.store) / "scans"
+    damaged = root / keys[0] / "manifest.json"
+    damaged.chmod(0o644)
+    damaged.write_text(damaged.read_text().replace("virtual", "tampered"))
+    for p in [root / keys[1], *(root / keys[1]).rglob("*")]:
+        p.chmod(0o755)
+    shutil.rmtree(root / keys[1])
+    again = run_batch(spec, serial=True)
+    assert [r.status for r in again.items] == ["done", "done", "skipped"]
+    assert again.items[2].run_id == first.items[2].run_id
+    assert again.items[0].values == first.items[0].values  # the same scan, made again
+    _check_one_result_per_scan(spec)

@@ -344,7 +344,7 @@ class ScanStore:
             pipeline=json.loads(json.dumps(dict(pipeline))),
             files=files,
             summary=json.loads(json.dumps(dict(summary), allow_nan=False)),
-            run=None if run is None else run.to_dict() | {"measured_at": run.measured_at.isoformat()},
+            run=None if run is None else run.to_dict(),
             created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         )
         atomic_write_text(src / ITEM_FILE, json.dumps(stored.to_dict(), indent=2, allow_nan=False) + "\n")
@@ -367,7 +367,10 @@ class ScanStore:
         return stored
 
     def _discard(self, folder: Path) -> None:
-        """Move a damaged scan out of ``scans/`` (into ``.partial``, removed with the next clear)."""
+        """Take a damaged scan out of ``scans/`` and its row (and run) out of the index."""
+        entry = self.entry(folder.name)
+        if entry is not None:
+            self._drop(entry)
         if folder.exists():
             aside = self._root / _PARTIAL / f"{folder.name}.damaged-{secrets.token_hex(4)}"
             os.rename(folder, aside)
@@ -435,8 +438,9 @@ class ScanStore:
     def record(self, key: str) -> IndexEntry:
         """Put the complete scan of ``key`` into the index, with its run, in one transaction.
 
-        An item already in the index is left as it is (its row is returned): an item
-        never gets two rows or two runs.
+        An item already in the index with this scan is left as it is (its row is
+        returned); a row of an earlier scan of the key (lost or damaged since, and made
+        again) is replaced with its run. An item never gets two rows or two runs.
 
         Raises
         ------
@@ -446,10 +450,12 @@ class ScanStore:
         stored = self.verify(key)
         if stored is None:
             raise StoreError(f"key: the scan {key!r} is not complete in {str(self._root)!r}; it cannot be recorded")
-        existing = self.entry(key)
-        if existing is not None:
-            return existing
         digest = _sha256(self.scan_path(key) / ITEM_FILE)
+        existing = self.entry(key)
+        if existing is not None and existing.item_sha256 == digest:
+            return existing
+        if existing is not None:  # the row of a scan made again since (its folder was lost or damaged)
+            self._drop(existing)
         try:
             with self._results.engine.begin() as conn:
                 run_id = None if stored.run is None else _insert_run(conn, MeasurementRun.from_dict(stored.run))
@@ -490,11 +496,7 @@ class ScanStore:
         for entry in self.entries():
             digest_ok = entry.key in complete and entry.item_sha256 == _sha256(self.scan_path(entry.key) / ITEM_FILE)
             if not digest_ok:
-                with self._results.engine.begin() as conn:
-                    if entry.run_id is not None:
-                        conn.execute(sa.delete(_MEASUREMENTS).where(_MEASUREMENTS.c.run_id == entry.run_id))
-                        conn.execute(sa.delete(_RUNS).where(_RUNS.c.id == entry.run_id))
-                    conn.execute(sa.delete(INDEX_TABLE).where(INDEX_TABLE.c.key == entry.key))
+                self._drop(entry)
                 removed += 1
         known = {e.key for e in self.entries()}
         added = 0
@@ -503,6 +505,14 @@ class ScanStore:
                 self.record(key)
                 added += 1
         return RebuildReport(len(complete), added, removed, tuple(invalid))
+
+    def _drop(self, entry: IndexEntry) -> None:
+        """Remove an index row and its run, in one transaction."""
+        with self._results.engine.begin() as conn:
+            if entry.run_id is not None:
+                conn.execute(sa.delete(_MEASUREMENTS).where(_MEASUREMENTS.c.run_id == entry.run_id))
+                conn.execute(sa.delete(_RUNS).where(_RUNS.c.id == entry.run_id))
+            conn.execute(sa.delete(INDEX_TABLE).where(INDEX_TABLE.c.key == entry.key))
 
     def close(self) -> None:
         """Close the database connections."""
