@@ -22,7 +22,13 @@ from lightscan.correct.protocol import BoardFirmware, encode_line
 from lightscan.geometry.pose import Pose
 from lightscan.sim import VirtualProjector, default_rig_model
 from lightscan.sim.scene import Box, Scene
-from lightscan.sim.sensor_boards import PlacedBoard, VirtualSensorBoards, board_pose, random_board_placements
+from lightscan.sim.sensor_boards import (
+    PlacedBoard,
+    SensorLightModel,
+    VirtualSensorBoards,
+    board_pose,
+    random_board_placements,
+)
 
 PROJECTOR = ImageSize(1024, 768)  # the paper's XGA projector
 DISTANCE_MM = 500.0
@@ -262,3 +268,49 @@ def test_public_names_of_correct_stay():
         "PROTOCOL_VERSION",
     ):
         assert name in correct.__all__ and hasattr(correct, name)
+
+
+def test_a_sensor_fails_exactly_when_its_expected_contrast_is_below_the_limit(rig):
+    """Each sensor's expected white - black from the light model decides, up to the reading noise."""
+    light = SensorLightModel()
+    limit = DetectionSettings().min_contrast_counts
+    noise = 4 * math.sqrt(2) * light.noise_counts  # 4 sigma of a difference of two readings
+    board = SensorBoard(1, 120.0, 90.0)
+    tilts, axes = range(58, 82, 2), (0.0, math.pi / 2)
+    decided = 0
+    ok_max, failed_min = 0.0, 90.0
+    for tilt_deg in tilts:
+        for axis in axes:
+            pose = board_pose(
+                rig,
+                board,
+                centre_px=(511.5, 383.5),
+                distance_mm=DISTANCE_MM,
+                tilt_rad=math.radians(tilt_deg),
+                tilt_axis_rad=axis,
+            )
+            placed = PlacedBoard(board, pose)
+            result, virtual, _ = _run(rig, [placed], rng=tilt_deg)
+            det = result.boards[0]
+            dist = np.linalg.norm(rig.proj_from_world.apply(placed.sensors_world_mm()), axis=1)
+            expected = (
+                light.white_counts
+                * light.response(virtual.incidence_rad(1))
+                * (light.reference_distance_mm / dist) ** 2
+                * (1 - light.projector_black_level)
+            )
+            sure_ok, sure_fail = expected > limit + noise, expected < limit - noise
+            assert det.ok[sure_ok].all() and not det.ok[sure_fail].any()
+            assert (det.status == "ok") == bool(det.ok.all())
+            decided += int(sure_ok.sum() + sure_fail.sum())
+            incidence = np.degrees(virtual.incidence_rad(1))
+            ok_max = max(ok_max, float(incidence[det.ok].max(initial=0.0)))
+            failed_min = min(failed_min, float(incidence[~det.ok].min(initial=90.0)))
+    # the incidence where 800 cos^3 = 30 counts at 500 mm
+    predicted = math.degrees(math.acos((limit / light.white_counts) ** (1 / light.angular_exponent)))
+    print(
+        f"\npredicted sensor cut-off {predicted:.1f} deg of incidence; {decided} of {len(tilts) * len(axes) * 4} "
+        f"sensors decided by the model alone; sensors read up to {ok_max:.1f} deg, failed from {failed_min:.1f} deg"
+    )
+    assert 69.0 < predicted < 72.0
+    assert failed_min > 65.0 and ok_max < 75.0
