@@ -20,6 +20,7 @@ from lightscan._core.errors import CalibrationError, FileFormatError, InputError
 from lightscan.calibrate import trust
 from lightscan.calibrate.projector import calibrate_projector_camera
 from lightscan.calibrate.workflow import CalibrationOptions, calibrate_virtual
+from lightscan.geometry.camera import CameraModel
 from lightscan.geometry.pose import Pose
 from lightscan.sim.board import random_board_poses
 from lightscan.sim.default_rig import scaled_rig_model
@@ -30,6 +31,8 @@ BOARD = Board("checkerboard", 9, 7, 12.0)
 NOISE_PX = 0.1
 #: A baseline 0.2 % long: every held-out board comes out 2000 ppm large, four times the limit.
 BAD_BASELINE = 2e-3
+#: A principal point this far off (px) leaves held-out residuals of about this size, against 0.14 px in-sample.
+PRINCIPAL_SHIFT_PX = 3.0
 
 
 def _calibrate(views):
@@ -90,6 +93,22 @@ def test_scale_error_flags_weakly_constrained(eight) -> None:
     flagged = {r.split(":")[0] for r in cv.reasons if "scale error" in r}
     assert flagged == {v.name for v in views}
     assert json.loads(json.dumps(cv.to_dict()))["thresholds"]["max_abs_scale_error_ppm"] == 500.0
+
+
+def test_reprojection_ratio_flags_weakly_constrained(eight) -> None:
+    views, full = eight
+
+    def shifted(train):
+        # the camera's principal point 3 px off: the held-out boards still fit a pose, but badly
+        cal = _calibrate(train)
+        k = np.array(cal.camera.matrix)
+        k[0, 2] += PRINCIPAL_SHIFT_PX
+        return dataclasses.replace(cal, camera=CameraModel(cal.camera.size, k, cal.camera.distortion))
+
+    cv = trust.cross_validate(views, shifted, full, max_folds=4)
+    assert cv.weakly_constrained
+    assert any("reprojection RMS" in r for r in cv.reasons)
+    assert all(v.held_out_rms_px > trust.MAX_HELD_OUT_RATIO * v.in_sample_rms_px for v in cv.views)
 
 
 def test_failed_fold_flags_weakly_constrained(eight) -> None:
