@@ -134,3 +134,29 @@ def test_live_through_a_projector_window(app, monkeypatch) -> None:
         assert result.exit_code == 1 and "--projector-size 1024x768" in result.output
     finally:
         pygame.display.quit()
+
+
+def test_detect_on_a_serial_port_reports_silent_boards(app, monkeypatch, tmp_path) -> None:
+    pytest.importorskip("serial")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setenv("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+    pygame = pytest.importorskip("pygame")
+    pygame.display.quit()
+    boards = tmp_path / "boards.json"
+    boards.write_text('[{"board_id": 1, "width_mm": 120, "height_mm": 90}]')
+    out = tmp_path / "hw.json"
+    # pyserial's loop:// port echoes every request: no board answers, every line read back is garbled
+    args = ["correct", "detect", "--serial", "loop://", "--boards", str(boards), "--projector", "preview"]
+    try:
+        result = runner.invoke(app, [*args, "--out", str(out), "--settle", "0"])
+    finally:
+        pygame.display.quit()
+    assert result.exit_code == 0, result.output
+    det = DetectionResult.load_json(out)
+    assert det.boards[0].status == "failed" and "no reply" in (det.boards[0].reason or "")
+    result = runner.invoke(app, ["correct", "detect", "--serial", "loop://", "--out", str(tmp_path / "x.json")])
+    assert result.exit_code == 1 and "--boards" in result.output
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    result = runner.invoke(app, [*args[:4], "--boards", str(bad), "--out", str(tmp_path / "x.json")])
+    assert result.exit_code == 1 and "not JSON" in result.output and not (tmp_path / "x.json").exists()

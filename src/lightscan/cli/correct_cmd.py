@@ -87,9 +87,20 @@ def detect(
     bits: BitsOpt = 8,
     refine: RefineOpt = False,
     seed: SeedOpt = 0,
+    serial: Annotated[
+        str | None,
+        typer.Option(help="Real sensor boards on this serial port (/dev/ttyUSB0, COM3) instead of the virtual ones."),
+    ] = None,
+    boards: Annotated[
+        Path | None, typer.Option(help="With --serial: JSON list of the boards (board_id, width_mm, height_mm).")
+    ] = None,
+    projector: Annotated[str, typer.Option(help="With --serial: the projector's display index, or 'preview'.")] = "1",
+    settle: Annotated[
+        float, typer.Option(min=0.0, help="With --serial: wait after each frame before sampling (s).")
+    ] = 0.05,
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Find the boards of the virtual scene (two boards) and write their corners' projector coordinates as JSON."""
+    """Find the boards and write their corners' projector coordinates as JSON (the virtual scene's two boards by default)."""
     import numpy as np
 
     try:
@@ -97,9 +108,12 @@ def detect(
             from lightscan._core.errors import OutputExistsError
 
             raise OutputExistsError(f"out: {str(out)!r} already exists; pass --overwrite to replace it")
-        model = _virtual_model(projector_size)
         truth: dict[int, np.ndarray] = {}
-        if method is Method.sensors:
+        if serial is not None:
+            result = _detect_hardware(serial, boards, projector, bits, refine, settle)
+            method = Method.sensors
+        elif method is Method.sensors:
+            model = _virtual_model(projector_size)
             from lightscan.correct.live import VirtualDetector
 
             detector = VirtualDetector(model, bits=bits, refine=refine, rng=seed)
@@ -109,7 +123,7 @@ def detect(
         else:
             from lightscan.correct.camera_detect import detect_boards_camera
 
-            rig, placed = _camera_rig(model, seed)
+            rig, placed = _camera_rig(_virtual_model(projector_size), seed)
             with console.status("showing the Gray code to the camera and decoding"):
                 result = detect_boards_camera(rig.projector, rig.cameras[0], [p.board for p in placed])
             truth = {
@@ -120,15 +134,69 @@ def detect(
     except LightscanError as exc:
         fail(exc)
     table = Table(title=f"detection ({method.value}), {result.n_frames} frames", title_justify="left")
-    for col in ("board", "status", "sensors ok", "max error vs truth (px)", "reason"):
+    columns = ["board", "status", "sensors ok", "retries"] + (["max error vs truth (px)"] if truth else []) + ["reason"]
+    for col in columns:
         table.add_column(col)
     for b in result.boards:
-        err = np.linalg.norm(b.proj_px - truth[b.board_id], axis=1) if b.board_id in truth else np.array([np.nan])
-        worst = f"{np.nanmax(err):.2f}" if np.isfinite(err).any() else "-"
-        table.add_row(str(b.board_id), b.status, f"{int(b.ok.sum())}/{b.n_sensors}", worst, b.reason or "")
+        cells = [str(b.board_id), b.status, f"{int(b.ok.sum())}/{b.n_sensors}", str(b.retries)]
+        if truth:
+            err = np.linalg.norm(b.proj_px - truth[b.board_id], axis=1)
+            cells.append(f"{np.nanmax(err):.2f}" if np.isfinite(err).any() else "-")
+        table.add_row(*cells, b.reason or "")
     console.print(table)
     console.print(f"duration at a 60 Hz projector: {result.duration_s_at_60hz:.2f} s")
     console.print(f"detection written to {out}")
+
+
+def _load_boards(path: Path | None) -> tuple[Any, ...]:
+    import json
+
+    from lightscan._core.errors import FileFormatError, InputError, MissingFileError
+    from lightscan.correct.model import SensorBoard
+
+    if path is None:
+        raise InputError("boards: --serial needs --boards FILE (a JSON list of board_id, width_mm, height_mm)")
+    if not path.is_file():
+        raise MissingFileError(f"boards: the file {str(path)!r} does not exist")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise FileFormatError(f"boards: {str(path)!r} is not JSON ({exc})") from None
+    items = data.get("boards") if isinstance(data, dict) else data
+    if not isinstance(items, list) or not items:
+        raise FileFormatError(f"boards: expected a non-empty JSON list of boards in {str(path)!r}")
+    return tuple(SensorBoard.from_dict(item) for item in items)
+
+
+def _detect_hardware(
+    port: str, boards_file: Path | None, projector: str, bits: int, refine: bool, settle: float
+) -> Any:
+    """Detection with real boards on a serial port and a projector window."""
+    from lightscan.correct.detect import DetectionSettings, detect_boards
+    from lightscan.correct.transport import SerialTransport
+    from lightscan.scan.hardware import open_projector
+
+    boards = _load_boards(boards_file)
+    transport = SerialTransport(port)
+    window: Any = None
+    try:
+        window = open_projector(projector)
+        with progress() as report:
+            return detect_boards(
+                boards,
+                transport,
+                window,
+                bits=bits,
+                refine=refine,
+                settings=DetectionSettings(settle_s=settle),
+                progress=lambda done, total: report("frames", done, total),
+            )
+    finally:
+        if window is not None:
+            window.close()
+        close = getattr(transport, "close", None)
+        if callable(close):
+            close()
 
 
 @correct_app.command()
