@@ -30,7 +30,7 @@ from lightscan.sim.sensor_boards import (
     random_board_placements,
 )
 
-PROJECTOR = ImageSize(1024, 768)  # the paper's XGA projector
+PROJECTOR = ImageSize(1024, 768)  # an XGA projector
 DISTANCE_MM = 500.0
 #: 8 Gray-code bits on a 1024 px axis: 4 px stripes, the stripe centre is within 2 px of a sensor
 #: classified right and within 4 px of one on a stripe edge (only one bit is in doubt there).
@@ -136,7 +136,7 @@ def test_ten_boards_cost_the_frames_of_one(rig):
         f"10 boards refined ({refined.n_frames} frames) {refined.duration_s_at_60hz:.3f} s"
     )
     assert one.duration_s_at_60hz > 18 / 60 and ten.duration_s_at_60hz > one.duration_s_at_60hz
-    assert ten.duration_s_at_60hz < 4.0  # the paper: 3-4 s from instruction to projection
+    assert ten.duration_s_at_60hz < 4.0  # published sensor-board systems: 3-4 s from instruction to projection
 
 
 def test_lost_garbled_and_late_replies_are_retried_never_used(rig):
