@@ -40,7 +40,7 @@ def _firmware(values=(1, 2, 3, 4), board_id=1):
 
 def test_transports_implement_the_protocol():
     assert isinstance(InProcessTransport([]), Transport)
-    with SerialTransport("loop://") as serial_link:
+    with SerialTransport("loop://", reset_wait_s=0) as serial_link:
         assert isinstance(serial_link, Transport)
 
 
@@ -88,7 +88,7 @@ def test_in_process_transport_rejects_bad_input():
 
 
 def test_serial_transport_reads_lines_and_times_out():
-    with SerialTransport("loop://", 115200) as link:
+    with SerialTransport("loop://", 115200, reset_wait_s=0) as link:
         link.send("R 1 2 3 *00\n")
         assert link.receive(0.5) == "R 1 2 3 *00"
         assert link.receive(0.05) is None
@@ -98,7 +98,7 @@ def test_serial_transport_reads_lines_and_times_out():
         with pytest.raises(GarbledLine):
             decode_line(got)
     with pytest.raises(DeviceError, match="cannot open"):
-        SerialTransport("/dev/no-such-port-here")
+        SerialTransport("/dev/no-such-port-here", reset_wait_s=0)
 
 
 class _SerialBoards(threading.Thread):
@@ -155,7 +155,7 @@ def test_detection_over_a_serial_port_with_dropped_and_corrupted_lines():
     device = _SerialBoards(master, firmwares)
     device.start()
     try:
-        with SerialTransport(os.ttyname(slave), 115200) as link:
+        with SerialTransport(os.ttyname(slave), 115200, reset_wait_s=0.1) as link:
             settings = DetectionSettings(max_retries=4, timing=LinkTiming(reply_timeout_s=0.1))
             result = detect_boards(boards, link, projector, settings=settings)
     finally:

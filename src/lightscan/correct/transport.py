@@ -228,17 +228,22 @@ class SerialTransport:
         Device name (``/dev/ttyUSB0``, ``COM3``) or a pyserial URL (``loop://``).
     baud : int
         Baud rate (115200 for the reference firmware).
+    reset_wait_s : float
+        Wait after opening the port (s), then drop whatever arrived: an Arduino restarts when
+        its USB serial port is opened and listens again after its bootloader, about 2 s later.
+        0 for devices that do not restart.
 
     Raises
     ------
     DeviceError
         pyserial is not installed, or the port cannot be opened.
     InputError
-        A non-positive baud rate.
+        A non-positive baud rate or a negative wait.
     """
 
-    def __init__(self, port: str, baud: int = 115200) -> None:
+    def __init__(self, port: str, baud: int = 115200, *, reset_wait_s: float = 2.0) -> None:
         check_positive(baud, "baud")
+        wait = check_positive(reset_wait_s, "reset_wait_s", allow_zero=True)
         try:
             import serial
         except ImportError:
@@ -253,6 +258,9 @@ class SerialTransport:
         self.port = port
         self.baud = int(baud)
         self._buffer = bytearray()
+        if wait > 0:
+            time.sleep(wait)
+            self._serial.reset_input_buffer()
 
     def send(self, line: str) -> None:
         """Write one request line.
