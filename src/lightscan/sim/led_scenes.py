@@ -222,28 +222,35 @@ def slope_truth(scene: LedScene) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Lattice:
-    """Smooth random fields on a fixed mm lattice, sampled at a rig's pixel centres."""
+    """Smooth random fields on fixed mm lattices, sampled at a rig's pixel centres.
+
+    A field of correlation ``sigma`` is drawn on a lattice of spacing ``sigma / 3`` (0.5 mm
+    to 2 mm) centred on the camera's axis and covering a square of side ``width_mm``: its
+    values do not depend on the resolution, only on ``rng``.
+    """
 
     def __init__(self, rig: LedRig, width_mm: float, rng: np.random.Generator) -> None:
-        self.n = math.ceil(width_mm / _LATTICE_MM) + 4
+        self.width_mm = width_mm
         self.rng = rng
-        x, y = rig.ground_xy_mm()
-        half = (self.n - 1) / 2.0
-        cols = (x / _LATTICE_MM + half).astype(np.float32)
-        rows = (y / _LATTICE_MM + half).astype(np.float32)
-        self._map_x = np.ascontiguousarray(np.broadcast_to(cols[None, :], (rows.size, cols.size)))
-        self._map_y = np.ascontiguousarray(np.broadcast_to(rows[:, None], (rows.size, cols.size)))
+        self.x, self.y = rig.ground_xy_mm()
 
     def field(self, sigma_mm: float) -> np.ndarray:
         """A zero-mean, unit-RMS Gaussian-correlated field ``(H, W)`` (one draw from ``rng``)."""
-        white = self.rng.standard_normal((self.n, self.n)).astype(np.float32)
+        spacing = min(max(sigma_mm / 3.0, _LATTICE_MM), 4 * _LATTICE_MM)
+        n = math.ceil(self.width_mm / spacing) + 4
+        white = self.rng.standard_normal((n, n), dtype=np.float32)
         smooth = np.asarray(
-            cv2.GaussianBlur(white, (0, 0), sigma_mm / _LATTICE_MM, borderType=cv2.BORDER_REFLECT), np.float32
+            cv2.GaussianBlur(white, (0, 0), sigma_mm / spacing, borderType=cv2.BORDER_REFLECT), np.float32
         )
         smooth -= smooth.mean()
         smooth /= smooth.std()
-        # bilinear sampling at the pixel centres (the lattice is finer than every preset's pixels)
-        sampled = cv2.remap(smooth, self._map_x, self._map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        half = (n - 1) / 2.0
+        cols = (self.x / spacing + half).astype(np.float32)
+        rows = (self.y / spacing + half).astype(np.float32)
+        map_x = np.ascontiguousarray(np.broadcast_to(cols[None, :], (rows.size, cols.size)))
+        map_y = np.ascontiguousarray(np.broadcast_to(rows[:, None], (rows.size, cols.size)))
+        # bilinear sampling at the pixel centres
+        sampled = cv2.remap(smooth, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
         return np.asarray(sampled, dtype=np.float64)
 
 
