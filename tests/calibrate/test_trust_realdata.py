@@ -7,6 +7,7 @@ calibration flags itself weakly constrained and names the poses to add.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -14,6 +15,7 @@ import pytest
 
 from lightscan._core.types import ImageSize
 from lightscan.calibrate import trust
+from lightscan.calibrate.rig_file import load_rig_calibration
 from lightscan.calibrate.workflow import calibrate_rig_folder
 
 pytestmark = pytest.mark.realdata
@@ -75,3 +77,19 @@ def test_self_check_in_the_report_and_json(run) -> None:
     unc = run.trust.uncertainty
     assert unc is not None and unc.worst_length_std_um > 0
     print(f"worst-case length uncertainty {unc.worst_length_std_um:.0f} µm on {unc.worst_length_mm:.0f} mm")
+
+
+def test_boards_measure_better_than_with_the_published_calibration(run, slstudio_dir: Path) -> None:
+    """SLStudio's own calibration.xml, made from the same sequences, measures the same boards."""
+    pub = load_rig_calibration(slstudio_dir / "calibration" / "calibration.xml").model
+    published = dataclasses.replace(
+        run.result, camera=pub.cameras[0], projector=pub.projector, proj_from_cam=pub.proj_from_cam(0)
+    )
+    used = [v for v in run.views if v.name in {e.name for e in run.result.views}]
+    theirs = trust.self_check(published, used)
+    ours = run.trust.self_check
+    for a, b in zip(ours.views, theirs.views, strict=True):
+        print(f"{a.name}: lightscan {a.corner_rms_um:.0f} µm {a.scale_error_ppm:+.0f} ppm; "
+              f"calibration.xml {b.corner_rms_um:.0f} µm {b.scale_error_ppm:+.0f} ppm")  # fmt: skip
+    assert ours.max_abs_scale_error_ppm < theirs.max_abs_scale_error_ppm
+    assert ours.corner_rms_um < theirs.corner_rms_um
