@@ -111,7 +111,7 @@ def test_forty_scans_on_two_workers_equal_the_serial_run(tmp_path: Path) -> None
     dask = BatchSpec(store=str(tmp_path / "dask"), virtual=group, pipeline=FULL, memory_limit="1GiB")
     a = run_batch(serial, serial=True)
     b = run_batch(dask, workers=2)
-    assert b.workers == 2
+    assert b.workers == 2 and b.worker_memory_limit == 2**30  # the spec's bound on each worker
     assert [r.status for r in a.items] == [r.status for r in b.items] == ["done"] * 40
     for ra, rb in zip(a.items, b.items, strict=True):
         assert ra.key == rb.key
@@ -122,3 +122,19 @@ def test_forty_scans_on_two_workers_equal_the_serial_run(tmp_path: Path) -> None
         assert ra.values == rb.values and ra.n_points == rb.n_points
     with ScanStore(dask.store) as store:
         assert len(store.entries()) == 40 and len(store.results.runs()) == 40
+
+
+@pytest.mark.slow
+def test_existing_cluster_by_its_address(tmp_path: Path) -> None:
+    from distributed import LocalCluster
+
+    missing = CaptureItem(str(tmp_path / "missing"))
+    spec = BatchSpec(store=str(tmp_path / "store"), virtual=(VirtualItems(rig_scale=RIG_SCALE, count=2),),
+                     captures=(missing,), retries=1)  # fmt: skip
+    with LocalCluster(n_workers=1, threads_per_worker=1, dashboard_address=None, memory_limit="700MiB") as cluster:
+        result = run_batch(spec, scheduler=cluster.scheduler_address)
+    assert [r.status for r in result.items] == ["done", "done", "failed"]
+    assert result.workers == 1 and result.worker_memory_limit == 700 * 2**20
+    assert "MissingFileError" in (result.items[2].error or "")
+    with ScanStore(spec.store) as store:
+        assert len(store.entries()) == 2

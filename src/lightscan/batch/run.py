@@ -80,12 +80,18 @@ class ItemResult:
 
 @dataclass(frozen=True)
 class BatchResult:
-    """What a batch did: one :class:`ItemResult` per item of the spec, in spec order."""
+    """What a batch did: one :class:`ItemResult` per item of the spec, in spec order.
+
+    ``workers`` is the number of Dask workers that ran it (1 for a serial run) and
+    ``worker_memory_limit`` the smallest memory limit of those workers in bytes, as the
+    cluster reports it (None for a serial run, or when no item needed running).
+    """
 
     store: Path
     items: tuple[ItemResult, ...]
     elapsed_s: float
     workers: int
+    worker_memory_limit: int | None = None
 
     def count(self, status: str) -> int:
         """How many items ended with ``status``."""
@@ -99,7 +105,7 @@ class BatchResult:
     def to_dict(self) -> dict[str, Any]:
         """JSON data."""
         return {"store": str(self.store), "elapsed_s": self.elapsed_s, "workers": self.workers,
-                "items": [r.to_dict() for r in self.items]}  # fmt: skip
+                "worker_memory_limit": self.worker_memory_limit, "items": [r.to_dict() for r in self.items]}  # fmt: skip
 
 
 # --------------------------------------------------------------------------- one item
@@ -409,7 +415,7 @@ def run_batch(
     total = len(items)
     report("scans", len(results), total)
     pipeline = spec.pipeline.to_dict()
-    n_workers = 1
+    n_workers, memory = 1, None
     if serial:
         for item, key in todo:
             try:
@@ -418,9 +424,9 @@ def run_batch(
                 results[key] = _failed(key, exc)
             report("scans", len(results), total)
     elif todo:
-        n_workers = _run_dask(todo, pipeline, root, spec, scheduler, workers, n_retries, results, report, total)
+        n_workers, memory = _run_dask(todo, pipeline, root, spec, scheduler, workers, n_retries, results, report, total)
     store.close()
-    return BatchResult(store.root, tuple(results[k] for k in keys), time.perf_counter() - t0, n_workers)
+    return BatchResult(store.root, tuple(results[k] for k in keys), time.perf_counter() - t0, n_workers, memory)
 
 
 def _with_retries(item: Item, pipeline: dict[str, Any], key: str, root: str, url: str | None, n: int) -> ItemResult:
@@ -444,8 +450,8 @@ def _run_dask(
     results: dict[str, ItemResult],
     report: ProgressCallback,
     total: int,
-) -> int:
-    """Submit the items to a Dask cluster and collect them as they finish; return the worker count."""
+) -> tuple[int, int | None]:
+    """Submit the items to a Dask cluster and collect them as they finish; return the worker count and memory limit."""
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -459,7 +465,10 @@ def _run_dask(
     else:
         client = Client(scheduler)
     try:
-        n_workers = len(client.scheduler_info().get("workers", {})) or 1
+        info = client.scheduler_info().get("workers", {})
+        n_workers = len(info) or 1
+        limits = [int(w["memory_limit"]) for w in info.values() if w.get("memory_limit")]
+        memory = min(limits) if limits else None
         futures = {
             client.submit(process_item, item.to_dict(), pipeline, key, root, spec.results_url,
                           key=f"lightscan-batch-{key}", retries=retries, pure=False): key
@@ -476,4 +485,4 @@ def _run_dask(
         client.close()
         if cluster is not None:
             cluster.close()
-    return n_workers
+    return n_workers, memory
