@@ -12,7 +12,8 @@ What is measured, in one run, on the same clip (``--frames`` synthetic RGB frame
 their true homographies):
 
 - **remap tables**: :class:`lightscan.correct.warp.FrameWarper` — per board, fixed-point
-  ``cv2.remap`` tables precomputed on the board's box of the projector frame, written into
+  ``cv2.remap`` tables precomputed on the board's box of the projector frame (in strips of
+  16 rows, each as wide as the content in it), written into
   the frame with ``BORDER_TRANSPARENT`` (what ``lightscan correct warp`` and ``live`` run),
   bilinear (the default) and nearest-neighbour;
 - **plain warpPerspective**: per board, ``cv2.warpPerspective`` of the video frame over the
@@ -106,7 +107,8 @@ def run(video: ImageSize, projector: ImageSize, n_frames: int, repeat: int) -> d
     b_img = plain(clip[0]).astype(np.int16)
     both = (a.max(axis=2) > 0) & (b_img.max(axis=2) > 0)
     agree = float(np.mean(np.abs(a - b_img)[both] <= 2)) if both.any() else float("nan")
-    covered = float(sum(b.box[2] * b.box[3] for b in warper.boards)) / (projector.width * projector.height)
+    visited = sum(st.width * st.height for b in warper.boards for st in b.strips)
+    covered = float(visited) / (projector.width * projector.height)
     return {
         "remap_s": remap_s,
         "plain_s": plain_s,
@@ -138,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     r = run(video, projector, max(1, args.frames), max(1, args.repeat))
     print(
-        f"remap tables built in {1000 * r['build_s']:.1f} ms; board boxes cover {100 * r['box_fraction']:.0f} % of the frame"
+        f"remap tables built in {1000 * r['build_s']:.1f} ms; the strips cover {100 * r['box_fraction']:.0f} % of the frame"
     )
     print(f"{'path':<28}{'ms/frame':>10}{'FPS':>9}")
     print(f"{'remap tables (lightscan)':<28}{1000 * r['remap_s']:>10.2f}{r['remap_fps']:>9.0f}")

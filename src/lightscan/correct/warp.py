@@ -8,11 +8,11 @@ get its own image or all the same one.
 :class:`FrameWarper` is the fast path for video. For each board it computes once, on the
 bounding box of the board's quadrilateral in the projector frame only, where every
 projector pixel takes its colour in the source image (the homography projector px ->
-board mm -> source px), as OpenCV fixed-point remap tables (``cv2.convertMaps``, 1/32 px).
+board mm -> source px), as OpenCV fixed-point remap tables (``cv2.convertMaps``, 1/32 px),
+cut into strips of :data:`STRIP_ROWS` rows each only as wide as the content in it.
 Pixels that fall outside the content point far outside the source, so that
-``cv2.remap(..., borderMode=BORDER_TRANSPARENT)`` leaves them untouched: one remap per
-board, written straight into its box of the output frame, with no masks and no full-frame
-passes. :func:`prewarp` is the one-image form.
+``cv2.remap(..., borderMode=BORDER_TRANSPARENT)`` leaves them untouched: a few remaps per
+board, written straight into the output frame, with no masks and no full-frame passes. :func:`prewarp` is the one-image form.
 
 ================================ ==================================== ==========================
 path                             what it does per frame                agreement
@@ -49,8 +49,10 @@ from lightscan.geometry.rig_model import RigModel
 __all__ = [
     "FITS",
     "INTERPOLATIONS",
+    "STRIP_ROWS",
     "BoardBox",
     "FrameWarper",
+    "Strip",
     "board_view",
     "content_region",
     "corner_misplacement_mm",
@@ -64,6 +66,9 @@ _CV_INTERPOLATION = {"linear": cv2.INTER_LINEAR, "nearest": cv2.INTER_NEAREST}
 #: Map value given to projector pixels outside the content: far outside any source image,
 #: so ``BORDER_TRANSPARENT`` leaves them alone (fixed-point maps hold +-32767).
 _OUTSIDE = -30000.0
+#: Rows of a strip of remap tables: each strip is only as wide as the content in it, so that the
+#: pixels of a board's box outside its quadrilateral are mostly not visited.
+STRIP_ROWS = 16
 
 
 def content_region(
@@ -115,6 +120,9 @@ class BoardBox:
         Homography projector px -> source px.
     content_mm : (x_min, y_min, x_max, y_max)
         Where on the board the content goes (mm).
+    strips : tuple of Strip
+        The remap tables, one per band of :data:`STRIP_ROWS` rows of the box, each only as
+        wide as the content in that band.
     """
 
     board_id: int
@@ -122,6 +130,17 @@ class BoardBox:
     source_size: ImageSize
     source_from_proj: np.ndarray
     content_mm: tuple[float, float, float, float]
+    strips: tuple[Strip, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class Strip:
+    """Remap tables of a rectangle ``(x, y, width, height)`` of the projector frame (fixed point)."""
+
+    x: int
+    y: int
+    width: int
+    height: int
     map1: np.ndarray
     map2: np.ndarray | None
 
@@ -210,8 +229,7 @@ class FrameWarper:
         source_from_proj = _source_from_board(content, source_size) @ np.linalg.inv(m)
         box = (u0, v0, max(u1 - u0, 0), max(v1 - v0, 0))
         if box[2] == 0 or box[3] == 0:
-            empty = np.zeros((0, 0, 2), np.int16)
-            return BoardBox(hom.board_id, box, source_size, source_from_proj, content, empty, None)
+            return BoardBox(hom.board_id, box, source_size, source_from_proj, content, ())
         vv, uu = np.mgrid[v0:v1, u0:u1].astype(np.float64)
         s = np.stack([uu.ravel(), vv.ravel()], axis=1) @ source_from_proj[:, :2].T + source_from_proj[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -223,11 +241,18 @@ class FrameWarper:
         # inside the content: clamp to the outer pixel centres (the edge is at -0.5 exactly)
         map_u = np.where(inside, np.clip(su, 0.0, sw - 1.0), _OUTSIDE).astype(np.float32)
         map_v = np.where(inside, np.clip(sv, 0.0, sh - 1.0), _OUTSIDE).astype(np.float32)
-        if self.interpolation == "nearest":
-            map1, map2 = cv2.convertMaps(map_u, map_v, cv2.CV_16SC2, nninterpolation=True)
-        else:
-            map1, map2 = cv2.convertMaps(map_u, map_v, cv2.CV_16SC2)
-        return BoardBox(hom.board_id, box, source_size, source_from_proj, content, map1, map2)
+        strips = []
+        for r0 in range(0, box[3], STRIP_ROWS):
+            r1 = min(r0 + STRIP_ROWS, box[3])
+            cols = np.flatnonzero(inside[r0:r1].any(axis=0))
+            if cols.size == 0:
+                continue
+            c0, c1 = int(cols[0]), int(cols[-1]) + 1
+            mu = np.ascontiguousarray(map_u[r0:r1, c0:c1])
+            mv = np.ascontiguousarray(map_v[r0:r1, c0:c1])
+            map1, map2 = cv2.convertMaps(mu, mv, cv2.CV_16SC2, nninterpolation=self.interpolation == "nearest")
+            strips.append(Strip(u0 + c0, v0 + r0, c1 - c0, r1 - r0, map1, map2))
+        return BoardBox(hom.board_id, box, source_size, source_from_proj, content, tuple(strips))
 
     def _images(self, images: np.ndarray | Sequence[np.ndarray] | Mapping[int, np.ndarray]) -> list[np.ndarray]:
         if isinstance(images, np.ndarray):
@@ -285,10 +310,10 @@ class FrameWarper:
         if out is None:
             if self._frame is None or self._frame.shape != shape:
                 self._frame = np.zeros(shape, np.uint8)
-            else:  # only the boards' boxes were ever written into the warper's own frame
+            else:  # only the boards' strips were ever written into the warper's own frame
                 for b in self.boards:
-                    x, y, w, h = b.box
-                    self._frame[y : y + h, x : x + w] = 0
+                    for st in b.strips:
+                        self._frame[st.y : st.y + st.height, st.x : st.x + st.width] = 0
             frame = self._frame
         else:
             if out.shape != shape or out.dtype != np.uint8:
@@ -296,12 +321,9 @@ class FrameWarper:
             frame = out
             frame.fill(0)
         for b, img in zip(self.boards, chosen, strict=True):
-            x, y, w, h = b.box
-            if w == 0 or h == 0:
-                continue
-            cv2.remap(
-                img, b.map1, b.map2, self._flag, dst=frame[y : y + h, x : x + w], borderMode=cv2.BORDER_TRANSPARENT
-            )
+            for st in b.strips:
+                dst = frame[st.y : st.y + st.height, st.x : st.x + st.width]
+                cv2.remap(img, st.map1, st.map2, self._flag, dst=dst, borderMode=cv2.BORDER_TRANSPARENT)
         return frame
 
 
