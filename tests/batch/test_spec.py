@@ -146,3 +146,12 @@ def test_yaml_spec_matches_toml() -> None:
     toml_spec = parse_spec(SPEC)
     yaml_spec = parse_spec(yaml.safe_dump(toml_spec.to_dict()), format="yaml")
     assert yaml_spec == toml_spec
+
+
+def test_public_names() -> None:
+    import lightscan.batch
+
+    expected = {"BatchSpec", "CaptureItem", "CleanStep", "MeasureStep", "Pipeline", "VirtualItems", "VirtualScan",
+                "load_spec", "parse_spec", "ScanStore", "run_batch", "process_item", "BatchResult", "ItemResult"}  # fmt: skip
+    assert expected <= set(lightscan.batch.__all__)
+    assert all(hasattr(lightscan.batch, name) for name in lightscan.batch.__all__)

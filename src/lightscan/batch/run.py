@@ -384,6 +384,16 @@ def run_batch(
         ``workers`` with ``scheduler`` or ``serial``, or a bad value.
     StoreError, FileFormatError
         The store or its index cannot be opened.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from lightscan.batch import BatchSpec, VirtualItems
+    >>> spec = BatchSpec(store=tempfile.mkdtemp() + "/store", virtual=(VirtualItems(rig_scale=0.125, count=2),))
+    >>> [r.status for r in run_batch(spec, serial=True).items]
+    ['done', 'done']
+    >>> [r.status for r in run_batch(spec, serial=True).items]
+    ['skipped', 'skipped']
     """
     if not isinstance(spec, BatchSpec):
         raise InputError(f"spec: expected a BatchSpec, got {type(spec).__name__}")

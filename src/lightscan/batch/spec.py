@@ -569,7 +569,7 @@ class BatchSpec:
 def parse_spec(
     text: str, *, format: Literal["toml", "yaml"] = "toml", base: str | os.PathLike[str] | None = None
 ) -> BatchSpec:
-    """Parse a spec from TOML or YAML text (see the module docstring).
+    r"""Parse a spec from TOML or YAML text (see the module docstring).
 
     Raises
     ------
@@ -577,6 +577,14 @@ def parse_spec(
         The text is not valid TOML / YAML, or PyYAML is missing for YAML.
     InputError
         As for :meth:`BatchSpec.from_dict`.
+
+    Examples
+    --------
+    >>> spec = parse_spec('[output]\nstore = "store"\n[[virtual]]\nscene = "sphere"\ncount = 3\n')
+    >>> [item.seed for item in spec.items()]
+    [0, 1, 2]
+    >>> spec.item_key(spec.items()[0])[:20]
+    'sphere-gray-seed0000'
     """
     if format == "toml":
         try:
