@@ -883,9 +883,10 @@ class PoseCandidate:
     tilt_deg : float
         Angle between the board's normal and the camera's optical axis.
     tilt_about_x_deg, tilt_about_y_deg : float
-        The normal's inclination in the camera's y-z and x-z planes (positive: the board's
-        top, resp. right side, nearer to the camera... as ``atan2(n_y, n_z)``, ``atan2(n_x, n_z)``
-        of the normal pointing away from the camera).
+        Inclination of the board's normal ``n`` (taken pointing away from the camera) in the
+        camera's y-z and x-z planes: ``atan2(n_y, n_z)`` and ``atan2(n_x, n_z)``. Positive
+        about x: the board's lower edge (larger v) is nearer to the camera; positive about y:
+        its right edge (larger u) is nearer.
     distance_mm : float
         Depth of the board's centre in the camera frame.
     image_region, projector_region : str
