@@ -51,6 +51,16 @@ def test_warp_image_and_video(app, detection, tmp_path) -> None:
     assert result.exit_code == 0, result.output
     frame = cv2.imread(str(out))
     assert frame.shape == (400, 640, 3) and frame.max() == 200 and (frame == 0).mean() > 0.3
+    # with the boards' sizes the content fills each whole board, not only the rectangle of its sensors
+    boards = tmp_path / "boards.json"
+    boards.write_text(
+        '[{"board_id": 0, "width_mm": 200, "height_mm": 150}, {"board_id": 1, "width_mm": 120, "height_mm": 90}]'
+    )
+    whole = tmp_path / "whole.png"
+    args = ["correct", "warp", str(card), "--detection", str(detection), "--out", str(whole), "--boards", str(boards)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert (cv2.imread(str(whole)) > 0).sum() > (frame > 0).sum()
 
     clip = tmp_path / "clip.avi"
     writer = cv2.VideoWriter(str(clip), cv2.VideoWriter.fourcc(*"MJPG"), 30.0, (160, 120))

@@ -210,9 +210,19 @@ def warp(
     fit: Annotated[
         Fit, typer.Option(help="letterbox: keep the aspect ratio; stretch: fill each board.")
     ] = Fit.letterbox,
+    boards: Annotated[
+        Path | None,
+        typer.Option(
+            help="JSON list of the boards (board_id, width_mm, height_mm): content fills each whole board "
+            "(default: the rectangle of each board's sensors)."
+        ),
+    ] = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Pre-warp an image or a video so that it lands undistorted on every board of a detection."""
+    """Pre-warp an image or a video so that it lands undistorted on every board of a detection.
+
+    Boards whose detection failed are not warped (they stay dark).
+    """
     from lightscan.correct.live import warp_file
     from lightscan.correct.model import DetectionResult
 
@@ -223,11 +233,13 @@ def warp(
             raise OutputExistsError(f"out: {str(out)!r} already exists; pass --overwrite to replace it")
         result = DetectionResult.load_json(detection)
         failed = [b.board_id for b in result.boards if b.status != "ok"]
+        descriptions = _load_boards(boards) if boards is not None else None
         with progress() as report:
             summary = warp_file(
                 source,
                 result,
                 out,
+                boards=descriptions,
                 fit=fit.value,
                 overwrite=overwrite,
                 progress=lambda done, total: report("frames", done, total),
