@@ -46,12 +46,14 @@ DEFAULT_BORDER_PX = 8
 #: Gaussian filter on the frame (px), as the published 5x5.
 KERNEL_PX = 5
 #: Samples of the slope look-up table over q in [-1, 1].
-LUT_SIZE = 257
+LUT_SIZE = 65
 #: A pixel whose q is beyond this fraction of its band's calibrated extreme is in a cast
 #: shadow of one array (the other array alone lights it).
 SHADOW_FRACTION = 0.97
-#: Growth (px, along the row) of the paint pixels: the filter blends a mark's edge.
+#: Growth (px) of the paint pixels: the 5x5 filter blends a mark's edge over 2 px.
 PAINT_GROW_PX = 3
+#: Closing (px) of the paint hits: fills pixels inside a mark that the test missed.
+PAINT_CLOSE_PX = 7
 #: Dilation (px) of the saturated pixels.
 SPECULAR_GROW_PX = 3
 _MIN_DN = 1.0
@@ -110,41 +112,16 @@ class _Tables(NamedTuple):
 
     norm_red: np.ndarray  # (H, W) float32
     norm_blue: np.ndarray  # (H, W) float32
-    lut: np.ndarray  # (n_bins, n_z, n_q) float32 slope table
-    bright_lut: np.ndarray  # (n_bins, n_z, n_q) float32 brightness of the plates
-    paint_factor: float  # brightness above expected * this is paint
-    inv_level: float  # 1 / (2 * the empty surface's level)
-    col_k0: np.ndarray  # (W,) int64 lower band of each column
-    col_w: np.ndarray  # (W,) float32 weight of the next band
+    slope_col: np.ndarray  # (W, n_z, n_q) float32: slope per column, height layer, q
+    bright_col: np.ndarray  # (W, n_q) float32: plate brightness per column at the reference height
     q_lo: np.ndarray  # (W,) float32: q at or below is the blue array's shadow
     q_hi: np.ndarray  # (W,) float32: q at or above is the red array's shadow
-    z0_mm: float  # height of the table's first layer
-    dz_mm: float  # spacing of its layers
+    paint_factor: float  # brightness above expected * this is paint
+    inv_level: float  # 1 / (2 * the empty surface's level)
+    z0_mm: float  # height of the first layer
+    inv_dz: float  # 1 / spacing of the layers (mm^-1)
     pixel_mm: float
     blue_left: bool
-
-
-@njit(cache=True, error_model="numpy")
-def _lookup(t: _Tables, lut: np.ndarray, q: float, j: int, z: float) -> float:
-    """Trilinear look-up of a (band, height, q) table at column ``j``."""
-    n_b, n_z, n_q = lut.shape
-    fq = (q + 1.0) * 0.5 * (n_q - 1)
-    iq = min(max(int(fq), 0), n_q - 2)
-    fq = min(max(fq - iq, 0.0), 1.0)
-    fz = (z - t.z0_mm) / t.dz_mm
-    iz = min(max(int(np.floor(fz)), 0), max(n_z - 2, 0))
-    fz = min(max(fz - iz, 0.0), 1.0) if n_z > 1 else 0.0
-    iz1 = min(iz + 1, n_z - 1)
-    k0 = t.col_k0[j]
-    k1 = min(k0 + 1, n_b - 1)
-    wu = t.col_w[j]
-    a0 = lut[k0, iz, iq] + fq * (lut[k0, iz, iq + 1] - lut[k0, iz, iq])
-    c0 = lut[k0, iz1, iq] + fq * (lut[k0, iz1, iq + 1] - lut[k0, iz1, iq])
-    a1 = lut[k1, iz, iq] + fq * (lut[k1, iz, iq + 1] - lut[k1, iz, iq])
-    c1 = lut[k1, iz1, iq] + fq * (lut[k1, iz1, iq + 1] - lut[k1, iz1, iq])
-    s0 = a0 + fz * (c0 - a0)
-    s1 = a1 + fz * (c1 - a1)
-    return s0 + wu * (s1 - s0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -157,39 +134,31 @@ def _place_run(steps: np.ndarray, start: int, end: int, at_start: bool, total: f
 
 
 @njit(cache=True, error_model="numpy")
-def _row_steps(
-    blurred: np.ndarray,
-    specular: np.ndarray,
-    t: _Tables,
-    i: int,
-    grow_px: int,
-    q_row: np.ndarray,
-    steps: np.ndarray,
-    masked_row: np.ndarray,
-    paint_row: np.ndarray,
-) -> None:
-    """Height steps (mm) from pixel j to j + 1 of row ``i``, shadow runs moved to their edge.
+def _contrast_kernel(blurred: np.ndarray, t: _Tables, q: np.ndarray, hits: np.ndarray) -> None:
+    """``q`` per pixel and the raw paint hits (brightness above what any slope of that ``q`` gives)."""
+    h, w = q.shape
+    n_q = t.bright_col.shape[1]
+    half = 0.5 * (n_q - 1)
+    for i in range(h):
+        for j in range(w):
+            r = max(float(blurred[i, j, 0]), 1.0) * t.norm_red[i, j]
+            b = max(float(blurred[i, j, 2]), 1.0) * t.norm_blue[i, j]
+            qq = (b - r) / (b + r)
+            q[i, j] = qq
+            fq = (qq + 1.0) * half
+            iq = min(int(fq), n_q - 2)
+            fq -= iq
+            expected = t.bright_col[j, iq] + fq * (t.bright_col[j, iq + 1] - t.bright_col[j, iq])
+            hits[i, j] = 1 if (r + b) * t.inv_level > expected * t.paint_factor else 0
 
-    Pass 1: ``q`` and the paint test (brightness above what any slope of that ``q``
-    gives), grown by ``grow_px`` along the row. Pass 2: the slopes, the shadow runs.
-    """
+
+@njit(cache=True, error_model="numpy")
+def _row_steps(q: np.ndarray, masked: np.ndarray, t: _Tables, i: int, steps: np.ndarray) -> None:
+    """Height steps (mm) from pixel j to j + 1 of row ``i``, shadow runs moved to their edge."""
     w = steps.shape[0]
-    for j in range(w):
-        r = max(float(blurred[i, j, 0]), 1.0) * t.norm_red[i, j]
-        b = max(float(blurred[i, j, 2]), 1.0) * t.norm_blue[i, j]
-        q = (b - r) / (b + r)
-        q_row[j] = q
-        expected = _lookup(t, t.bright_lut, q, j, 0.0)
-        masked_row[j] = (r + b) * t.inv_level > expected * t.paint_factor
-    for j in range(w):
-        hit = False
-        for k in range(max(j - grow_px, 0), min(j + grow_px + 1, w)):
-            if masked_row[k]:
-                hit = True
-                break
-        paint_row[j] = hit
-    for j in range(w):
-        masked_row[j] = paint_row[j] or specular[i, j]
+    n_z = t.slope_col.shape[1]
+    n_q = t.slope_col.shape[2]
+    half = 0.5 * (n_q - 1)
     run_start = -1
     run_kind = 0  # -1: q at the red-only extreme (the blue array's shadow), +1: the blue-only one
     run_sum = 0.0
@@ -197,12 +166,22 @@ def _row_steps(
     for j in range(w):
         step = 0.0
         kind = 0
-        if not masked_row[j]:
-            q = q_row[j]
-            step = _lookup(t, t.lut, q, j, z) * t.pixel_mm
-            if q <= t.q_lo[j]:
+        if masked[i, j] == 0:
+            qq = q[i, j]
+            fq = (qq + 1.0) * half
+            iq = min(int(fq), n_q - 2)
+            fq -= iq
+            fz = (z - t.z0_mm) * t.inv_dz
+            iz = min(max(int(np.floor(fz)), 0), n_z - 2)
+            fz = min(max(fz - iz, 0.0), 1.0)
+            a0 = t.slope_col[j, iz, iq]
+            a = a0 + fq * (t.slope_col[j, iz, iq + 1] - a0)
+            c0 = t.slope_col[j, iz + 1, iq]
+            c = c0 + fq * (t.slope_col[j, iz + 1, iq + 1] - c0)
+            step = (a + fz * (c - a)) * t.pixel_mm
+            if qq <= t.q_lo[j]:
                 kind = -1
-            elif q >= t.q_hi[j]:
+            elif qq >= t.q_hi[j]:
                 kind = 1
         z += step
         if kind != run_kind:
@@ -232,7 +211,7 @@ def _anchored_cumsum(steps: np.ndarray, masked: np.ndarray, border_px: int, out:
     sxz = 0.0
     for j in range(w):
         out[j] = acc
-        if not masked[j] and (j < border_px or j >= w - border_px):
+        if masked[j] == 0 and (j < border_px or j >= w - border_px):
             x = float(j)
             n += 1.0
             sx += x
@@ -254,29 +233,19 @@ def _anchored_cumsum(steps: np.ndarray, masked: np.ndarray, border_px: int, out:
 
 
 @njit(cache=True, error_model="numpy")
-def _height_kernel(
-    blurred: np.ndarray,
-    specular: np.ndarray,
-    t: _Tables,
-    border_px: int,
-    grow_px: int,
-    height: np.ndarray,
-    paint: np.ndarray,
-) -> None:
-    h, w = specular.shape
+def _height_kernel(q: np.ndarray, masked: np.ndarray, t: _Tables, border_px: int, height: np.ndarray) -> None:
+    h, w = q.shape
     steps = np.empty(w, dtype=np.float64)
-    q_row = np.empty(w, dtype=np.float64)
-    masked = np.empty(w, dtype=np.bool_)
     for i in range(h):
-        _row_steps(blurred, specular, t, i, grow_px, q_row, steps, masked, paint[i])
-        _anchored_cumsum(steps, masked, border_px, height[i])
+        _row_steps(q, masked, t, i, steps)
+        _anchored_cumsum(steps, masked[i], border_px, height[i])
 
 
 def _uniform_heights(curve_heights: np.ndarray, lut: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """Resample the table's height layers on a uniform grid (the kernel indexes it directly)."""
+    """Resample the table's height layers on a uniform grid of at least two layers."""
     z = np.asarray(curve_heights, dtype=np.float64)
     if z.size == 1:
-        return lut, float(z[0]), 1.0
+        return np.repeat(lut, 2, axis=1), float(z[0]), 1.0
     dz = float(np.min(np.diff(z)))
     grid = np.arange(z[0], z[-1] + 0.5 * dz, dz)
     idx = np.interp(grid, z, np.arange(z.size))
@@ -284,6 +253,14 @@ def _uniform_heights(curve_heights: np.ndarray, lut: np.ndarray) -> tuple[np.nda
     f = (idx - i0)[None, :, None].astype(np.float32)
     out = lut[:, i0] * (1 - f) + lut[:, i0 + 1] * f
     return np.ascontiguousarray(out, dtype=np.float32), float(z[0]), dz
+
+
+def _per_column(table: np.ndarray, k0: np.ndarray, wt: np.ndarray) -> np.ndarray:
+    """Blend a per-band table (n_bins, ...) into one per column (W, ...)."""
+    k1 = np.minimum(k0 + 1, table.shape[0] - 1)
+    shape = (-1,) + (1,) * (table.ndim - 1)
+    w = wt.reshape(shape)
+    return np.ascontiguousarray(table[k0] * (1 - w) + table[k1] * w, dtype=np.float32)
 
 
 def _tables(calibration: LedCalibration) -> _Tables:
@@ -294,32 +271,47 @@ def _tables(calibration: LedCalibration) -> _Tables:
     curve = calibration.curve
     w = calibration.shape[1]
     k0, wt = curve.column_weights(w)
-    lut, z0, dz = _uniform_heights(np.asarray(curve.heights_mm), curve.table(LUT_SIZE))
-    bright, _, _ = _uniform_heights(np.asarray(curve.heights_mm), curve.table(LUT_SIZE, of="brightness"))
+    heights = np.asarray(curve.heights_mm)
+    lut, z0, dz = _uniform_heights(heights, curve.table(LUT_SIZE))
+    ref = int(np.argmin(np.abs(heights)))
+    bright = curve.table(LUT_SIZE, of="brightness")[:, ref]
     lo, hi = curve.limits()
-    ref = int(np.argmin(np.abs(np.asarray(curve.heights_mm))))
-    lo, hi = lo[:, ref], hi[:, ref]
-    k1 = np.minimum(k0 + 1, curve.n_bins - 1)
-    q_lo = ((1 - wt) * lo[k0] + wt * lo[k1]) * SHADOW_FRACTION
-    q_hi = ((1 - wt) * hi[k0] + wt * hi[k1]) * SHADOW_FRACTION
+    q_lo = _per_column(lo[:, ref], k0, wt) * SHADOW_FRACTION
+    q_hi = _per_column(hi[:, ref], k0, wt) * SHADOW_FRACTION
     tables = _Tables(
         norm_red=np.ascontiguousarray(calibration.normalization.red, dtype=np.float32),
         norm_blue=np.ascontiguousarray(calibration.normalization.blue, dtype=np.float32),
-        lut=lut,
-        bright_lut=bright,
+        slope_col=_per_column(lut, k0, wt),
+        bright_col=_per_column(bright, k0, wt),
+        q_lo=q_lo.astype(np.float32),
+        q_hi=q_hi.astype(np.float32),
         paint_factor=float(np.exp(calibration.paint_log_tolerance)),
         inv_level=1.0 / (2.0 * float(calibration.normalization.level_dn)),
-        col_k0=np.ascontiguousarray(k0),
-        col_w=np.ascontiguousarray(wt),
-        q_lo=np.ascontiguousarray(q_lo, dtype=np.float32),
-        q_hi=np.ascontiguousarray(q_hi, dtype=np.float32),
         z0_mm=z0,
-        dz_mm=dz,
+        inv_dz=1.0 / dz,
         pixel_mm=float(calibration.pixel_mm),
         blue_left=calibration.blue_side == "left",
     )
     calibration.meta["_tables"] = tables
     return tables
+
+
+def _grow_paint(hits: np.ndarray) -> np.ndarray:
+    """Close the gaps in the raw paint hits and grow them over the filter's blend (uint8 (H, W))."""
+    close = np.ones((PAINT_CLOSE_PX, PAINT_CLOSE_PX), np.uint8)
+    grow = np.ones((2 * PAINT_GROW_PX + 1, 2 * PAINT_GROW_PX + 1), np.uint8)
+    return cv2.dilate(cv2.morphologyEx(hits, cv2.MORPH_CLOSE, close), grow)
+
+
+def _specular(frame: np.ndarray, saturation_dn: float, grow_px: int) -> np.ndarray:
+    """Clipped pixels grown by ``grow_px`` (uint8 (H, W) view), with OpenCV on the interleaved frame."""
+    h, w = frame.shape[:2]
+    flat = np.ascontiguousarray(frame).reshape(h, w * 3)
+    level = int(np.ceil(saturation_dn)) - 1
+    _, clipped = cv2.threshold(flat, level, 1, cv2.THRESH_BINARY)
+    size = 2 * grow_px + 1
+    grown = cv2.dilate(clipped, np.ones((size, 3 * size), np.uint8))
+    return grown[:, 1::3]
 
 
 def measure_height(
@@ -361,11 +353,16 @@ def measure_height(
     arr = _check(frame, calibration)
     bpx = _border(border_px, arr.shape[1])
     blurred = cv2.GaussianBlur(arr, (KERNEL_PX, KERNEL_PX), 0)
-    spec = specular_mask(arr, calibration.saturation_dn, SPECULAR_GROW_PX)
+    spec_u8 = _specular(arr, calibration.saturation_dn, SPECULAR_GROW_PX)
+    t = _tables(calibration)
+    q = np.empty(arr.shape[:2], dtype=np.float32)
+    hits = np.empty(arr.shape[:2], dtype=np.uint8)
+    _contrast_kernel(blurred, t, q, hits)
+    paint_u8 = _grow_paint(hits)
+    masked = cv2.bitwise_or(paint_u8, np.ascontiguousarray(spec_u8))
     height = np.empty(arr.shape[:2], dtype=np.float32)
-    paint = np.empty(arr.shape[:2], dtype=np.bool_)
-    _height_kernel(blurred, spec, _tables(calibration), bpx, PAINT_GROW_PX, height, paint)
-    return HeightResult(height_mm=height, paint=paint, specular=spec)
+    _height_kernel(q, masked, t, bpx, height)
+    return HeightResult(height_mm=height, paint=paint_u8.astype(bool), specular=spec_u8.astype(bool))
 
 
 def measure_height_numpy(
@@ -383,9 +380,7 @@ def measure_height_numpy(
     blurred = cv2.GaussianBlur(arr, (KERNEL_PX, KERNEL_PX), 0).astype(np.float64)
     spec = specular_mask(arr, calibration.saturation_dn, SPECULAR_GROW_PX)
     excess = brightness_excess(np.maximum(blurred, _MIN_DN), calibration.normalization, calibration.curve)
-    paint = cv2.dilate(
-        (excess > calibration.paint_log_tolerance).astype(np.uint8), np.ones((1, 2 * PAINT_GROW_PX + 1), np.uint8)
-    ).astype(bool)
+    paint = _grow_paint((excess > calibration.paint_log_tolerance).astype(np.uint8)).astype(bool)
     masked = paint | spec
     r = np.maximum(blurred[..., 0], _MIN_DN) * calibration.normalization.red
     b = np.maximum(blurred[..., 2], _MIN_DN) * calibration.normalization.blue
