@@ -109,3 +109,20 @@ def test_failed_boards_get_no_homography() -> None:
     assert np.allclose(full[0].corners_px(), apply_homography(TRUE_H, full[0].corners_mm()), atol=1e-6)
     with pytest.raises(InputError, match="description of board 0"):
         homographies_from_detection(detection, [bad])
+
+
+@pytest.mark.parametrize(
+    ("module", "names"),
+    [
+        ("lightscan.correct.homography", {"BoardHomography", "fit_homography", "homographies_from_detection"}),
+        ("lightscan.correct.warp", {"FrameWarper", "prewarp", "board_view", "corner_misplacement_mm"}),
+        ("lightscan.correct.camera_detect", {"detect_boards_camera", "MarkerLayout", "MarkerBoardObject"}),
+        ("lightscan.correct.live", {"LiveCorrector", "VirtualDetector", "default_virtual_boards", "warp_file"}),
+    ],
+)
+def test_public_names_stay(module: str, names: set[str]) -> None:
+    import importlib
+
+    mod = importlib.import_module(module)
+    assert names <= set(mod.__all__)
+    assert all(hasattr(mod, name) for name in mod.__all__)

@@ -199,3 +199,36 @@ def test_end_to_end_through_the_sensor_boards(refine: bool) -> None:
         f"sensor boards {'with' if refine else 'without'} phase refinement: mean corner misplacement {np.round(means, 3)} mm"
     )
     assert max(means) < TARGET_MEAN_MM
+
+
+def test_board_beyond_70_degrees_fails_and_stays_dark() -> None:
+    import math
+
+    from lightscan.correct.detect import detect_boards
+    from lightscan.correct.homography import homographies_from_detection
+    from lightscan.correct.live import DEFAULT_BOARDS
+    from lightscan.correct.transport import InProcessTransport
+    from lightscan.sim import VirtualProjector
+    from lightscan.sim.sensor_boards import PlacedBoard, VirtualSensorBoards, board_pose
+
+    big, small = DEFAULT_BOARDS
+    upright = board_pose(MODEL, big, centre_px=(300.0, 380.0), distance_mm=520.0, tilt_rad=math.radians(20.0))
+    steep = board_pose(MODEL, small, centre_px=(760.0, 400.0), distance_mm=470.0, tilt_rad=math.radians(80.0))
+    placed = (PlacedBoard(big, upright), PlacedBoard(small, steep))
+    projector = VirtualProjector(PROJECTOR)
+    virtual = VirtualSensorBoards(MODEL, projector, placed, rng=4)
+    result = detect_boards([big, small], InProcessTransport.for_virtual_boards(virtual), projector)
+    assert result.board(0).status == "ok" and result.board(1).status == "failed"
+    homs = homographies_from_detection(result, [big, small])
+    assert [h.board_id for h in homs] == [0]
+    frame = prewarp(np.full((300, 400), 255, np.uint8), homs, PROJECTOR)
+    on_steep = board_view(
+        frame,
+        MODEL,
+        steep,
+        (0.0, 0.0, small.width_mm, small.height_mm),
+        mm_per_px=0.5,
+        board_mm=(0.0, 0.0, small.width_mm, small.height_mm),
+    )
+    on_upright = board_view(frame, MODEL, upright, (0.0, 0.0, big.width_mm, big.height_mm), mm_per_px=0.5)
+    assert on_steep.max() == 0 and np.median(on_upright) == 255
