@@ -10,8 +10,12 @@ Gray code, seeds 0 .. N-1) and the full pipeline (decode, reconstruct, clean, me
 flatness). The time is the whole of ``run_batch`` after the cluster is up: a warm-up batch
 of one scan per worker is run first on the same cluster, so the worker processes have
 imported lightscan and compiled its kernels before the clock starts. Ideal scaling is the
-1-worker rate times the worker count; the efficiency is measured / ideal. The machine's
-CPU count bounds what more workers can give.
+1-worker rate times the worker count; the efficiency is measured / ideal. The cluster is
+the one ``run_batch`` starts (``lightscan.batch.run.local_cluster``: each worker's compiled
+kernels get CPUs // workers threads, so one worker alone uses every core for its kernels
+and the rest of a scan -- rendering, file writing -- is what more workers add). The
+machine's CPU count bounds what more workers can give, and other load on it lowers both
+rates: read the figures beside the load average printed with them.
 """
 
 from __future__ import annotations
@@ -28,10 +32,10 @@ __all__ = ["main", "measure_throughput"]
 
 def measure_throughput(n_workers: int, n_scans: int, rig_scale: float) -> float:
     """Scans per minute of one batch of ``n_scans`` virtual scans on ``n_workers`` local workers."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     from lightscan.batch import BatchSpec, MeasureStep, Pipeline, VirtualItems
-    from lightscan.batch.run import process_item
+    from lightscan.batch.run import local_cluster, process_item
 
     pipeline = Pipeline(("decode", "reconstruct", "clean", "measure"), measure=MeasureStep("flatness"))
     with tempfile.TemporaryDirectory() as tmp:
@@ -39,12 +43,7 @@ def measure_throughput(n_workers: int, n_scans: int, rig_scale: float) -> float:
                          virtual=(VirtualItems(rig_scale=rig_scale, seed=10_000, count=n_workers),))  # fmt: skip
         spec = BatchSpec(store=str(Path(tmp) / "store"), pipeline=pipeline,
                          virtual=(VirtualItems(rig_scale=rig_scale, seed=0, count=n_scans),))  # fmt: skip
-        with (
-            LocalCluster(
-                n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
-            ) as cluster,  # fmt: skip
-            Client(cluster) as client,
-        ):
+        with local_cluster(n_workers) as cluster, Client(cluster) as client:
             for s in (warm, spec):
                 from lightscan.batch.store import ScanStore
 
@@ -87,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="worker counts to measure")
     args = parser.parse_args(argv)
     print(f"batch throughput: {args.scans} virtual scans (plane, gray, rig scale {args.rig_scale}), "
-          f"decode + reconstruct + clean + measure; {os.cpu_count()} CPUs")  # fmt: skip
+          f"decode + reconstruct + clean + measure; {os.cpu_count()} CPUs, load average "
+          f"{os.getloadavg()[0]:.1f} at the start")  # fmt: skip
     rates = {n: measure_throughput(n, args.scans, args.rig_scale) for n in args.workers}
     base = rates[min(rates)] / min(rates)
     print(f"{'workers':>8} {'scans/min':>10} {'ideal':>10} {'efficiency':>11}")

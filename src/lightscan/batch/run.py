@@ -39,7 +39,7 @@ from lightscan._core.errors import FileFormatError, InputError, LightscanError, 
 from lightscan.batch.spec import BatchSpec, CaptureItem, Item, MeasureStep, Pipeline, VirtualScan
 from lightscan.batch.store import ScanStore
 
-__all__ = ["BatchResult", "ItemResult", "ProgressCallback", "process_item", "run_batch"]
+__all__ = ["BatchResult", "ItemResult", "ProgressCallback", "local_cluster", "process_item", "run_batch"]
 
 #: ``progress(stage, done, total)``: called as items finish.
 ProgressCallback = Callable[[str, int, int], None]
@@ -449,6 +449,39 @@ def _with_retries(item: Item, pipeline: dict[str, Any], key: str, root: str, url
     raise AssertionError("unreachable")
 
 
+def local_cluster(n_workers: int, *, memory_limit: str | int = "auto") -> Any:
+    """The local Dask cluster a batch runs on: ``n_workers`` processes of one thread, ``memory_limit`` each.
+
+    Each worker's compiled kernels get an equal share of the CPUs
+    (``NUMBA_NUM_THREADS = max(1, CPUs // n_workers)``), so the workers do not fight over
+    the cores; the results do not depend on it (every kernel computes each pixel on its own).
+
+    Returns
+    -------
+    distributed.LocalCluster
+        Close it when done (it is a context manager).
+
+    Raises
+    ------
+    InputError
+        ``n_workers`` not an integer >= 1.
+    """
+    from distributed import LocalCluster
+
+    if isinstance(n_workers, bool) or not isinstance(n_workers, int) or n_workers < 1:
+        raise InputError(f"n_workers: expected an integer >= 1, got {n_workers!r}")
+    threads = max(1, (os.cpu_count() or 1) // n_workers)
+    return LocalCluster(
+        n_workers=n_workers,
+        threads_per_worker=1,
+        processes=True,
+        memory_limit=memory_limit,
+        dashboard_address=None,
+        silence_logs=40,
+        env={"NUMBA_NUM_THREADS": str(threads)},
+    )
+
+
 def _run_dask(
     todo: list[tuple[Item, str]],
     pipeline: dict[str, Any],
@@ -462,15 +495,11 @@ def _run_dask(
     total: int,
 ) -> tuple[int, int | None]:
     """Submit the items to a Dask cluster and collect them as they finish; return the worker count and memory limit."""
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import Client, as_completed
 
     cluster = None
     if scheduler is None:
-        n = workers or spec.workers or os.cpu_count() or 1
-        cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, memory_limit=spec.memory_limit,
-            dashboard_address=None, silence_logs=40,
-        )  # fmt: skip
+        cluster = local_cluster(workers or spec.workers or os.cpu_count() or 1, memory_limit=spec.memory_limit)
         client = Client(cluster)
     else:
         client = Client(scheduler)
