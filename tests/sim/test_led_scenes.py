@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.interpolate import RegularGridInterpolator
 
 import lightscan.sim.led_scenes as led_scenes
-from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.errors import FileFormatError, InputError, MissingFileError, OutputExistsError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan.sim.led_rig import LED_RIG_PRESETS, LedRig
 from lightscan.sim.led_scenes import (
@@ -194,3 +195,22 @@ def test_scene_validation() -> None:
         led_scene("puddle", small_rig())
     with pytest.raises(InputError, match="LedRig"):
         led_scene("flat", "rig")  # type: ignore[arg-type]
+
+
+def test_save_and_load(tmp_path: Path) -> None:
+    scene = led_scene("wet", small_rig(), rng=4)
+    path = scene.save(tmp_path / "wet.npz")
+    again = LedScene.load(path)
+    for key in ("height_mm", "albedo_rgb", "gloss", "paint_mask", "specular_mask"):
+        assert np.array_equal(getattr(again, key), getattr(scene, key)), key
+        assert getattr(again, key).dtype == getattr(scene, key).dtype
+    assert (again.pixel_mm, again.name, again.shininess) == (scene.pixel_mm, scene.name, scene.shininess)
+    with pytest.raises(OutputExistsError):
+        scene.save(path)
+    scene.save(path, overwrite=True)
+    with pytest.raises(MissingFileError):
+        LedScene.load(tmp_path / "none.npz")
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(FileFormatError):
+        LedScene.load(tmp_path / "bad.npz")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.npz", "wet.npz"], "no temporary files left"

@@ -541,16 +541,6 @@ def _check_scene(rig: LedRig, scene: LedScene) -> None:
         )
 
 
-def _normals(height: np.ndarray, pixel_mm: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Unit normals ``(nx, ny, nz)`` (float64) of a height map, central differences in mm."""
-    if height.shape[0] > 1 and height.shape[1] > 1:
-        dzdy, dzdx = np.gradient(height, pixel_mm)
-    else:
-        dzdy = dzdx = np.zeros_like(height)
-    inv = 1.0 / np.sqrt(1.0 + dzdx * dzdx + dzdy * dzdy)
-    return (-dzdx * inv, -dzdy * inv, inv)
-
-
 @njit(cache=True, error_model="numpy")
 def _row_normals(h: np.ndarray, r: int, inv_p: float, nx: np.ndarray, ny: np.ndarray, nz: np.ndarray) -> None:
     """Unit normals of row ``r`` from slopes as ``numpy.gradient`` (central, one-sided at the borders)."""
@@ -669,6 +659,56 @@ def _array_irradiance_kernel(
             irradiance[r, c] = acc[c] * row_lit[c]
 
 
+@njit(cache=True, error_model="numpy", fastmath=True)
+def _specular_kernel(
+    h: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    pixel_mm: float,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    emitters: np.ndarray,
+    led_normal: np.ndarray,
+    exponent: float,
+    camera_height_mm: float,
+    shininess: float,
+    out: np.ndarray,
+) -> None:
+    """Blinn-Phong ``sum_e cos_led**m * (n . h)**s / r**2`` (where ``n . l > 0``) at the listed pixels."""
+    hh, ww = h.shape
+    inv_p = 1.0 / pixel_mm
+    anx, any_, anz = led_normal[0], led_normal[1], led_normal[2]
+    for i in range(rows.size):
+        r, c = rows[i], cols[i]
+        c0, c1 = max(c - 1, 0), min(c + 1, ww - 1)
+        r0, r1 = max(r - 1, 0), min(r + 1, hh - 1)
+        sx = (h[r, c1] - h[r, c0]) * inv_p / (c1 - c0) if c1 > c0 else 0.0
+        sy = (h[r1, c] - h[r0, c]) * inv_p / (r1 - r0) if r1 > r0 else 0.0
+        inv_n = 1.0 / np.sqrt(1.0 + sx * sx + sy * sy)
+        nx, ny, nz = -sx * inv_n, -sy * inv_n, inv_n
+        px, py, pz = x[c], y[r], h[r, c]
+        vx, vy, vz = -px, -py, camera_height_mm - pz
+        vn = np.sqrt(vx * vx + vy * vy + vz * vz)
+        vx, vy, vz = vx / vn, vy / vn, vz / vn
+        acc = 0.0
+        for e in range(emitters.shape[0]):
+            lx, ly, lz = emitters[e, 0] - px, emitters[e, 1] - py, emitters[e, 2] - pz
+            lr = np.sqrt(lx * lx + ly * ly + lz * lz)
+            lx, ly, lz = lx / lr, ly / lr, lz / lr
+            if nx * lx + ny * ly + nz * lz <= 0.0:
+                continue
+            cl = -(anx * lx + any_ * ly + anz * lz)
+            if cl <= 0.0:
+                continue
+            hx, hy, hz = lx + vx, ly + vy, lz + vz
+            hn = np.sqrt(hx * hx + hy * hy + hz * hz)
+            ndh = (nx * hx + ny * hy + nz * hz) / hn
+            if ndh <= 0.0:
+                continue
+            acc += cl**exponent * ndh**shininess / (lr * lr)
+        out[i] = acc
+
+
 def _array_light(rig: LedRig, array: LedArray, scene: LedScene, shadows: bool) -> tuple[np.ndarray, np.ndarray | None]:
     """Diffuse irradiance ``(H, W)`` float32 and glossy radiance factor ``(M,)`` (gloss pixels) of one array."""
     x64, y64 = rig.ground_xy_mm()
@@ -696,24 +736,22 @@ def _array_light(rig: LedRig, array: LedArray, scene: LedScene, shadows: bool) -
     if not gloss_idx.size:
         return irradiance.astype(np.float32), None
     rows, cols = np.unravel_index(gloss_idx, h.shape)
-    gx, gy, gz = x64[cols], y64[rows], h.ravel()[gloss_idx]
-    gnx, gny, gnz = (c.ravel()[gloss_idx] for c in _normals(h, scene.pixel_mm))
-    vx, vy, vz = -gx, -gy, rig.camera_height_mm - gz
-    vn = np.sqrt(vx * vx + vy * vy + vz * vz)
-    vx, vy, vz = vx / vn, vy / vn, vz / vn
+    spec = np.empty(gloss_idx.size)
+    _specular_kernel(
+        h,
+        x64,
+        y64,
+        float(scene.pixel_mm),
+        rows.astype(np.int64),
+        cols.astype(np.int64),
+        emitters,
+        array.normal,
+        float(array.pattern_exponent),
+        float(rig.camera_height_mm),
+        float(scene.shininess),
+        spec,
+    )
     shin = scene.shininess
-    an = array.normal
-    spec = np.zeros(gloss_idx.size)
-    for ex, ey, ez in emitters:
-        lx, ly, lz = ex - gx, ey - gy, ez - gz
-        lr = np.sqrt(lx * lx + ly * ly + lz * lz)
-        lx, ly, lz = lx / lr, ly / lr, lz / lr
-        cl = np.maximum(-(an[0] * lx + an[1] * ly + an[2] * lz), 0.0) ** array.pattern_exponent
-        ndl = gnx * lx + gny * ly + gnz * lz
-        hx, hy, hz = lx + vx, ly + vy, lz + vz
-        hn = np.sqrt(hx * hx + hy * hy + hz * hz)
-        ndh = np.maximum((gnx * hx + gny * hy + gnz * hz) / hn, 0.0)
-        spec += np.where(ndl > 0, cl * ndh**shin / (lr * lr), 0.0)
     spec *= weight * (shin + 8.0) / 8.0 * scene.gloss.ravel()[gloss_idx] * lit.ravel()[gloss_idx]
     return irradiance.astype(np.float32), spec
 

@@ -49,14 +49,18 @@ Examples
 from __future__ import annotations
 
 import itertools
+import json
 import math
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
-from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.errors import FileFormatError, InputError, MissingFileError, ShapeError
+from lightscan._core.files import atomic_path
 from lightscan._core.validation import as_rng, check_choice, check_positive, check_range
 from lightscan.sim.led_rig import LedRig
 
@@ -66,6 +70,7 @@ __all__ = [
     "BLOCK_HEIGHT_MM",
     "BUMP_HEIGHT_MM",
     "GUTTER_DEPTH_MM",
+    "LED_SCENE_FILE_VERSION",
     "LED_SCENE_NAMES",
     "PAINT_BLUE_RGB",
     "PAINT_RED_RGB",
@@ -91,6 +96,9 @@ PAINT_BLUE_RGB = (0.08, 0.15, 0.65)
 #: Albedo factor of wet asphalt and the gloss exponent of the water film.
 WET_DARKENING = 0.55
 WET_SHININESS = 30.0
+
+#: Version of the scene file written by :meth:`LedScene.save`.
+LED_SCENE_FILE_VERSION = 1
 
 LED_SCENE_NAMES = ("flat", "block", "gutter", "bump", "potholes", "cracks", "paint", "wet")
 
@@ -136,7 +144,8 @@ class LedScene:
     shininess      --        Blinn-Phong exponent of the glossy pixels, > 0
     ============== ========= ============================================================
 
-    Arrays are stored as read-only copies (height and albedo in float64).
+    Arrays are stored as read-only copies (height, albedo and gloss in float64);
+    :meth:`save` and :meth:`load` keep a scene in an NPZ file.
 
     Raises
     ------
@@ -183,6 +192,73 @@ class LedScene:
     def shape(self) -> tuple[int, int]:
         """``(H, W)`` of the maps."""
         return (int(self.height_mm.shape[0]), int(self.height_mm.shape[1]))
+
+    def save(self, path: str | os.PathLike[str], *, overwrite: bool = False) -> Path:
+        """Write the scene to ``path`` as a compressed NPZ file (atomically); return the path.
+
+        The file holds the five maps and a JSON header (``version``, ``pixel_mm``, ``name``,
+        ``shininess``); :meth:`load` reads it back exactly.
+
+        Raises
+        ------
+        OutputExistsError
+            ``path`` exists and ``overwrite`` is false.
+        MissingFileError
+            The folder of ``path`` does not exist.
+        """
+        header = {
+            "version": LED_SCENE_FILE_VERSION,
+            "pixel_mm": self.pixel_mm,
+            "name": self.name,
+            "shininess": self.shininess,
+        }
+        dest = Path(path)
+        with atomic_path(dest, overwrite=overwrite) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(
+                fh,
+                header=np.array(json.dumps(header)),
+                height_mm=self.height_mm,
+                albedo_rgb=self.albedo_rgb,
+                gloss=self.gloss,
+                paint_mask=self.paint_mask,
+                specular_mask=self.specular_mask,
+            )
+        return dest
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> LedScene:
+        """Read a scene written by :meth:`save`.
+
+        Raises
+        ------
+        MissingFileError
+            ``path`` does not exist.
+        FileFormatError
+            Not a scene file, or one of another version.
+        """
+        src = Path(path)
+        if not src.is_file():
+            raise MissingFileError(f"path: expected an LED scene file, {src} does not exist")
+        keys = ("height_mm", "albedo_rgb", "gloss", "paint_mask", "specular_mask")
+        try:
+            with np.load(src, allow_pickle=False) as data:
+                header = json.loads(str(data["header"]))
+                maps = {key: np.array(data[key]) for key in keys}
+        except (OSError, ValueError, KeyError) as exc:
+            raise FileFormatError(f"path: expected an LED scene NPZ file, cannot read {src}: {exc}") from None
+        if not isinstance(header, dict) or header.get("version") != LED_SCENE_FILE_VERSION:
+            raise FileFormatError(
+                f"path: expected an LED scene file of version {LED_SCENE_FILE_VERSION}, got header {header!r} in {src}"
+            )
+        try:
+            return cls(
+                **maps,
+                pixel_mm=header["pixel_mm"],
+                name=header["name"],
+                shininess=header["shininess"],
+            )
+        except (KeyError, InputError) as exc:
+            raise FileFormatError(f"path: invalid LED scene in {src}: {exc}") from None
 
 
 def ground_truth_height(scene: LedScene) -> np.ndarray:
