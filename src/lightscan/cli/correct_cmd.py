@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import ExitStack
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -234,15 +235,16 @@ def warp(
         result = DetectionResult.load_json(detection)
         failed = [b.board_id for b in result.boards if b.status != "ok"]
         descriptions = _load_boards(boards) if boards is not None else None
-        with progress() as report:
+        with ExitStack() as stack:
+            bar: list[Any] = []
+
+            def report(done: int, total: int) -> None:
+                if not bar:  # the progress bar appears with the first video frame (an image needs none)
+                    bar.append(stack.enter_context(progress()))
+                bar[0]("frames", done, total)
+
             summary = warp_file(
-                source,
-                result,
-                out,
-                boards=descriptions,
-                fit=fit.value,
-                overwrite=overwrite,
-                progress=lambda done, total: report("frames", done, total),
+                source, result, out, boards=descriptions, fit=fit.value, overwrite=overwrite, progress=report
             )
     except LightscanError as exc:
         fail(exc)
