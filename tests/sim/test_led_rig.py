@@ -284,3 +284,87 @@ def test_render_checks_its_inputs() -> None:
         render_led_frame(rig, dataclasses.replace(scene, pixel_mm=2 * rig.pixel_mm))
     with pytest.raises(InputError, match="rng"):
         render_led_frame(rig, scene, rng="seed")  # type: ignore[arg-type]
+
+
+def _reference_signal(rig: LedRig, scene: LedScene, lights: tuple[str, ...]) -> np.ndarray:
+    """The module docstring's model written out in NumPy, emitter by emitter, without shadows."""
+    x, y = rig.ground_xy_mm()
+    px, py = np.meshgrid(x, y)
+    pz = scene.height_mm
+    dzdy, dzdx = np.gradient(pz, scene.pixel_mm)
+    n = np.stack([-dzdx, -dzdy, np.ones_like(pz)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    view = np.stack([-px, -py, rig.camera_height_mm - pz], axis=-1)
+    view /= np.linalg.norm(view, axis=-1, keepdims=True)
+    radiance = scene.albedo_rgb * np.asarray(rig.ambient_rgb)
+    for colour in lights:
+        arr = rig.array(colour)
+        emitters = arr.emitters_mm()
+        weight = arr.power / len(emitters) * led_rig.REFERENCE_DISTANCE_MM**2
+        diffuse = np.zeros(pz.shape)
+        gloss = np.zeros(pz.shape)
+        for e in emitters:
+            d = e - np.stack([px, py, pz], axis=-1)
+            r = np.linalg.norm(d, axis=-1)
+            ld = d / r[..., None]
+            cos_led = np.maximum(-(ld @ arr.normal), 0.0) ** arr.pattern_exponent
+            ndl = (n * ld).sum(axis=-1)
+            diffuse += cos_led * np.maximum(ndl, 0.0) / r**2
+            half = ld + view
+            half /= np.linalg.norm(half, axis=-1, keepdims=True)
+            ndh = np.maximum((n * half).sum(axis=-1), 0.0)
+            gloss += np.where(ndl > 0, cos_led * ndh**scene.shininess / r**2, 0.0)
+        gloss *= (scene.shininess + 8.0) / 8.0 * scene.gloss
+        emission = np.asarray(arr.emission_rgb)
+        radiance = radiance + weight * (scene.albedo_rgb * diffuse[..., None] + gloss[..., None]) * emission
+    return radiance @ (rig.exposure * np.asarray(rig.crosstalk)).T
+
+
+def test_kernels_agree_with_the_numpy_model() -> None:
+    # a rough, glossy, coloured surface and a non-Lambertian red array: every term of the model
+    rig = LedRig().with_size(ImageSize(96, 64))
+    rig = dataclasses.replace(rig, red=dataclasses.replace(rig.red, pattern_exponent=3.0, samples=(3, 2)))
+    gen = np.random.default_rng(11)
+    shape = rig.image_size.shape
+    x, y = rig.ground_xy_mm()
+    height = 30.0 * np.exp(-(x[None, :] ** 2 + y[:, None] ** 2) / 60.0**2) + gen.normal(0.0, 0.2, shape)
+    scene = LedScene(
+        height_mm=height,
+        albedo_rgb=gen.uniform(0.1, 0.9, (*shape, 3)),
+        gloss=gen.uniform(0.0, 1.0, shape) * (gen.uniform(size=shape) < 0.3),
+        paint_mask=np.zeros(shape, bool),
+        specular_mask=np.zeros(shape, bool),
+        pixel_mm=rig.pixel_mm,
+        name="oracle",
+    )
+    for lights in (("red",), ("blue",), ("red", "blue")):
+        fast = led_frame_signal(rig, scene, lights=lights, shadows=False)
+        reference = _reference_signal(rig, scene, lights)
+        assert np.allclose(fast, reference, rtol=FLOAT32_REL, atol=FLOAT32_REL * reference.max()), lights
+
+
+def test_shadow_test_agrees_with_a_brute_force_ray_march() -> None:
+    rig = dataclasses.replace(LedRig().with_size(ImageSize(120, 40)), ambient_rgb=(0.0, 0.0, 0.0))
+    gen = np.random.default_rng(5)
+    x, _ = rig.ground_xy_mm()
+    shape = rig.image_size.shape
+    # steep random ridges: plenty of cast shadows from both sides
+    height = np.maximum(0.0, 60.0 * np.sin(x[None, :] / 25.0 + gen.uniform(0, 6, (shape[0], 1))) - 20.0)
+    scene = uniform_scene(rig, height, albedo=1.0)
+    for colour, channel in (("red", 0), ("blue", 2)):
+        arr = rig.array(colour)
+        lit = np.zeros(shape)
+        for lx, lz in arr.axis_lines_xz():
+            for c in range(shape[1]):
+                between = (x - lx) * (x[c] - lx) > 0
+                between &= np.abs(x - lx) < np.abs(x[c] - lx)
+                # the line from the point to the light, at the columns between them
+                t = (x[between] - x[c]) / (lx - x[c])
+                ray = height[:, c][:, None] + t[None, :] * (lz - height[:, c][:, None])
+                lit[:, c] += ~np.any(height[:, between] > ray + 1e-9, axis=1)
+        lit /= len(arr.axis_lines_xz())
+        shadowed = led_frame_signal(rig, scene, lights=(colour,))[..., channel]
+        open_sky = led_frame_signal(rig, scene, lights=(colour,), shadows=False)[..., channel]
+        seen = open_sky > 0
+        assert (lit[seen] < 1).mean() > 0.05, "the surface casts shadows"
+        assert np.allclose(shadowed[seen] / open_sky[seen], lit[seen], atol=FLOAT32_REL)

@@ -46,6 +46,11 @@ The photometric chain (per pixel, per array that is on)
    ``full_well_electrons`` at the maximum DN), read noise, rounding, saturation at
    ``2**bit_depth - 1``.
 
+The per-pixel work runs in numba kernels (single-threaded, one pass per array); the tests
+check them against the model above written out in NumPy emitter by emitter (agreement to
+1e-5 relative, float32 rounding) and the shadow test against a brute-force ray march along
+the rows (exact agreement).
+
 Light is carried in three bands (R, G, B); the red array emits only in the R band and the
 blue one only in the B band, so everything a camera channel sees of the other array's
 light comes from the cross-talk matrix (the camera's filters), as the thesis's single-LED
