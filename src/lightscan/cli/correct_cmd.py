@@ -293,7 +293,7 @@ def live(
                     f"window: display {window} is {shown.size}; pass --projector-size {shown.size} to match it"
                 )
             target = _Tee(detector.projector, shown)
-        corrector = LiveCorrector(target, detector.detect, source, fps=fps)
+        corrector = LiveCorrector(target, detector.detect, source, fps=fps, boards=detector.boards)
         t_end = time.monotonic() + seconds
         next_detect = [time.monotonic() + redetect_every] if redetect_every else None
 
