@@ -79,7 +79,8 @@ def test_object_heights() -> None:
     bump = led_scene("bump", rig).height_mm
     assert abs(bump.max() - BUMP_HEIGHT_MM) < ROUGHNESS_PEAK_MM
     potholes = led_scene("potholes", rig).height_mm
-    assert -25.0 - ROUGHNESS_PEAK_MM < potholes.min() < -8.0
+    deepest = 0.35 * 0.09 * rig.field_mm[0]
+    assert -deepest - ROUGHNESS_PEAK_MM < potholes.min() < -8.0
     cracks = led_scene("cracks", rig).height_mm
     assert -5.0 - ROUGHNESS_PEAK_MM < cracks.min() < -2.0
     assert (cracks < -1.0).mean() < 0.05, "narrow"

@@ -13,7 +13,9 @@ block       a 5 cm block: flat top ``0.12 W`` square, chamfered sides at ``side_
 gutter      a 2.7 cm deep gutter along ``y`` (parallel to the arrays): flat bottom
             ``0.12 W`` wide, walls at ``side_deg`` (30°)
 bump        a 1.9 cm rock-like bump (an irregular rounded mound, ``0.05 W`` radius scale)
-potholes    four potholes 8-25 mm deep, elliptical, with smooth walls (slopes <= 0.55)
+potholes    four elliptical potholes (mean radius ``0.05 W`` to ``0.09 W``, aspect 0.75 to
+            1.3), 8 mm to ``0.35`` radius deep (up to 16 mm with the default field), smooth cosine walls
+            (slopes <= 0.63)
 cracks      three meandering V-shaped cracks, 3-8 mm wide and 2-5 mm deep
 paint       red and blue paint marks on the flat road
 wet         six wet spots (gloss 1, darker albedo) on the flat road, two on each array's
@@ -386,14 +388,16 @@ def _potholes(x: np.ndarray, y: np.ndarray, width_mm: float, rng: np.random.Gene
     h = np.zeros((y.size, x.size))
     half_w, half_h = 0.5 * width_mm, 0.5 * _BAND_ASPECT * width_mm
     placed: list[tuple[float, float, float]] = []
-    while len(placed) < 4:
-        radius = rng.uniform(0.04, 0.08) * width_mm
+    for _ in range(1000):  # four that do not overlap (fewer in a field too small for them)
+        if len(placed) == 4:
+            break
+        radius = rng.uniform(0.05, 0.09) * width_mm
         cx = rng.uniform(-half_w + 1.2 * radius, half_w - 1.2 * radius)
         cy = rng.uniform(-half_h + 1.2 * radius, half_h - 1.2 * radius)
         if any(math.hypot(cx - px, cy - py) < 1.1 * (radius + pr) for px, py, pr in placed):
             continue
         placed.append((cx, cy, radius))
-        depth = min(rng.uniform(8.0, 25.0), 0.35 * radius)
+        depth = rng.uniform(8.0, max(8.0, 0.35 * radius))  # walls at most pi/2 * 0.35 * sqrt(1.3) = 0.63 steep
         aspect = rng.uniform(0.75, 1.3)
         angle = rng.uniform(0, math.pi)
         cols = np.flatnonzero(np.abs(x - cx) < 1.4 * radius)
