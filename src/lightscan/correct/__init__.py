@@ -23,25 +23,42 @@ Examples
 (['ok', 'ok'], 34)
 """
 
+from lightscan.correct.camera_detect import MarkerBoardObject, MarkerLayout, detect_boards_camera
 from lightscan.correct.detect import DetectionSettings, detect_boards
+from lightscan.correct.homography import BoardHomography, fit_homography, homographies_from_detection
+from lightscan.correct.live import LiveCorrector, VirtualDetector, default_virtual_boards, warp_file
 from lightscan.correct.model import DETECTION_FILE_VERSION, BoardDetection, DetectionResult, SensorBoard
 from lightscan.correct.patterns import CorrectionPatterns, PatternParams
 from lightscan.correct.protocol import PROTOCOL_VERSION, LinkTiming
 from lightscan.correct.transport import InProcessTransport, LinkFaults, SerialTransport, Transport
+from lightscan.correct.warp import FrameWarper, corner_misplacement_mm, prewarp
 
 __all__ = [
     "DETECTION_FILE_VERSION",
     "PROTOCOL_VERSION",
     "BoardDetection",
+    "BoardHomography",
     "CorrectionPatterns",
     "DetectionResult",
     "DetectionSettings",
+    "FrameWarper",
     "InProcessTransport",
     "LinkFaults",
     "LinkTiming",
+    "LiveCorrector",
+    "MarkerBoardObject",
+    "MarkerLayout",
     "PatternParams",
     "SensorBoard",
     "SerialTransport",
     "Transport",
+    "VirtualDetector",
+    "corner_misplacement_mm",
+    "default_virtual_boards",
     "detect_boards",
+    "detect_boards_camera",
+    "fit_homography",
+    "homographies_from_detection",
+    "prewarp",
+    "warp_file",
 ]
