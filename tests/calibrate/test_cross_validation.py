@@ -18,6 +18,7 @@ import pytest
 from lightscan._core.boards import Board
 from lightscan._core.errors import CalibrationError, FileFormatError, InputError, MissingFileError
 from lightscan.calibrate import trust
+from lightscan.calibrate.board_shape import BoardShape, compare_board_models
 from lightscan.calibrate.projector import calibrate_projector_camera
 from lightscan.calibrate.workflow import CalibrationOptions, calibrate_virtual
 from lightscan.geometry.camera import CameraModel
@@ -151,3 +152,56 @@ def test_rig_workflow_writes_the_trust_report(tmp_path: Path) -> None:
         trust.RigUncertainty.load(tmp_path / "rig")
     with pytest.raises(MissingFileError, match=r"trust\.json"):
         trust.RigUncertainty.load(tmp_path)
+
+
+# -- the non-flat board, tested by cross-validation ---------------------------------------------------------------------
+#: A board bowed by 0.3 mm along x and 0.1 mm along y at its edges (heights in mm of x'^2, x'y', y'^2).
+TRUE_BOW_MM = (0.3, 0.0, 0.1)
+#: The estimated coefficients from 8 views with 0.1 px noise (mm).
+BOW_TOL_MM = 0.03
+
+
+class _BentBoard:
+    """The board as it really is: its points lifted by the bow (synthetic_board_views needs only object_points)."""
+
+    def __init__(self, shape: BoardShape) -> None:
+        self.shape = shape
+
+    def object_points(self) -> np.ndarray:
+        return self.shape.apply(BOARD.object_points())
+
+
+@pytest.mark.slow
+def test_a_bent_board_is_estimated_and_preferred_by_cross_validation() -> None:
+    poses = random_board_poses(RIG, BOARD, 8, rng=21)
+    true = dataclasses.replace(BoardShape.flat(BOARD.object_points(), 2), coefficients=TRUE_BOW_MM)
+    bent = trust.synthetic_board_views(RIG, _BentBoard(true), poses, noise_px=NOISE_PX, rng=22)
+    declared_flat = [dataclasses.replace(v, object_points=BOARD.object_points()) for v in bent]
+    sizes = (RIG.cameras[0].size, RIG.projector.size)
+    cmp = compare_board_models(declared_flat, *sizes, outlier_factor=None)
+    print(
+        f"bent board: estimated {np.round(cmp.shape.coefficients, 4)} mm; held-out corner RMS "
+        f"flat {np.mean(cmp.flat_corner_rms_um):.0f} / shaped {np.mean(cmp.shaped_corner_rms_um):.0f} µm, "
+        f"max |scale| flat {max(map(abs, cmp.flat_scale_ppm)):.0f} / shaped {max(map(abs, cmp.shaped_scale_ppm)):.0f} ppm"
+    )
+    assert np.allclose(cmp.shape.coefficients, TRUE_BOW_MM, atol=BOW_TOL_MM)
+    assert cmp.prefer_shaped
+    # on a flat board the shape comes out near zero and is not preferred
+    flat = trust.synthetic_board_views(RIG, BOARD, poses, noise_px=NOISE_PX, rng=22)
+    cmp_flat = compare_board_models(flat, *sizes, outlier_factor=None)
+    print(f"flat board: estimated {np.round(cmp_flat.shape.coefficients, 4)} mm, preferred {cmp_flat.prefer_shaped}")
+    assert np.allclose(cmp_flat.shape.coefficients, 0.0, atol=BOW_TOL_MM)
+    assert not cmp_flat.prefer_shaped
+
+
+def test_board_shape_basics() -> None:
+    obj = BOARD.object_points()
+    shape = dataclasses.replace(BoardShape.flat(obj, 2), coefficients=(0.2, 0.0, 0.0))
+    z = shape.apply(obj)[:, 2]
+    assert z.max() == pytest.approx(0.2) and z.min() == pytest.approx(0.0)
+    assert shape.peak_to_valley_mm(obj) == pytest.approx(0.2)
+    assert BoardShape.from_dict(json.loads(json.dumps(shape.to_dict()))) == shape
+    with pytest.raises(InputError, match="degree"):
+        BoardShape(5, (0.0,) * 3, (0.0, 0.0), (1.0, 1.0))
+    with pytest.raises(InputError, match="coefficients"):
+        BoardShape(2, (0.0,), (0.0, 0.0), (1.0, 1.0))

@@ -11,6 +11,7 @@ import dataclasses
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lightscan._core.types import ImageSize
@@ -93,3 +94,21 @@ def test_boards_measure_better_than_with_the_published_calibration(run, slstudio
               f"calibration.xml {b.corner_rms_um:.0f} µm {b.scale_error_ppm:+.0f} ppm")  # fmt: skip
     assert ours.max_abs_scale_error_ppm < theirs.max_abs_scale_error_ppm
     assert ours.corner_rms_um < theirs.corner_rms_um
+
+
+def test_non_flat_board_by_cross_validation(run) -> None:
+    """Does a bowed board model (degree 2) measure the held-out boards better? The answer is asserted as found."""
+    from lightscan.calibrate.board_shape import MIN_IMPROVEMENT, compare_board_models
+
+    used = [v for v in run.views if v.name in {e.name for e in run.result.views}]
+    cmp = compare_board_models(used, run.result.camera.size, PROJECTOR, degree=2, outlier_factor=3.0)
+    for row in zip(cmp.names, cmp.flat_corner_rms_um, cmp.shaped_corner_rms_um, cmp.flat_scale_ppm,
+                   cmp.shaped_scale_ppm, strict=True):  # fmt: skip
+        print("{}: corner RMS flat {:.1f} / shaped {:.1f} µm, scale flat {:+.0f} / shaped {:+.0f} ppm".format(*row))
+    gain = 1 - np.mean(cmp.shaped_corner_rms_um) / np.mean(cmp.flat_corner_rms_um)
+    print(f"shape {np.round(cmp.shape.coefficients, 4)} mm; held-out corner RMS gain {gain:.1%}; "
+          f"preferred: {cmp.prefer_shaped}")  # fmt: skip
+    # the shared boards bow by about a tenth of a millimetre, but modelling it gains less than the threshold
+    assert cmp.prefer_shaped == (gain > MIN_IMPROVEMENT and max(map(abs, cmp.shaped_scale_ppm)) <= max(
+        map(abs, cmp.flat_scale_ppm)))  # fmt: skip
+    assert not cmp.prefer_shaped

@@ -42,7 +42,7 @@ Parameter standard deviations come from the Jacobian at the solution,
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -843,6 +843,7 @@ def calibrate_projector_camera(
     outlier_factor: float | None = DEFAULT_OUTLIER_FACTOR,
     joint: bool = True,
     projector_weight: float = 1.0,
+    joint_object_points: Mapping[str, np.ndarray] | None = None,
 ) -> StereoCalibration:
     """Calibrate a camera and a projector (as an inverse camera) and their pose, then refine jointly.
 
@@ -866,6 +867,10 @@ def calibrate_projector_camera(
         Run the joint refinement (otherwise the separate calibrations are returned).
     projector_weight : float
         Weight of projector residuals relative to camera residuals in the refinement.
+    joint_object_points : mapping of str to (N, 3) array, optional
+        Board coordinates (mm) the joint refinement uses for the views of these names, e.g.
+        a non-flat board (:mod:`lightscan.calibrate.board_shape`); the separate calibrations
+        that start it always use the views' own (planar) points.
 
     Returns
     -------
@@ -885,6 +890,13 @@ def calibrate_projector_camera(
     proj_lens = LensModel() if projector_lens is None else projector_lens
     projector_weight = check_positive(projector_weight, "projector_weight")
     views = list(views)
+    shaped = {} if joint_object_points is None else dict(joint_object_points)
+    for name, pts in shaped.items():
+        match = [v for v in views if v.name == name]
+        if match and np.shape(pts) != match[0].object_points.shape:
+            raise ShapeError(
+                f"joint_object_points[{name!r}]: expected shape {match[0].object_points.shape}, got {np.shape(pts)}"
+            )
     for v in views:
         if not isinstance(v, ProjectorView):
             raise InputError(f"views: expected ProjectorView items, got {type(v).__name__}")
@@ -931,7 +943,7 @@ def calibrate_projector_camera(
     while True:
         result = _refine_pair(
             cam.camera, proj.camera, cam_lens, proj_lens, proj_from_cam, used, cam_pose, proj_pose,
-            joint, projector_weight,
+            joint, projector_weight, shaped,
         )  # fmt: skip
         errs = result["view_errors"]
         if outlier_factor is None or len(used) <= min_views:
@@ -968,15 +980,17 @@ def _refine_pair(
     proj_pose: dict[str, Pose],
     joint: bool,
     projector_weight: float,
+    shaped: Mapping[str, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     cam_from_proj = proj_from_cam.inverse()
     boards = [proj_pose.get(v.name, proj_from_cam @ cam_pose[v.name]) for v in used]
     obs = []
     for k, v in enumerate(used):
+        obj = np.asarray((shaped or {}).get(v.name, v.object_points), dtype=np.float64)
         cam_ok = np.all(np.isfinite(v.image_points), axis=1)
-        obs.append(JointObservation(1, k, v.object_points[cam_ok], v.image_points[cam_ok]))
+        obs.append(JointObservation(1, k, obj[cam_ok], v.image_points[cam_ok]))
         ok = v.projector_valid
-        obs.append(JointObservation(0, k, v.object_points[ok], v.projector_points[ok]))
+        obs.append(JointObservation(0, k, obj[ok], v.projector_points[ok]))
     if joint:
         res = joint_refine(
             [projector, camera],
