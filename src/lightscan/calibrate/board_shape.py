@@ -115,8 +115,9 @@ class BoardShape:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> BoardShape:
         try:
-            return cls(int(data["degree"]), tuple(data["coefficients"]), tuple(data["centre_mm"]),  # type: ignore[arg-type]
-                       tuple(data["half_size_mm"]))  # type: ignore[arg-type]  # fmt: skip
+            cx, cy = (float(v) for v in data["centre_mm"])
+            hx, hy = (float(v) for v in data["half_size_mm"])
+            return cls(int(data["degree"]), tuple(float(c) for c in data["coefficients"]), (cx, cy), (hx, hy))
         except KeyError as exc:
             raise InputError(f"BoardShape: missing key {exc}") from None
 
