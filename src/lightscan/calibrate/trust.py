@@ -44,7 +44,10 @@ projected into both devices with ``θ`` and triangulated back; the Jacobian
 deviations) gives ``Cov(X) = J Σθ Jᵀ``, and a length ``L = |p - q|`` has
 ``var(L) = g Σθ gᵀ`` with ``g = uᵀ (J_p - J_q)``, ``u = (p - q) / L``. This is the
 uncertainty the calibration adds to every measurement (a bias shared by all scans made
-with it), not the noise of one scan's decoding. The map over the volume
+with it), not the noise of one scan's decoding. Points are in the rig's world frame (for a
+camera-projector calibration the camera frame) and are triangulated from both projector
+coordinates (camera ray against projector ray); a scan that decodes one projector axis only
+has a somewhat different sensitivity. The map over the volume
 (:meth:`RigUncertainty.volume_map`) covers the box the calibration boards filled
 (:func:`board_volume`), and the *worst-case length uncertainty* is the largest standard
 uncertainty over the box's edges, face axes and body diagonals (:func:`box_lengths`).
