@@ -433,6 +433,9 @@ def run_batch(
             except LightscanError as exc:
                 results[key] = _failed(key, exc)
             report("scans", len(results), total)
+        cached = _STORES.pop((root, spec.results_url), None)
+        if cached is not None:
+            cached.close()
     elif todo:
         n_workers, memory = _run_dask(todo, pipeline, root, spec, scheduler, workers, n_retries, results, report, total)
     store.close()
