@@ -3,7 +3,7 @@
 ===========================  ==============================================================
 function                     what it gives
 ===========================  ==============================================================
-:func:`led_balance`          the red and blue levels of a white reference (histogram peaks)
+:func:`led_balance`          the red and blue levels of a white reference (histogram middles)
                              and the power factor of the blue array that equalises them
 :func:`auto_balance`         the same closed over a capture function: sets the blue power,
                              re-captures, until both peaks agree within ``tolerance_dn``
@@ -70,8 +70,8 @@ class LedBalance:
     ==================  ====  ===================================================
     field               unit  meaning
     ==================  ====  ===================================================
-    red_level_dn        DN    peak of the red channel's histogram
-    blue_level_dn       DN    peak of the blue channel's histogram
+    red_level_dn        DN    middle of the red channel's histogram
+    blue_level_dn       DN    middle of the blue channel's histogram
     blue_power_factor   --    multiply the blue array's power by this to match red
     ==================  ====  ===================================================
     """
@@ -107,19 +107,25 @@ class LedBalance:
             ) from exc
 
 
-def _histogram_peak(channel: np.ndarray) -> float:
-    """Peak of a channel's 256-bin histogram, refined by the centroid of its +-3 bins."""
+def _histogram_level(channel: np.ndarray) -> float:
+    """Middle of a channel's 256-level histogram (the level with half the pixels below), interpolated in its bin.
+
+    The median of the histogram rather than its peak: under area lights the white
+    reference's histogram is broad, and its peak moves with the noise.
+    """
     values = np.clip(np.asarray(channel, dtype=np.float64).ravel(), 0, 255)
-    hist, edges = np.histogram(values, bins=256, range=(0.0, 256.0))
-    k = int(np.argmax(hist[1:255])) + 1  # ignore black and clipped bins
-    lo, hi = max(k - 3, 0), min(k + 4, 256)
-    centres = 0.5 * (edges[lo:hi] + edges[lo + 1 : hi + 1])
-    weights = hist[lo:hi].astype(np.float64)
-    return float((centres * weights).sum() / weights.sum())
+    hist, _ = np.histogram(values, bins=256, range=(-0.5, 255.5))  # one bin per level, centred on it
+    cdf = np.cumsum(hist) / hist.sum()
+    k = int(np.searchsorted(cdf, 0.5))
+    below = cdf[k - 1] if k > 0 else 0.0
+    frac = (0.5 - below) / max(cdf[k] - below, 1e-12)
+    return float(k - 0.5 + frac)
 
 
 def led_balance(white_frame: np.ndarray) -> LedBalance:
     """LED balance from the histograms of a white reference under both arrays.
+
+    Each level is the middle of the channel's histogram (half of the pixels below).
 
     Parameters
     ----------
@@ -149,7 +155,7 @@ def led_balance(white_frame: np.ndarray) -> LedBalance:
                 f"white_frame: expected the {name} channel mostly between 1 and 254 DN, "
                 f"got {100 * usable.mean():.0f} % of its pixels there; change the exposure or the power"
             )
-        levels.append(_histogram_peak(ch))
+        levels.append(_histogram_level(ch))
     red, blue = levels
     return LedBalance(red_level_dn=red, blue_level_dn=blue, blue_power_factor=red / blue)
 

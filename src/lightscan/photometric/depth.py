@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from lightscan._core.errors import InputError, ShapeError
-from lightscan.photometric.calibrate import LedCalibration, brightness_excess
+from lightscan.photometric.calibrate import LedCalibration
 from lightscan.photometric.integrate import integrate_rows_numpy
 from lightscan.photometric.masks import specular_mask
 
@@ -51,9 +51,9 @@ LUT_SIZE = 65
 #: shadow of one array (the other array alone lights it).
 SHADOW_FRACTION = 0.97
 #: Growth (px) of the paint pixels: the 5x5 filter blends a mark's edge over 2 px.
-PAINT_GROW_PX = 3
+PAINT_GROW_PX = 5
 #: Closing (px) of the paint hits: fills pixels inside a mark that the test missed.
-PAINT_CLOSE_PX = 7
+PAINT_CLOSE_PX = 11
 #: Dilation (px) of the saturated pixels.
 SPECULAR_GROW_PX = 3
 _MIN_DN = 1.0
@@ -113,7 +113,7 @@ class _Tables(NamedTuple):
     norm_red: np.ndarray  # (H, W) float32
     norm_blue: np.ndarray  # (H, W) float32
     slope_col: np.ndarray  # (W, n_z, n_q) float32: slope per column, height layer, q
-    bright_col: np.ndarray  # (W, n_q) float32: plate brightness per column at the reference height
+    bright_col: np.ndarray  # (W, n_z, n_q) float32: plate brightness per column, height layer, q
     q_lo: np.ndarray  # (W,) float32: q at or below is the blue array's shadow
     q_hi: np.ndarray  # (W,) float32: q at or above is the red array's shadow
     paint_factor: float  # brightness above expected * this is paint
@@ -134,31 +134,60 @@ def _place_run(steps: np.ndarray, start: int, end: int, at_start: bool, total: f
 
 
 @njit(cache=True, error_model="numpy")
-def _contrast_kernel(blurred: np.ndarray, t: _Tables, q: np.ndarray, hits: np.ndarray) -> None:
-    """``q`` per pixel and the raw paint hits (brightness above what any slope of that ``q`` gives)."""
+def _contrast_kernel(blurred: np.ndarray, t: _Tables, q: np.ndarray, bright: np.ndarray) -> None:
+    """``q`` and the brightness ``(r + b) / 2`` (in units of the empty surface's level) per pixel."""
     h, w = q.shape
-    n_q = t.bright_col.shape[1]
-    half = 0.5 * (n_q - 1)
     for i in range(h):
         for j in range(w):
             r = max(float(blurred[i, j, 0]), 1.0) * t.norm_red[i, j]
             b = max(float(blurred[i, j, 2]), 1.0) * t.norm_blue[i, j]
-            qq = (b - r) / (b + r)
-            q[i, j] = qq
-            fq = (qq + 1.0) * half
-            iq = min(int(fq), n_q - 2)
-            fq -= iq
-            expected = t.bright_col[j, iq] + fq * (t.bright_col[j, iq + 1] - t.bright_col[j, iq])
-            hits[i, j] = 1 if (r + b) * t.inv_level > expected * t.paint_factor else 0
+            q[i, j] = (b - r) / (b + r)
+            bright[i, j] = (r + b) * t.inv_level
+
+
+@njit(cache=True, error_model="numpy")
+def _table_at(table: np.ndarray, j: int, qq: float, z: float, t: _Tables) -> float:
+    """Bilinear look-up (height, q) in column ``j`` of a (W, n_z, n_q) table."""
+    n_z = table.shape[1]
+    n_q = table.shape[2]
+    fq = (qq + 1.0) * 0.5 * (n_q - 1)
+    iq = min(int(fq), n_q - 2)
+    fq -= iq
+    fz = (z - t.z0_mm) * t.inv_dz
+    iz = min(max(int(np.floor(fz)), 0), n_z - 2)
+    fz = min(max(fz - iz, 0.0), 1.0)
+    a0 = table[j, iz, iq]
+    a = a0 + fq * (table[j, iz, iq + 1] - a0)
+    c0 = table[j, iz + 1, iq]
+    c = c0 + fq * (table[j, iz + 1, iq + 1] - c0)
+    return a + fz * (c - a)
+
+
+@njit(cache=True, error_model="numpy")
+def _paint_kernel(q: np.ndarray, bright: np.ndarray, specular: np.ndarray, t: _Tables, hits: np.ndarray) -> None:
+    """Raw paint hits: brighter than any slope of that ``q`` at the height reached along the row.
+
+    The height is walked as in the measurement (hits and glare count as flat), and a pixel
+    must be brighter than the plates both at that height and at the reference height: a
+    raised slope nearer the arrays is not paint, and neither is the road after a walk that
+    went astray.
+    """
+    h, w = q.shape
+    for i in range(h):
+        z = 0.0
+        for j in range(w):
+            qq = q[i, j]
+            expected = max(_table_at(t.bright_col, j, qq, z, t), _table_at(t.bright_col, j, qq, 0.0, t))
+            hit = bright[i, j] > expected * t.paint_factor
+            hits[i, j] = 1 if hit else 0
+            if not hit and specular[i, j] == 0:
+                z += _table_at(t.slope_col, j, qq, z, t) * t.pixel_mm
 
 
 @njit(cache=True, error_model="numpy")
 def _row_steps(q: np.ndarray, masked: np.ndarray, t: _Tables, i: int, steps: np.ndarray) -> None:
     """Height steps (mm) from pixel j to j + 1 of row ``i``, shadow runs moved to their edge."""
     w = steps.shape[0]
-    n_z = t.slope_col.shape[1]
-    n_q = t.slope_col.shape[2]
-    half = 0.5 * (n_q - 1)
     run_start = -1
     run_kind = 0  # -1: q at the red-only extreme (the blue array's shadow), +1: the blue-only one
     run_sum = 0.0
@@ -168,17 +197,7 @@ def _row_steps(q: np.ndarray, masked: np.ndarray, t: _Tables, i: int, steps: np.
         kind = 0
         if masked[i, j] == 0:
             qq = q[i, j]
-            fq = (qq + 1.0) * half
-            iq = min(int(fq), n_q - 2)
-            fq -= iq
-            fz = (z - t.z0_mm) * t.inv_dz
-            iz = min(max(int(np.floor(fz)), 0), n_z - 2)
-            fz = min(max(fz - iz, 0.0), 1.0)
-            a0 = t.slope_col[j, iz, iq]
-            a = a0 + fq * (t.slope_col[j, iz, iq + 1] - a0)
-            c0 = t.slope_col[j, iz + 1, iq]
-            c = c0 + fq * (t.slope_col[j, iz + 1, iq + 1] - c0)
-            step = (a + fz * (c - a)) * t.pixel_mm
+            step = _table_at(t.slope_col, j, qq, z, t) * t.pixel_mm
             if qq <= t.q_lo[j]:
                 kind = -1
             elif qq >= t.q_hi[j]:
@@ -274,7 +293,7 @@ def _tables(calibration: LedCalibration) -> _Tables:
     heights = np.asarray(curve.heights_mm)
     lut, z0, dz = _uniform_heights(heights, curve.table(LUT_SIZE))
     ref = int(np.argmin(np.abs(heights)))
-    bright = curve.table(LUT_SIZE, of="brightness")[:, ref]
+    bright, _, _ = _uniform_heights(heights, curve.table(LUT_SIZE, of="brightness"))
     lo, hi = curve.limits()
     q_lo = _per_column(lo[:, ref], k0, wt) * SHADOW_FRACTION
     q_hi = _per_column(hi[:, ref], k0, wt) * SHADOW_FRACTION
@@ -356,13 +375,31 @@ def measure_height(
     spec_u8 = _specular(arr, calibration.saturation_dn, SPECULAR_GROW_PX)
     t = _tables(calibration)
     q = np.empty(arr.shape[:2], dtype=np.float32)
+    bright = np.empty(arr.shape[:2], dtype=np.float32)
+    _contrast_kernel(blurred, t, q, bright)
+    spec_c = np.ascontiguousarray(spec_u8)
     hits = np.empty(arr.shape[:2], dtype=np.uint8)
-    _contrast_kernel(blurred, t, q, hits)
+    _paint_kernel(q, bright, spec_c, t, hits)
     paint_u8 = _grow_paint(hits)
-    masked = cv2.bitwise_or(paint_u8, np.ascontiguousarray(spec_u8))
+    masked = cv2.bitwise_or(paint_u8, spec_c)
     height = np.empty(arr.shape[:2], dtype=np.float32)
     _height_kernel(q, masked, t, bpx, height)
     return HeightResult(height_mm=height, paint=paint_u8.astype(bool), specular=spec_u8.astype(bool))
+
+
+def _columns_at(table: np.ndarray, q: np.ndarray, z: np.ndarray, t: _Tables) -> np.ndarray:
+    """NumPy twin of :func:`_table_at` for one column's (n_z, n_q) table, vectorised over rows."""
+    n_z, n_q = table.shape
+    col = table.astype(np.float64)
+    fq = (q + 1.0) * 0.5 * (n_q - 1)
+    iq = np.minimum(fq.astype(np.int64), n_q - 2)
+    fq = fq - iq
+    fz = (z - t.z0_mm) * t.inv_dz
+    iz = np.clip(np.floor(fz).astype(np.int64), 0, n_z - 2)
+    fz = np.clip(fz - iz, 0.0, 1.0)
+    a = col[iz, iq] + fq * (col[iz, iq + 1] - col[iz, iq])
+    c = col[iz + 1, iq] + fq * (col[iz + 1, iq + 1] - col[iz + 1, iq])
+    return a + fz * (c - a)
 
 
 def measure_height_numpy(
@@ -379,23 +416,33 @@ def measure_height_numpy(
     h, w = arr.shape[:2]
     blurred = cv2.GaussianBlur(arr, (KERNEL_PX, KERNEL_PX), 0).astype(np.float64)
     spec = specular_mask(arr, calibration.saturation_dn, SPECULAR_GROW_PX)
-    excess = brightness_excess(np.maximum(blurred, _MIN_DN), calibration.normalization, calibration.curve)
-    paint = _grow_paint((excess > calibration.paint_log_tolerance).astype(np.uint8)).astype(bool)
-    masked = paint | spec
     r = np.maximum(blurred[..., 0], _MIN_DN) * calibration.normalization.red
     b = np.maximum(blurred[..., 2], _MIN_DN) * calibration.normalization.blue
-    q = (b - r) / (b + r)
+    q = ((b - r) / (b + r)).astype(np.float32)  # the kernel's q and brightness are float32 too
+    bright = ((r + b) * (1.0 / (2.0 * float(calibration.normalization.level_dn)))).astype(np.float32)
     t = _tables(calibration)
+    hits = np.zeros((h, w), dtype=np.uint8)
+    z = np.zeros(h)
+    for j in range(w):
+        qj = q[:, j].astype(np.float64)
+        expected = np.maximum(_columns_at(t.bright_col[j], qj, z, t), _columns_at(t.bright_col[j], qj, 0.0 * z, t))
+        hit = bright[:, j] > expected * t.paint_factor
+        hits[:, j] = hit
+        z += np.where(hit | spec[:, j], 0.0, _columns_at(t.slope_col[j], qj, z, t) * t.pixel_mm)
+    paint = _grow_paint(hits).astype(bool)
+    masked = paint | spec
     lo, hi = t.q_lo.astype(np.float64), t.q_hi.astype(np.float64)
     steps = np.zeros((h, w))
     kind = np.zeros((h, w), dtype=np.int8)
     z = np.zeros(h)
+    rows = np.arange(h)
     for j in range(w):
-        s_j = calibration.curve(q[:, j], np.full(h, j), z, w) * calibration.pixel_mm
+        s_j = _columns_at(t.slope_col[j], q[:, j].astype(np.float64), z, t) * calibration.pixel_mm
         s_j[masked[:, j]] = 0.0
         steps[:, j] = s_j
         z += s_j
-        kind[:, j] = np.where(masked[:, j], 0, np.where(q[:, j] <= lo[j], -1, np.where(q[:, j] >= hi[j], 1, 0)))
+        qj = q[rows, j]
+        kind[:, j] = np.where(masked[:, j], 0, np.where(qj <= lo[j], -1, np.where(qj >= hi[j], 1, 0)))
     blue_left = calibration.blue_side == "left"
     for i in range(h):
         k = kind[i]
