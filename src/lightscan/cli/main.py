@@ -21,6 +21,7 @@ from lightscan.cli import (
     correct_cmd,
     devices_cmd,
     measure_cmd,
+    photometric_cmd,
     results_cmd,
     scan_cmd,
 )
@@ -41,6 +42,7 @@ cloud_cmd.register(app)
 results_cmd.register(app)
 acceptance_cmd.register(app)
 measure_cmd.register(app)
+photometric_cmd.register(app)
 correct_cmd.register(app)
 batch_cmd.register(app)
 

@@ -17,6 +17,7 @@ itself, and the sawtooth's folds are only a way of keeping it near the reference
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Literal
 
 import numpy as np
@@ -141,11 +142,15 @@ def virtual_slope_curve(
     slopes: tuple[float, ...] = CALIBRATION_SLOPES,
     heights_mm: tuple[float, ...] = CALIBRATION_HEIGHTS_MM,
     width_px: int = CURVE_WIDTH_PX,
+    on_progress: Callable[[int, int], None] | None = None,
 ) -> SlopeCurve:
     """The ratio -> slope curve of a rig from tilted plates at several heights.
 
     The plates are rendered at ``width_px`` columns (same field of view): the curve is
     a function of the position in the field, so it serves every resolution.
+
+    on_progress : callable, optional
+        ``on_progress(done, total)`` after each plate.
 
     Returns
     -------
@@ -170,6 +175,8 @@ def virtual_slope_curve(
             scene, valid = plate_scene(small, s, albedo=flat.albedo_rgb, height_mm=z)
             frame = render_led_frame(small, scene, shadows=False, rng=gen)
             contrasts[j, i], brightness[j, i] = band_contrasts(frame, norm, CURVE_BANDS, valid)
+            if on_progress is not None:
+                on_progress(j * len(slopes) + i + 1, len(slopes) * len(heights_mm))
     return fit_slope_curve(contrasts, brightness, slopes, heights_mm)
 
 
