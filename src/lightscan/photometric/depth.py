@@ -54,6 +54,8 @@ SHADOW_FRACTION = 0.97
 PAINT_GROW_PX = 5
 #: Closing (px) of the paint hits: fills pixels inside a mark that the test missed.
 PAINT_CLOSE_PX = 11
+#: Stretch (px) of a row over which the curve's height layer is held.
+Z_STRIDE_PX = 8
 #: Dilation (px) of the saturated pixels.
 SPECULAR_GROW_PX = 3
 _MIN_DN = 1.0
@@ -112,11 +114,11 @@ class _Tables(NamedTuple):
 
     norm_red: np.ndarray  # (H, W) float32
     norm_blue: np.ndarray  # (H, W) float32
-    slope_col: np.ndarray  # (W, n_z, n_q) float32: slope per column, height layer, q
-    bright_col: np.ndarray  # (W, n_z, n_q) float32: plate brightness per column, height layer, q
+    slope_col: np.ndarray  # (n_z, n_q, W) float32: slope per height layer, q, column
+    bright_col: np.ndarray  # (n_z, n_q, W) float32: plate brightness per height layer, q, column
     q_lo: np.ndarray  # (W,) float32: q at or below is the blue array's shadow
     q_hi: np.ndarray  # (W,) float32: q at or above is the red array's shadow
-    paint_factor: float  # brightness above expected * this is paint
+    inv_paint_factor: float  # brightness * this above the expected one is paint
     inv_level: float  # 1 / (2 * the empty surface's level)
     z0_mm: float  # height of the first layer
     inv_dz: float  # 1 / spacing of the layers (mm^-1)
@@ -124,7 +126,7 @@ class _Tables(NamedTuple):
     blue_left: bool
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _place_run(steps: np.ndarray, start: int, end: int, at_start: bool, total: float) -> None:
     """Put a shadow run's height change at the edge that casts it (the run's end toward its array)."""
     if at_start:
@@ -145,64 +147,91 @@ def _contrast_kernel(blurred: np.ndarray, t: _Tables, q: np.ndarray, bright: np.
             bright[i, j] = (r + b) * t.inv_level
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _table_at(table: np.ndarray, j: int, qq: float, z: float, t: _Tables) -> float:
-    """Bilinear look-up (height, q) in column ``j`` of a (W, n_z, n_q) table."""
-    n_z = table.shape[1]
-    n_q = table.shape[2]
+    """Bilinear look-up (height, q) in column ``j`` of an (n_z, n_q, W) table.
+
+    Columns are the fastest axis: along a row of road ``q`` hardly changes, so
+    neighbouring pixels read neighbouring memory.
+    """
+    n_z = table.shape[0]
+    n_q = table.shape[1]
     fq = (qq + 1.0) * 0.5 * (n_q - 1)
-    iq = min(int(fq), n_q - 2)
+    iq = int(fq)
+    if iq > n_q - 2:
+        iq = n_q - 2
+    elif iq < 0:
+        iq = 0
     fq -= iq
     fz = (z - t.z0_mm) * t.inv_dz
-    iz = min(max(int(np.floor(fz)), 0), n_z - 2)
-    fz = min(max(fz - iz, 0.0), 1.0)
-    a0 = table[j, iz, iq]
-    a = a0 + fq * (table[j, iz, iq + 1] - a0)
-    c0 = table[j, iz + 1, iq]
-    c = c0 + fq * (table[j, iz + 1, iq + 1] - c0)
+    if fz <= 0.0:
+        iz = 0
+        fz = 0.0
+    else:
+        iz = int(fz)
+        if iz > n_z - 2:
+            iz = n_z - 2
+            fz = 1.0
+        else:
+            fz -= iz
+    a0 = table[iz, iq, j]
+    a = a0 + fq * (table[iz, iq + 1, j] - a0)
+    c0 = table[iz + 1, iq, j]
+    c = c0 + fq * (table[iz + 1, iq + 1, j] - c0)
     return a + fz * (c - a)
 
 
 @njit(cache=True, error_model="numpy")
-def _paint_kernel(q: np.ndarray, bright: np.ndarray, specular: np.ndarray, t: _Tables, hits: np.ndarray) -> None:
-    """Raw paint hits: brighter than any slope of that ``q`` at the height reached along the row.
+def _walk_kernel(
+    q: np.ndarray, bright: np.ndarray, specular: np.ndarray, t: _Tables, hits: np.ndarray, steps: np.ndarray
+) -> None:
+    """Walk every row once: the slope steps (mm) and the raw paint hits.
 
-    The height is walked as in the measurement (hits and glare count as flat), and a pixel
-    must be brighter than the plates both at that height and at the reference height: a
-    raised slope nearer the arrays is not paint, and neither is the road after a walk that
-    went astray.
+    A pixel is paint when it is brighter than the plates of its ``q`` both at the height
+    reached along the row and at the reference height (a raised slope nearer the arrays
+    is not paint, and neither is the road after a walk gone astray). Paint and glare
+    count as flat in the walk. The height the look-ups use is the one reached at the start
+    of each :data:`Z_STRIDE_PX` stretch of the row, so that no look-up waits for the one
+    before it (the height changes by a few mm at most over a stretch; the curve changes
+    by about 0.002 in ``q`` per mm of height).
     """
     h, w = q.shape
     for i in range(h):
         z = 0.0
+        zl = 0.0
         for j in range(w):
+            if j % Z_STRIDE_PX == 0:
+                zl = z  # the height the look-ups use: no chain from one pixel's look-up to the next
             qq = q[i, j]
-            expected = max(_table_at(t.bright_col, j, qq, z, t), _table_at(t.bright_col, j, qq, 0.0, t))
-            hit = bright[i, j] > expected * t.paint_factor
+            limit = bright[i, j] * t.inv_paint_factor
+            hit = limit > _table_at(t.bright_col, j, qq, 0.0, t)
+            if hit:
+                hit = limit > _table_at(t.bright_col, j, qq, zl, t)
             hits[i, j] = 1 if hit else 0
+            step = 0.0
             if not hit and specular[i, j] == 0:
-                z += _table_at(t.slope_col, j, qq, z, t) * t.pixel_mm
+                step = _table_at(t.slope_col, j, qq, zl, t) * t.pixel_mm
+            steps[i, j] = step
+            z += step
 
 
 @njit(cache=True, error_model="numpy")
-def _row_steps(q: np.ndarray, masked: np.ndarray, t: _Tables, i: int, steps: np.ndarray) -> None:
-    """Height steps (mm) from pixel j to j + 1 of row ``i``, shadow runs moved to their edge."""
+def _row_runs(q: np.ndarray, masked: np.ndarray, raw: np.ndarray, t: _Tables, i: int, steps: np.ndarray) -> None:
+    """Row ``i``'s steps with the final masks, and its shadow runs moved to their edge."""
     w = steps.shape[0]
-    run_start = -1
+    run_start = 0
     run_kind = 0  # -1: q at the red-only extreme (the blue array's shadow), +1: the blue-only one
     run_sum = 0.0
-    z = 0.0  # running height from the row's start (the reference level), for the curve's height
     for j in range(w):
         step = 0.0
         kind = 0
         if masked[i, j] == 0:
+            step = raw[i, j]
             qq = q[i, j]
-            step = _table_at(t.slope_col, j, qq, z, t) * t.pixel_mm
             if qq <= t.q_lo[j]:
                 kind = -1
             elif qq >= t.q_hi[j]:
                 kind = 1
-        z += step
         if kind != run_kind:
             if run_kind != 0:
                 _place_run(steps, run_start, j - 1, (run_kind < 0) == t.blue_left, run_sum)
@@ -252,11 +281,13 @@ def _anchored_cumsum(steps: np.ndarray, masked: np.ndarray, border_px: int, out:
 
 
 @njit(cache=True, error_model="numpy")
-def _height_kernel(q: np.ndarray, masked: np.ndarray, t: _Tables, border_px: int, height: np.ndarray) -> None:
+def _height_kernel(
+    q: np.ndarray, masked: np.ndarray, raw: np.ndarray, t: _Tables, border_px: int, height: np.ndarray
+) -> None:
     h, w = q.shape
     steps = np.empty(w, dtype=np.float64)
     for i in range(h):
-        _row_steps(q, masked, t, i, steps)
+        _row_runs(q, masked, raw, t, i, steps)
         _anchored_cumsum(steps, masked[i], border_px, height[i])
 
 
@@ -300,11 +331,11 @@ def _tables(calibration: LedCalibration) -> _Tables:
     tables = _Tables(
         norm_red=np.ascontiguousarray(calibration.normalization.red, dtype=np.float32),
         norm_blue=np.ascontiguousarray(calibration.normalization.blue, dtype=np.float32),
-        slope_col=_per_column(lut, k0, wt),
-        bright_col=_per_column(bright, k0, wt),
+        slope_col=np.ascontiguousarray(_per_column(lut, k0, wt).transpose(1, 2, 0)),
+        bright_col=np.ascontiguousarray(_per_column(bright, k0, wt).transpose(1, 2, 0)),
         q_lo=q_lo.astype(np.float32),
         q_hi=q_hi.astype(np.float32),
-        paint_factor=float(np.exp(calibration.paint_log_tolerance)),
+        inv_paint_factor=float(np.exp(-calibration.paint_log_tolerance)),
         inv_level=1.0 / (2.0 * float(calibration.normalization.level_dn)),
         z0_mm=z0,
         inv_dz=1.0 / dz,
@@ -379,11 +410,12 @@ def measure_height(
     _contrast_kernel(blurred, t, q, bright)
     spec_c = np.ascontiguousarray(spec_u8)
     hits = np.empty(arr.shape[:2], dtype=np.uint8)
-    _paint_kernel(q, bright, spec_c, t, hits)
+    raw = np.empty(arr.shape[:2], dtype=np.float32)
+    _walk_kernel(q, bright, spec_c, t, hits, raw)
     paint_u8 = _grow_paint(hits)
     masked = cv2.bitwise_or(paint_u8, spec_c)
     height = np.empty(arr.shape[:2], dtype=np.float32)
-    _height_kernel(q, masked, t, bpx, height)
+    _height_kernel(q, masked, raw, t, bpx, height)
     return HeightResult(height_mm=height, paint=paint_u8.astype(bool), specular=spec_u8.astype(bool))
 
 
@@ -409,7 +441,9 @@ def measure_height_numpy(
 
     The slope of a pixel depends on the height reached so far along its row (the curve's
     height dependence), so the walk along the row is sequential; here it runs over the
-    columns with each step vectorised over the rows.
+    columns with each step vectorised over the rows. The walk's steps, with the paint
+    and glare set to 0, are the measurement's steps (the grown paint mask zeroes a few
+    more without walking again).
     """
     arr = _check(frame, calibration)
     bpx = _border(border_px, arr.shape[1])
@@ -422,27 +456,26 @@ def measure_height_numpy(
     bright = ((r + b) * (1.0 / (2.0 * float(calibration.normalization.level_dn)))).astype(np.float32)
     t = _tables(calibration)
     hits = np.zeros((h, w), dtype=np.uint8)
+    raw = np.zeros((h, w), dtype=np.float32)
     z = np.zeros(h)
+    zl = z.copy()
     for j in range(w):
+        if j % Z_STRIDE_PX == 0:
+            zl = z.copy()
         qj = q[:, j].astype(np.float64)
-        expected = np.maximum(_columns_at(t.bright_col[j], qj, z, t), _columns_at(t.bright_col[j], qj, 0.0 * z, t))
-        hit = bright[:, j] > expected * t.paint_factor
+        limit = bright[:, j] * t.inv_paint_factor
+        hit = (limit > _columns_at(t.bright_col[:, :, j], qj, 0.0 * z, t)) & (
+            limit > _columns_at(t.bright_col[:, :, j], qj, zl, t)
+        )
         hits[:, j] = hit
-        z += np.where(hit | spec[:, j], 0.0, _columns_at(t.slope_col[j], qj, z, t) * t.pixel_mm)
+        step = np.where(hit | spec[:, j], 0.0, _columns_at(t.slope_col[:, :, j], qj, zl, t) * t.pixel_mm)
+        raw[:, j] = step.astype(np.float32)
+        z += raw[:, j]
     paint = _grow_paint(hits).astype(bool)
     masked = paint | spec
     lo, hi = t.q_lo.astype(np.float64), t.q_hi.astype(np.float64)
-    steps = np.zeros((h, w))
-    kind = np.zeros((h, w), dtype=np.int8)
-    z = np.zeros(h)
-    rows = np.arange(h)
-    for j in range(w):
-        s_j = _columns_at(t.slope_col[j], q[:, j].astype(np.float64), z, t) * calibration.pixel_mm
-        s_j[masked[:, j]] = 0.0
-        steps[:, j] = s_j
-        z += s_j
-        qj = q[rows, j]
-        kind[:, j] = np.where(masked[:, j], 0, np.where(qj <= lo[j], -1, np.where(qj >= hi[j], 1, 0)))
+    steps = np.where(masked, 0.0, raw.astype(np.float64))
+    kind = np.where(masked, 0, np.where(q <= lo[None, :], -1, np.where(q >= hi[None, :], 1, 0))).astype(np.int8)
     blue_left = calibration.blue_side == "left"
     for i in range(h):
         k = kind[i]
