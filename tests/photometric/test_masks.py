@@ -84,7 +84,7 @@ def test_paint_is_found(svga_rig_and_calibration) -> None:
 @pytest.mark.xfail(
     strict=True,
     reason="the rows along a mark's blended top and bottom edges escape the brightness test and carry a "
-    "false slope along the mark: about 20 % of the paint pixels err by more than 5 mm on this seed",
+    "false slope along the mark: 20-40 % of the paint pixels err by more than 5 mm",
 )
 def test_paint_pixels_carry_no_large_error(svga_rig_and_calibration) -> None:
     rig, cal = svga_rig_and_calibration

@@ -1,4 +1,4 @@
-"""The improved two-colour depth: calibrated slopes, masks, anchored least squares, one pass.
+"""The improved two-colour depth: calibrated slopes, masks, anchored least squares, compiled.
 
 Differences from the published algorithm (:mod:`lightscan.photometric.thesis`):
 
@@ -15,13 +15,17 @@ slopes under ``tau1``        every slope counts (no dead band: small slopes add 
 dropped
 sum from the first slope,    least squares ``z' = p`` with the anchors at 0 (offset and
 two directions averaged      drift removed, :func:`lightscan.photometric.integrate.integrate_rows`)
-paint and glare integrated   masked (:mod:`lightscan.photometric.masks`): their slope is
-as slopes                    taken as 0, the height carried across
+paint and glare integrated   masked: paint is brighter than any slope of its ratio can be
+as slopes                    (brightness test against the calibration plates), glare is
+                             clipped (:func:`lightscan.photometric.masks.specular_mask`);
+                             their slope is taken as 0, the height carried across
 ===========================  ===============================================================
 
-:func:`measure_height` runs it as one compiled pass per row after OpenCV's 5x5 Gaussian
-on the frame; :func:`measure_height_numpy` is the NumPy reference it is tested against
-(same heights within float32 rounding).
+:func:`measure_height` runs it after OpenCV's 5x5 Gaussian as two compiled passes (one walk
+per row giving the slope steps, the paint hits and the shadow class; then, after OpenCV
+closes and grows the paint mask, the shadow runs and the anchored sum);
+:func:`measure_height_numpy` is the NumPy reference it is tested against (same masks,
+heights within float32 rounding: 4e-6 mm measured at 800x600).
 """
 
 from __future__ import annotations
@@ -136,56 +140,15 @@ def _place_run(steps: np.ndarray, start: int, end: int, at_start: bool, total: f
 
 
 @njit(cache=True, error_model="numpy")
-def _contrast_kernel(blurred: np.ndarray, t: _Tables, q: np.ndarray, bright: np.ndarray) -> None:
-    """``q`` and the brightness ``(r + b) / 2`` (in units of the empty surface's level) per pixel."""
-    h, w = q.shape
-    for i in range(h):
-        for j in range(w):
-            r = max(float(blurred[i, j, 0]), 1.0) * t.norm_red[i, j]
-            b = max(float(blurred[i, j, 2]), 1.0) * t.norm_blue[i, j]
-            q[i, j] = (b - r) / (b + r)
-            bright[i, j] = (r + b) * t.inv_level
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _table_at(table: np.ndarray, j: int, qq: float, z: float, t: _Tables) -> float:
-    """Bilinear look-up (height, q) in column ``j`` of an (n_z, n_q, W) table.
-
-    Columns are the fastest axis: along a row of road ``q`` hardly changes, so
-    neighbouring pixels read neighbouring memory.
-    """
-    n_z = table.shape[0]
-    n_q = table.shape[1]
-    fq = (qq + 1.0) * 0.5 * (n_q - 1)
-    iq = int(fq)
-    if iq > n_q - 2:
-        iq = n_q - 2
-    elif iq < 0:
-        iq = 0
-    fq -= iq
-    fz = (z - t.z0_mm) * t.inv_dz
-    if fz <= 0.0:
-        iz = 0
-        fz = 0.0
-    else:
-        iz = int(fz)
-        if iz > n_z - 2:
-            iz = n_z - 2
-            fz = 1.0
-        else:
-            fz -= iz
-    a0 = table[iz, iq, j]
-    a = a0 + fq * (table[iz, iq + 1, j] - a0)
-    c0 = table[iz + 1, iq, j]
-    c = c0 + fq * (table[iz + 1, iq + 1, j] - c0)
-    return a + fz * (c - a)
-
-
-@njit(cache=True, error_model="numpy")
 def _walk_kernel(
-    q: np.ndarray, bright: np.ndarray, specular: np.ndarray, t: _Tables, hits: np.ndarray, steps: np.ndarray
+    blurred: np.ndarray,
+    specular: np.ndarray,
+    t: _Tables,
+    hits: np.ndarray,
+    steps: np.ndarray,
+    kind: np.ndarray,
 ) -> None:
-    """Walk every row once: the slope steps (mm) and the raw paint hits.
+    """Walk every row once: ``q``, the slope steps (mm), the raw paint hits, the shadow class.
 
     A pixel is paint when it is brighter than the plates of its ``q`` both at the height
     reached along the row and at the reference height (a raised slope nearer the arrays
@@ -193,30 +156,74 @@ def _walk_kernel(
     count as flat in the walk. The height the look-ups use is the one reached at the start
     of each :data:`Z_STRIDE_PX` stretch of the row, so that no look-up waits for the one
     before it (the height changes by a few mm at most over a stretch; the curve changes
-    by about 0.002 in ``q`` per mm of height).
+    by about 0.002 in ``q`` per mm of height). ``kind`` is -1 where ``q`` is at the
+    red-only extreme (the blue array's shadow), +1 at the blue-only one, else 0.
     """
-    h, w = q.shape
+    h, w = specular.shape
+    n_z = t.slope_col.shape[0]
+    n_q = t.slope_col.shape[1]
+    half = 0.5 * (n_q - 1)
+    # the reference height's layer and weight, fixed
+    f0 = (0.0 - t.z0_mm) * t.inv_dz
+    i0 = min(max(int(np.floor(f0)), 0), n_z - 2)
+    w0 = min(max(f0 - i0, 0.0), 1.0)
+    bc = t.bright_col
+    sc = t.slope_col
     for i in range(h):
         z = 0.0
         zl = 0.0
+        iz = i0
+        wz = w0
         for j in range(w):
             if j % Z_STRIDE_PX == 0:
                 zl = z  # the height the look-ups use: no chain from one pixel's look-up to the next
-            qq = q[i, j]
-            limit = bright[i, j] * t.inv_paint_factor
-            hit = limit > _table_at(t.bright_col, j, qq, 0.0, t)
+                fz = (zl - t.z0_mm) * t.inv_dz
+                if fz <= 0.0:
+                    iz = 0
+                    wz = 0.0
+                else:
+                    iz = int(fz)
+                    if iz > n_z - 2:
+                        iz = n_z - 2
+                        wz = 1.0
+                    else:
+                        wz = fz - iz
+            r = max(float(blurred[i, j, 0]), 1.0) * t.norm_red[i, j]
+            b = max(float(blurred[i, j, 2]), 1.0) * t.norm_blue[i, j]
+            qq = (b - r) / (b + r)
+            k = 0
+            if qq <= t.q_lo[j]:
+                k = -1
+            elif qq >= t.q_hi[j]:
+                k = 1
+            kind[i, j] = k
+            fq = (qq + 1.0) * half
+            iq = int(fq)
+            if iq > n_q - 2:
+                iq = n_q - 2
+            elif iq < 0:
+                iq = 0
+            fq -= iq
+            limit = (r + b) * t.inv_level * t.inv_paint_factor
+            a0 = bc[i0, iq, j] + fq * (bc[i0, iq + 1, j] - bc[i0, iq, j])
+            c0 = bc[i0 + 1, iq, j] + fq * (bc[i0 + 1, iq + 1, j] - bc[i0 + 1, iq, j])
+            hit = limit > a0 + w0 * (c0 - a0)
             if hit:
-                hit = limit > _table_at(t.bright_col, j, qq, zl, t)
+                a1 = bc[iz, iq, j] + fq * (bc[iz, iq + 1, j] - bc[iz, iq, j])
+                c1 = bc[iz + 1, iq, j] + fq * (bc[iz + 1, iq + 1, j] - bc[iz + 1, iq, j])
+                hit = limit > a1 + wz * (c1 - a1)
             hits[i, j] = 1 if hit else 0
             step = 0.0
             if not hit and specular[i, j] == 0:
-                step = _table_at(t.slope_col, j, qq, zl, t) * t.pixel_mm
+                a2 = sc[iz, iq, j] + fq * (sc[iz, iq + 1, j] - sc[iz, iq, j])
+                c2 = sc[iz + 1, iq, j] + fq * (sc[iz + 1, iq + 1, j] - sc[iz + 1, iq, j])
+                step = (a2 + wz * (c2 - a2)) * t.pixel_mm
             steps[i, j] = step
             z += step
 
 
 @njit(cache=True, error_model="numpy")
-def _row_runs(q: np.ndarray, masked: np.ndarray, raw: np.ndarray, t: _Tables, i: int, steps: np.ndarray) -> None:
+def _row_runs(kinds: np.ndarray, masked: np.ndarray, raw: np.ndarray, t: _Tables, i: int, steps: np.ndarray) -> None:
     """Row ``i``'s steps with the final masks, and its shadow runs moved to their edge."""
     w = steps.shape[0]
     run_start = 0
@@ -227,11 +234,7 @@ def _row_runs(q: np.ndarray, masked: np.ndarray, raw: np.ndarray, t: _Tables, i:
         kind = 0
         if masked[i, j] == 0:
             step = raw[i, j]
-            qq = q[i, j]
-            if qq <= t.q_lo[j]:
-                kind = -1
-            elif qq >= t.q_hi[j]:
-                kind = 1
+            kind = kinds[i, j]
         if kind != run_kind:
             if run_kind != 0:
                 _place_run(steps, run_start, j - 1, (run_kind < 0) == t.blue_left, run_sum)
@@ -282,12 +285,12 @@ def _anchored_cumsum(steps: np.ndarray, masked: np.ndarray, border_px: int, out:
 
 @njit(cache=True, error_model="numpy")
 def _height_kernel(
-    q: np.ndarray, masked: np.ndarray, raw: np.ndarray, t: _Tables, border_px: int, height: np.ndarray
+    kinds: np.ndarray, masked: np.ndarray, raw: np.ndarray, t: _Tables, border_px: int, height: np.ndarray
 ) -> None:
-    h, w = q.shape
+    h, w = kinds.shape
     steps = np.empty(w, dtype=np.float64)
     for i in range(h):
-        _row_runs(q, masked, raw, t, i, steps)
+        _row_runs(kinds, masked, raw, t, i, steps)
         _anchored_cumsum(steps, masked[i], border_px, height[i])
 
 
@@ -405,22 +408,20 @@ def measure_height(
     blurred = cv2.GaussianBlur(arr, (KERNEL_PX, KERNEL_PX), 0)
     spec_u8 = _specular(arr, calibration.saturation_dn, SPECULAR_GROW_PX)
     t = _tables(calibration)
-    q = np.empty(arr.shape[:2], dtype=np.float32)
-    bright = np.empty(arr.shape[:2], dtype=np.float32)
-    _contrast_kernel(blurred, t, q, bright)
     spec_c = np.ascontiguousarray(spec_u8)
     hits = np.empty(arr.shape[:2], dtype=np.uint8)
     raw = np.empty(arr.shape[:2], dtype=np.float32)
-    _walk_kernel(q, bright, spec_c, t, hits, raw)
+    kinds = np.empty(arr.shape[:2], dtype=np.int8)
+    _walk_kernel(blurred, spec_c, t, hits, raw, kinds)
     paint_u8 = _grow_paint(hits)
     masked = cv2.bitwise_or(paint_u8, spec_c)
     height = np.empty(arr.shape[:2], dtype=np.float32)
-    _height_kernel(q, masked, raw, t, bpx, height)
+    _height_kernel(kinds, masked, raw, t, bpx, height)
     return HeightResult(height_mm=height, paint=paint_u8.astype(bool), specular=spec_u8.astype(bool))
 
 
 def _columns_at(table: np.ndarray, q: np.ndarray, z: np.ndarray, t: _Tables) -> np.ndarray:
-    """NumPy twin of :func:`_table_at` for one column's (n_z, n_q) table, vectorised over rows."""
+    """Bilinear (height, q) look-up in one column's (n_z, n_q) table, vectorised over rows (the kernel's)."""
     n_z, n_q = table.shape
     col = table.astype(np.float64)
     fq = (q + 1.0) * 0.5 * (n_q - 1)

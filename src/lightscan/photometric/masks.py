@@ -1,9 +1,15 @@
 """Masks for the pixels whose red/blue ratio is not a slope: paint and specular spots.
 
 A red or blue paint mark changes the ratio without any slope, and a wet or glossy
-spot mirrors one array into the camera. Both would be integrated as false slopes; the
-masks below find them so that the integration treats them as flat (the height is
-carried across them).
+spot mirrors one array into the camera. Both would be integrated as false slopes; masks
+find them so that the integration treats them as flat (the height is carried across).
+
+The measurement (:mod:`lightscan.photometric.depth`) uses :func:`specular_mask` for glare
+and, for paint, a brightness test against the calibration plates (a mark is brighter in
+its own colour than any slope with its ratio). The green-share test below is the plain
+chromaticity test; with two narrow-band arrays the camera's green channel sees mostly
+cross-talk of the red and blue light, so a red mark moves it little (about -0.06 in ln
+on the virtual rig) and it is kept for broadband or three-colour lighting.
 
 ================  ==========================================================
 test              rule
