@@ -14,12 +14,12 @@ resolution):
   independent road patches and noise draws per resolution. The measured height of the
   object is the median over its top (floor) minus the median over the road around it
   (:func:`lightscan.photometric.evaluate.measured_object_height`); the mean error is the
-  mean of ``|measured - real|`` over the trials, as the thesis's "mean error of 3 different
+  mean of ``|measured - real|`` over the trials, as the published method's "mean error of 3 different
   tests". Both the improved algorithm and the faithful published one on the same frames.
 - **speed** (Table 5.1's form) on one core: OpenCV and numba limited to one thread; the
   improved path (:func:`lightscan.photometric.depth.measure_height`) against the
   straightforward NumPy implementation of the published row loop
-  (:func:`lightscan.photometric.thesis.thesis_height`), best of ``--repeat`` in CPU time
+  (:func:`lightscan.photometric.rowwise.rowwise_height`), best of ``--repeat`` in CPU time
   of this process (the machine may be shared: wall time is printed too). The platform
   speed follows Table 5.2's rule (two frames per 1 m frame length).
 - **masks**: paint and wet scenes at 800x600: the share of the paint / wet pixels whose
@@ -43,7 +43,7 @@ from lightscan._core.types import ImageSize
 from lightscan.photometric.depth import measure_height
 from lightscan.photometric.evaluate import measured_object_height
 from lightscan.photometric.output import level_colour_map
-from lightscan.photometric.thesis import ThesisParams, thesis_height
+from lightscan.photometric.rowwise import RowwiseParams, rowwise_height
 from lightscan.photometric.video import platform_speed_kmh
 from lightscan.photometric.virtual import (
     balance_virtual_rig,
@@ -54,9 +54,9 @@ from lightscan.photometric.virtual import (
 from lightscan.sim.led_rig import LED_RIG_PRESETS, LedRig
 from lightscan.sim.led_scenes import BLOCK_HEIGHT_MM, GUTTER_DEPTH_MM, LED_SCENE_NAMES, led_scene
 
-#: The thesis's figures (Tables 5.1 and 5.3) by resolution.
-THESIS_FPS = {"800x600": 11.87, "1360x768": 6.24, "1920x1080": 3.64, "1920x1200": 1.76}
-THESIS_ERROR_CM = {"800x600": 1.63, "1360x768": 1.48, "1920x1080": 0.82, "1920x1200": 0.81}
+#: The published method's figures (Tables 5.1 and 5.3) by resolution.
+PUBLISHED_FPS = {"800x600": 11.87, "1360x768": 6.24, "1920x1080": 3.64, "1920x1200": 1.76}
+PUBLISHED_ERROR_CM = {"800x600": 1.63, "1360x768": 1.48, "1920x1080": 0.82, "1920x1200": 0.81}
 MASK_ERROR_MM = 5.0
 
 
@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sizes", default=",".join(LED_RIG_PRESETS), help="comma-separated presets")
     ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--thesis-repeat", type=int, default=1)
+    ap.add_argument("--rowwise-repeat", type=int, default=1)
     ap.add_argument("--images", default=None, help="folder for the colour-map pictures of each scene")
     args = ap.parse_args(argv)
     cv2.setNumThreads(1)
@@ -98,7 +98,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in sizes:
         rig = base.with_size(LED_RIG_PRESETS[name])
         cal = virtual_calibration(rig, rng=2, curve=curve)
-        params = ThesisParams(pixel_mm=cal.pixel_mm, slope_gain=cal.thesis_gain)
+        params = RowwiseParams(pixel_mm=cal.pixel_mm, slope_gain=cal.rowwise_gain)
         row = {"size": name, "pixel_mm": rig.pixel_mm}
         frame = None
         for obj, real in (("block", BLOCK_HEIGHT_MM), ("gutter", -GUTTER_DEPTH_MM)):
@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
                 scene = led_scene(obj, rig, rng=100 + trial)
                 frame = virtual_frame(rig, scene, rng=100 + trial)
                 imp.append(abs(measured_object_height(measure_height(frame, cal).height_mm, scene.height_mm) - real))
-                th = thesis_height(frame, cal.thesis_normalization, params)
+                th = rowwise_height(frame, cal.rowwise_normalization, params)
                 fai.append(abs(measured_object_height(th.height_mm, scene.height_mm) - real))
             row[obj] = (float(np.mean(imp)), float(np.mean(fai)))
         acc_rows.append(row)
@@ -115,21 +115,21 @@ def main(argv: list[str] | None = None) -> int:
         measure_height(frame, cal)  # compile and build the tables outside the timing
         cpu_i, wall_i = _best(lambda f=frame, c=cal: measure_height(f, c), args.repeat)
         cpu_t, wall_t = _best(
-            lambda f=frame, c=cal, p=params: thesis_height(f, c.thesis_normalization, p), args.thesis_repeat
+            lambda f=frame, c=cal, p=params: rowwise_height(f, c.rowwise_normalization, p), args.rowwise_repeat
         )
         speed_rows.append((name, 1 / cpu_i, 1 / wall_i, 1 / cpu_t, 1 / wall_t))
         print(f"  {name}: done", flush=True)
 
     print(
         "\nTable 5.3 form: mean error (mm) of the measured object height, mean of "
-        f"{args.trials} trials; the thesis's figure in mm and the improved one's ratio to it"
+        f"{args.trials} trials; the published method's figure in mm and the improved one's ratio to it"
     )
     print(
-        f"{'resolution':>11} {'px mm':>6} | {'thesis':>7} | {'block imp':>9} {'faithful':>9} {'x better':>8} | "
+        f"{'resolution':>11} {'px mm':>6} | {'published':>9} | {'block imp':>9} {'faithful':>9} {'x better':>8} | "
         f"{'gutter imp':>10} {'faithful':>9} {'x better':>8}"
     )
     for r in acc_rows:
-        th = 10 * THESIS_ERROR_CM[r["size"]]
+        th = 10 * PUBLISHED_ERROR_CM[r["size"]]
         bi, bf = r["block"]
         gi, gf = r["gutter"]
         print(
@@ -142,13 +142,13 @@ def main(argv: list[str] | None = None) -> int:
         "platform speed by Table 5.2's rule (km/h, 1 m frame, two frames per metre)"
     )
     print(
-        f"{'resolution':>11} | {'thesis RPi4':>11} | {'improved':>17} | {'NumPy row loop':>17} | {'ratio':>6} | "
-        f"{'km/h improved':>13} {'km/h thesis':>11}"
+        f"{'resolution':>11} | {'published RPi4':>15} | {'improved':>17} | {'NumPy row loop':>17} | {'ratio':>6} | "
+        f"{'km/h improved':>13} {'km/h published':>14}"
     )
     for name, fi, wi, ft, wt in speed_rows:
         print(
-            f"{name:>11} | {THESIS_FPS[name]:11.2f} | {fi:8.1f} ({wi:6.1f}) | {ft:8.2f} ({wt:6.2f}) | "
-            f"{fi / ft:6.0f} | {platform_speed_kmh(fi):13.1f} {platform_speed_kmh(THESIS_FPS[name]):11.2f}"
+            f"{name:>11} | {PUBLISHED_FPS[name]:11.2f} | {fi:8.1f} ({wi:6.1f}) | {ft:8.2f} ({wt:6.2f}) | "
+            f"{fi / ft:6.0f} | {platform_speed_kmh(fi):13.1f} {platform_speed_kmh(PUBLISHED_FPS[name]):11.2f}"
         )
 
     rig = base.with_size(LED_RIG_PRESETS["800x600"])

@@ -49,8 +49,8 @@ def test_measure_block(cal_dir: Path, tmp_path: Path) -> None:
     assert again.exit_code == 1
 
 
-def test_measure_thesis_and_bad_input(cal_dir: Path, tmp_path: Path) -> None:
-    result = _run("photometric", "measure", str(cal_dir), "--out", str(tmp_path / "t"), "--algorithm", "thesis",
+def test_measure_rowwise_and_bad_input(cal_dir: Path, tmp_path: Path) -> None:
+    result = _run("photometric", "measure", str(cal_dir), "--out", str(tmp_path / "t"), "--algorithm", "rowwise",
                   "--scene", "gutter")  # fmt: skip
     assert result.exit_code == 0, result.output
     bad = _run("photometric", "measure", str(cal_dir), "--out", str(tmp_path / "b"), "--algorithm", "magic")

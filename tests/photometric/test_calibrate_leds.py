@@ -103,7 +103,7 @@ def test_calibration_folder_round_trip(tmp_path, small_led_calibration) -> None:
     back = load_calibration(out)
     assert back.to_dict() == cal.to_dict()
     np.testing.assert_array_equal(back.normalization.red, cal.normalization.red)
-    np.testing.assert_array_equal(back.thesis_normalization.blue, cal.thesis_normalization.blue)
+    np.testing.assert_array_equal(back.rowwise_normalization.blue, cal.rowwise_normalization.blue)
     with pytest.raises(OutputExistsError):
         save_calibration(out, cal)
     with pytest.raises(MissingFileError):

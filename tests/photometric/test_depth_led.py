@@ -8,16 +8,16 @@ import pytest
 from lightscan._core.errors import InputError, ShapeError
 from lightscan.photometric.depth import measure_height, measure_height_numpy
 from lightscan.photometric.evaluate import measured_object_height
-from lightscan.photometric.thesis import ThesisParams, thesis_height
+from lightscan.photometric.rowwise import RowwiseParams, rowwise_height
 from lightscan.photometric.virtual import virtual_frame
 from lightscan.sim.led_scenes import BLOCK_HEIGHT_MM, GUTTER_DEPTH_MM, led_scene
 
 #: Table 5.3's smallest mean error (1920x1200: 0.81 cm); the improved algorithm must be 4x better.
-THESIS_BEST_ERROR_MM = 8.1
-TARGET_ERROR_MM = THESIS_BEST_ERROR_MM / 4
+PUBLISHED_BEST_ERROR_MM = 8.1
+TARGET_ERROR_MM = PUBLISHED_BEST_ERROR_MM / 4
 #: Kernel and reference differ by float32 vs float64 rounding in q and the tables.
 REFERENCE_MM = 0.05
-#: Trials per object, as the thesis's three measurements.
+#: Trials per object, as the published method's three measurements.
 TRIALS = 3
 
 
@@ -32,15 +32,15 @@ def test_kernel_matches_the_numpy_reference(small_led_rig, small_led_calibration
 
 
 @pytest.mark.parametrize(("name", "real_mm"), [("block", BLOCK_HEIGHT_MM), ("gutter", -GUTTER_DEPTH_MM)])
-def test_mean_error_is_4x_below_the_thesis(name, real_mm, small_led_rig, small_led_calibration) -> None:
+def test_mean_error_is_4x_below_the_published_figures(name, real_mm, small_led_rig, small_led_calibration) -> None:
     cal = small_led_calibration
     improved, faithful = [], []
     for trial in range(TRIALS):
         scene = led_scene(name, small_led_rig, rng=100 + trial)
         frame = virtual_frame(small_led_rig, scene, rng=100 + trial)
         improved.append(abs(measured_object_height(measure_height(frame, cal).height_mm, scene.height_mm) - real_mm))
-        th = thesis_height(
-            frame, cal.thesis_normalization, ThesisParams(pixel_mm=cal.pixel_mm, slope_gain=cal.thesis_gain)
+        th = rowwise_height(
+            frame, cal.rowwise_normalization, RowwiseParams(pixel_mm=cal.pixel_mm, slope_gain=cal.rowwise_gain)
         )
         faithful.append(abs(measured_object_height(th.height_mm, scene.height_mm) - real_mm))
     assert np.mean(improved) < TARGET_ERROR_MM

@@ -44,7 +44,7 @@ def test_green_share_paint_mask() -> None:
 
 @pytest.fixture(scope="module")
 def svga_rig_and_calibration():
-    """The thesis's smallest resolution (800x600), where the claim is made."""
+    """The published method's smallest resolution (800x600), where the claim is made."""
     rig, _ = balance_virtual_rig(LedRig.preset("800x600"), rng=0)
     return rig, virtual_calibration(rig, rng=2, curve=virtual_slope_curve(rig, rng=1, width_px=CURVE_WIDTH_PX))
 

@@ -9,7 +9,7 @@ from lightscan._core.errors import InputError
 from lightscan.photometric.depth import HeightResult
 from lightscan.photometric.video import StreamReport, platform_speed_kmh, run_stream
 
-#: Table 5.1 (FPS) and Table 5.2 (km/h) of the thesis, printed to two decimals.
+#: Table 5.1 (FPS) and Table 5.2 (km/h) of the published method, printed to two decimals.
 TABLE_5_1_FPS = (11.87, 6.24, 3.64, 1.76)
 TABLE_5_2_KMH = (21.36, 11.23, 6.55, 3.16)
 

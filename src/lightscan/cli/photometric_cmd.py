@@ -64,7 +64,7 @@ def calibrate_cmd(
     table.add_row("blue array power", f"x {rig.blue.power / rig.red.power:.3f} of the red one")
     table.add_row("pixel size", f"{cal.pixel_mm:.4f} mm")
     table.add_row("slope curve", f"{len(curve.slopes)} tilts x {len(curve.heights_mm)} heights x {curve.n_bins} bands")
-    table.add_row("published slope gain", f"{cal.thesis_gain:.4f} per unit of blue/red")
+    table.add_row("published slope gain", f"{cal.rowwise_gain:.4f} per unit of blue/red")
     table.add_row("paint tolerance", f"{cal.paint_log_tolerance:.3f} (ln of brightness)")
     table.add_row("written", str(folder))
     console.print(table)
@@ -78,7 +78,7 @@ def measure_cmd(
         str, typer.Option(help="Virtual scene: flat, block, gutter, bump, potholes, cracks, paint, wet.")
     ] = "block",
     frame: Annotated[Path | None, typer.Option(help="An RGB image to measure instead of a virtual scene.")] = None,
-    algorithm: Annotated[str, typer.Option(help="improved or thesis (the published row loop).")] = "improved",
+    algorithm: Annotated[str, typer.Option(help="improved or rowwise (the published row-by-row method).")] = "improved",
     seed: Annotated[int, typer.Option(help="Road patch and noise of the virtual frame.")] = 1,
     overwrite: Annotated[bool, typer.Option(help="Write into an existing non-empty folder.")] = False,
 ) -> None:
@@ -92,12 +92,12 @@ def measure_cmd(
     from lightscan.photometric.depth import measure_height
     from lightscan.photometric.evaluate import measured_object_height
     from lightscan.photometric.output import save_level_map, write_height_mesh
-    from lightscan.photometric.thesis import ThesisParams, thesis_height
+    from lightscan.photometric.rowwise import RowwiseParams, rowwise_height
     from lightscan.photometric.virtual import virtual_frame
     from lightscan.sim.led_scenes import led_scene
 
     try:
-        check_choice(algorithm, ("improved", "thesis"), "algorithm")
+        check_choice(algorithm, ("improved", "rowwise"), "algorithm")
         rig, cal = _load(calibration)
         truth = None
         if frame is not None:
@@ -121,8 +121,8 @@ def measure_cmd(
             res = measure_height(image, cal)
             height, valid = res.height_mm, res.valid
         else:
-            th = thesis_height(
-                image, cal.thesis_normalization, ThesisParams(pixel_mm=cal.pixel_mm, slope_gain=cal.thesis_gain)
+            th = rowwise_height(
+                image, cal.rowwise_normalization, RowwiseParams(pixel_mm=cal.pixel_mm, slope_gain=cal.rowwise_gain)
             )
             height, valid = th.height_mm.astype(np.float32), np.ones(cal.shape, bool)
         folder = ensure_new_dir(out, overwrite=overwrite)

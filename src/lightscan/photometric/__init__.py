@@ -1,6 +1,6 @@
 """Two-colour LED depth: height maps from the red/blue ratio of one RGB camera.
 
-The published algorithm step by step (:mod:`~lightscan.photometric.thesis`), the
+The published algorithm step by step (:mod:`~lightscan.photometric.rowwise`), the
 improved one (:mod:`~lightscan.photometric.depth`: calibrated slopes, masks, anchored
 least squares), calibration (:mod:`~lightscan.photometric.calibrate`), video
 (:mod:`~lightscan.photometric.video`) and the user's output
@@ -22,14 +22,14 @@ from lightscan.photometric.depth import HeightResult, measure_height, measure_he
 from lightscan.photometric.integrate import border_anchors, frankot_chellappa, integrate_rows, integrate_rows_numpy
 from lightscan.photometric.masks import green_share, paint_mask, specular_mask
 from lightscan.photometric.output import height_points, level_colour_map, save_level_map, write_height_mesh
-from lightscan.photometric.thesis import (
+from lightscan.photometric.rowwise import (
     Normalization,
-    ThesisParams,
-    ThesisResult,
+    RowwiseParams,
+    RowwiseResult,
     flat_level,
     normalization_from_frame,
     pixel_size_mm,
-    thesis_height,
+    rowwise_height,
 )
 
 __all__ = [
@@ -38,8 +38,8 @@ __all__ = [
     "LedCalibration",
     "Normalization",
     "SlopeCurve",
-    "ThesisParams",
-    "ThesisResult",
+    "RowwiseParams",
+    "RowwiseResult",
     "auto_balance",
     "border_anchors",
     "fit_slope_curve",
@@ -61,6 +61,6 @@ __all__ = [
     "save_calibration",
     "save_level_map",
     "specular_mask",
-    "thesis_height",
+    "rowwise_height",
     "write_height_mesh",
 ]

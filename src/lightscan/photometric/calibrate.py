@@ -34,7 +34,7 @@ import numpy as np
 from lightscan._core.errors import CalibrationError, FileFormatError, InputError, MissingFileError, ShapeError
 from lightscan._core.files import atomic_path, atomic_write_text, ensure_new_dir
 from lightscan._core.validation import check_choice, check_positive
-from lightscan.photometric.thesis import Normalization, normalization_from_frame
+from lightscan.photometric.rowwise import Normalization, normalization_from_frame
 
 __all__ = [
     "CALIBRATION_VERSION",
@@ -532,22 +532,22 @@ class LedCalibration:
     pixel_mm                mm/px    pixel footprint on the reference plane
     blue_side               --       side of the blue array in the image
     curve                   --       ratio -> slope curve (:class:`SlopeCurve`)
-    thesis_gain             1/ratio  linear factor of the published algorithm
+    rowwise_gain             1/ratio  linear factor of the published algorithm
     paint_log_tolerance     --       largest brightness excess a slope shows (ln)
     saturation_dn           DN       clipped level of the specular test
     balance                 --       LED balance of the white reference, or None
     normalization           --       per-pixel factors from the empty surface, smoothed
                                      (the light's distribution without the road's texture)
-    thesis_normalization    --       the published unsmoothed matrices (eq. 3.1-3.2)
+    rowwise_normalization    --       the published unsmoothed matrices (eq. 3.1-3.2)
     ======================  =======  ====================================================
     """
 
     pixel_mm: float
     blue_side: Side
     curve: SlopeCurve
-    thesis_gain: float
+    rowwise_gain: float
     normalization: Normalization
-    thesis_normalization: Normalization
+    rowwise_normalization: Normalization
     paint_log_tolerance: float = 0.25
     saturation_dn: float = 250.0
     balance: LedBalance | None = None
@@ -556,7 +556,7 @@ class LedCalibration:
     def __post_init__(self) -> None:
         check_positive(self.pixel_mm, "pixel_mm")
         check_choice(self.blue_side, ("left", "right"), "blue_side")
-        check_positive(self.thesis_gain, "thesis_gain")
+        check_positive(self.rowwise_gain, "rowwise_gain")
         check_positive(self.paint_log_tolerance, "paint_log_tolerance")
         check_positive(self.saturation_dn, "saturation_dn")
 
@@ -574,7 +574,7 @@ class LedCalibration:
             "pixel_mm": self.pixel_mm,
             "blue_side": self.blue_side,
             "curve": self.curve.to_dict(),
-            "thesis_gain": self.thesis_gain,
+            "rowwise_gain": self.rowwise_gain,
             "paint_log_tolerance": self.paint_log_tolerance,
             "saturation_dn": self.saturation_dn,
             "balance": None if self.balance is None else self.balance.to_dict(),
@@ -583,7 +583,7 @@ class LedCalibration:
 
     @classmethod
     def from_dict(
-        cls, data: dict[str, Any], normalization: Normalization, thesis_normalization: Normalization
+        cls, data: dict[str, Any], normalization: Normalization, rowwise_normalization: Normalization
     ) -> LedCalibration:
         if data.get("version") != CALIBRATION_VERSION:
             raise FileFormatError(f"version: expected {CALIBRATION_VERSION}, got {data.get('version')!r}")
@@ -592,9 +592,9 @@ class LedCalibration:
                 pixel_mm=float(data["pixel_mm"]),
                 blue_side=data["blue_side"],
                 curve=SlopeCurve.from_dict(data["curve"]),
-                thesis_gain=float(data["thesis_gain"]),
+                rowwise_gain=float(data["rowwise_gain"]),
                 normalization=normalization,
-                thesis_normalization=thesis_normalization,
+                rowwise_normalization=rowwise_normalization,
                 paint_log_tolerance=float(data["paint_log_tolerance"]),
                 saturation_dn=float(data["saturation_dn"]),
                 balance=None if data.get("balance") is None else LedBalance.from_dict(data["balance"]),
@@ -644,9 +644,9 @@ class LedCalibration:
             pixel_mm=pixel_mm,
             blue_side=blue_side,
             curve=curve,
-            thesis_gain=gain,
+            rowwise_gain=gain,
             normalization=norm,
-            thesis_normalization=normalization_from_frame(empty_frame),
+            rowwise_normalization=normalization_from_frame(empty_frame),
             paint_log_tolerance=tol,
             saturation_dn=saturation_dn,
             balance=None if white_frame is None else led_balance(white_frame),
@@ -731,9 +731,9 @@ def save_calibration(folder: PathLike, calibration: LedCalibration, *, overwrite
             red=calibration.normalization.red,
             blue=calibration.normalization.blue,
             level_dn=np.float64(calibration.normalization.level_dn),
-            thesis_red=calibration.thesis_normalization.red,
-            thesis_blue=calibration.thesis_normalization.blue,
-            thesis_level_dn=np.float64(calibration.thesis_normalization.level_dn),
+            rowwise_red=calibration.rowwise_normalization.red,
+            rowwise_blue=calibration.rowwise_normalization.blue,
+            rowwise_level_dn=np.float64(calibration.rowwise_normalization.level_dn),
         )
     return out
 
@@ -757,7 +757,7 @@ def load_calibration(folder: PathLike) -> LedCalibration:
         data = json.loads(jpath.read_text())
         with np.load(npath) as z:
             norm = Normalization(red=z["red"], blue=z["blue"], level_dn=float(z["level_dn"]))
-            thesis = Normalization(red=z["thesis_red"], blue=z["thesis_blue"], level_dn=float(z["thesis_level_dn"]))
+            rowwise = Normalization(red=z["rowwise_red"], blue=z["rowwise_blue"], level_dn=float(z["rowwise_level_dn"]))
     except (OSError, ValueError, KeyError) as exc:
         raise FileFormatError(f"folder: cannot read the calibration in {str(base)!r}: {exc}") from exc
-    return LedCalibration.from_dict(data, norm, thesis)
+    return LedCalibration.from_dict(data, norm, rowwise)

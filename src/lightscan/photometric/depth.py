@@ -1,6 +1,6 @@
 """The improved two-colour depth: calibrated slopes, masks, anchored least squares, compiled.
 
-Differences from the published algorithm (:mod:`lightscan.photometric.thesis`):
+Differences from the published algorithm (:mod:`lightscan.photometric.rowwise`):
 
 ===========================  ===============================================================
 published                    here

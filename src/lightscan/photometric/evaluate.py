@@ -1,6 +1,6 @@
-"""Accuracy in the thesis's form (Table 5.3): the object's measured height against its real one.
+"""Accuracy in the published method's form (Table 5.3): the object's measured height against its real one.
 
-The thesis measures one object (the 5 cm block, the 2.7 cm gutter) "again", three times
+The published method measures one object (the 5 cm block, the 2.7 cm gutter) "again", three times
 per resolution, and reports the mean of the errors of the measured height. Here the
 measured height of an object is the median height over its top (the block) or floor (the
 gutter) minus the median over the road around it, both regions taken from the ground

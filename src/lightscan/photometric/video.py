@@ -1,10 +1,10 @@
 """Real-time video: a camera stream or a video file measured frame by frame.
 
-The camera delivers frames at its own rate (``source_fps``, 30 for the thesis's
+The camera delivers frames at its own rate (``source_fps``, 30 for the published method's
 camera). When measuring one frame takes longer than the gap to the next, the frames
 that arrived meanwhile are dropped, except the newest, which is measured next (a
 camera's latest-frame policy): the report counts them. The throughput gives the
-platform speed by the thesis's rule (Table 5.2): consecutive measured frames overlap by
+platform speed by the published method's rule (Table 5.2): consecutive measured frames overlap by
 half a frame, so the platform may advance half a frame length per measured frame.
 
 ==========================  ===========================================================
@@ -33,7 +33,7 @@ from lightscan.photometric.depth import HeightResult, measure_height
 __all__ = ["STREAM_REPORT_VERSION", "StreamReport", "platform_speed_kmh", "run_stream", "video_frames"]
 
 STREAM_REPORT_VERSION = 1
-#: Frames per frame length along the travel (the thesis: two frames per metre of a 1 m frame).
+#: Frames per frame length along the travel (the published method: two frames per metre of a 1 m frame).
 FRAMES_PER_LENGTH = 2.0
 
 
@@ -45,14 +45,14 @@ def platform_speed_kmh(fps: float, frame_length_m: float = 1.0, frames_per_lengt
     fps : float
         Measured frames per second.
     frame_length_m : float
-        Length of the field along the travel (m); the thesis's frame covers 1 m.
+        Length of the field along the travel (m); the published method's frame covers 1 m.
     frames_per_length : float
         Measured frames per field length (2: each frame moves by half a frame).
 
     Returns
     -------
     float
-        km/h. ``platform_speed_kmh(11.87)`` is the thesis's 21.37 km/h at 800x600.
+        km/h. ``platform_speed_kmh(11.87)`` is the published method's 21.37 km/h at 800x600.
 
     Raises
     ------

@@ -33,7 +33,7 @@ from lightscan.photometric.calibrate import (
     band_contrasts,
     fit_slope_curve,
 )
-from lightscan.photometric.thesis import normalization_from_frame
+from lightscan.photometric.rowwise import normalization_from_frame
 from lightscan.sim.led_rig import LedRig, render_led_frame
 from lightscan.sim.led_scenes import LedScene, led_scene
 

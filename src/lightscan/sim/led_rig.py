@@ -53,7 +53,7 @@ the rows (exact agreement).
 
 Light is carried in three bands (R, G, B); the red array emits only in the R band and the
 blue one only in the B band, so everything a camera channel sees of the other array's
-light comes from the cross-talk matrix (the camera's filters), as the thesis's single-LED
+light comes from the cross-talk matrix (the camera's filters), as the published method's single-LED
 histograms show: a little of the red light in the blue channel and slightly more of the
 blue light in the red channel.
 
@@ -118,7 +118,7 @@ DEFAULT_LED_CROSSTALK: tuple[tuple[float, float, float], ...] = (
     (0.02, 0.10, 1.00),
 )
 
-#: The thesis's four camera resolutions (name -> size); the aliases are the usual names.
+#: The published method's four camera resolutions (name -> size); the aliases are the usual names.
 LED_RIG_PRESETS: dict[str, ImageSize] = {
     "800x600": ImageSize(800, 600),
     "1360x768": ImageSize(1360, 768),
@@ -455,7 +455,7 @@ class LedRig:
 
     @classmethod
     def preset(cls, name: str) -> LedRig:
-        """The default rig at one of the thesis's resolutions, same field of view.
+        """The default rig at one of the published method's resolutions, same field of view.
 
         Parameters
         ----------

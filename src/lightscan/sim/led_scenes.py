@@ -36,7 +36,7 @@ the normalisation frame saw (use another ``rng`` for a normalisation frame of an
 
 The block's and the gutter's sides are chamfers, not steps: the method measures slopes
 that both arrays light. A side steeper than an array's elevation (about 34-49° over the
-default field) is dark in that array's light and casts a shadow behind it (the thesis's
+default field) is dark in that array's light and casts a shadow behind it (the published method's
 "tails"); ``side_deg`` up to 85° builds such a block or gutter.
 
 Examples
@@ -82,11 +82,11 @@ __all__ = [
     "slope_truth",
 ]
 
-#: Height of the block (thesis §3.2), mm.
+#: Height of the block, mm.
 BLOCK_HEIGHT_MM = 50.0
-#: Depth of the gutter (thesis §5.3), mm.
+#: Depth of the gutter, mm.
 GUTTER_DEPTH_MM = 27.0
-#: Height of the rock-like bump (thesis §5.3.2), mm.
+#: Height of the rock-like bump, mm.
 BUMP_HEIGHT_MM = 19.0
 #: Mean albedo of the asphalt (grey, all bands).
 ASPHALT_ALBEDO = 0.30

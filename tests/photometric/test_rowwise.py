@@ -6,27 +6,27 @@ import numpy as np
 import pytest
 
 from lightscan._core.errors import InputError, ShapeError
-from lightscan.photometric.thesis import (
-    THESIS_L,
-    THESIS_TAU1,
-    ThesisParams,
+from lightscan.photometric.rowwise import (
+    ROWWISE_L,
+    ROWWISE_TAU1,
+    RowwiseParams,
     flat_level,
     integrate_row_from_start,
     normalization_from_frame,
     pixel_size_mm,
-    thesis_height,
+    rowwise_height,
 )
 from lightscan.photometric.virtual import virtual_frame
 from lightscan.sim.led_scenes import BLOCK_HEIGHT_MM, led_scene
 
-#: The thesis's own block error (Table 5.3, 800x600): the faithful algorithm is expected
+#: The published method's own block error (Table 5.3, 800x600): the faithful algorithm is expected
 #: to land in that range on the virtual rig, not better by an order of magnitude.
-THESIS_800_ERROR_MM = 16.3
+PUBLISHED_800_ERROR_MM = 16.3
 
 
-def test_thesis_constants() -> None:
-    assert THESIS_TAU1 == 0.1
-    assert THESIS_L == 0.6
+def test_rowwise_constants() -> None:
+    assert ROWWISE_TAU1 == 0.1
+    assert ROWWISE_L == 0.6
 
 
 def test_pixel_size_follows_eq_3_7_3_8() -> None:
@@ -68,8 +68,8 @@ def test_both_directions_agree_on_a_clean_ramp() -> None:
     h, w = 20, 200
     empty = np.full((h, w, 3), 100, dtype=np.uint8)
     frame = _ramp_frame(h, w, 60, 100, 1.44)  # blue/red 1.44, red/blue 0.694
-    params = ThesisParams(pixel_mm=1.0, slope_gain=1.0, kernel_px=1)
-    res = thesis_height(frame, normalization_from_frame(empty), params)
+    params = RowwiseParams(pixel_mm=1.0, slope_gain=1.0, kernel_px=1)
+    res = rowwise_height(frame, normalization_from_frame(empty), params)
     ratio = round(100 * 1.2) / round(100 / 1.2)
     # FinalMean of the row: the slope pixels lie within l = 0.6 of the flat level, so eq. 3.5
     # keeps them and the flat level is the row's mean; the blue pass climbs by
@@ -87,16 +87,16 @@ def test_shape_errors() -> None:
     empty = np.full((10, 20, 3), 100, dtype=np.uint8)
     norm = normalization_from_frame(empty)
     with pytest.raises(ShapeError, match="frame"):
-        thesis_height(np.zeros((10, 21, 3), np.uint8), norm, ThesisParams(pixel_mm=1.0))
+        rowwise_height(np.zeros((10, 21, 3), np.uint8), norm, RowwiseParams(pixel_mm=1.0))
     with pytest.raises(ShapeError):
         normalization_from_frame(np.zeros((10, 20), np.uint8))
     with pytest.raises(InputError, match="kernel_px"):
-        ThesisParams(pixel_mm=1.0, kernel_px=4)
+        RowwiseParams(pixel_mm=1.0, kernel_px=4)
 
 
 def test_params_round_trip() -> None:
-    p = ThesisParams(pixel_mm=0.26, blue_side="right", slope_gain=0.55)
-    assert ThesisParams.from_dict(p.to_dict()) == p
+    p = RowwiseParams(pixel_mm=0.26, blue_side="right", slope_gain=0.55)
+    assert RowwiseParams.from_dict(p.to_dict()) == p
 
 
 def test_faithful_block_overreads_steep_sides(small_led_rig, small_led_calibration) -> None:
@@ -108,8 +108,8 @@ def test_faithful_block_overreads_steep_sides(small_led_rig, small_led_calibrati
     cal = small_led_calibration
     scene = led_scene("block", small_led_rig, rng=5)
     frame = virtual_frame(small_led_rig, scene, rng=5)
-    params = ThesisParams(pixel_mm=cal.pixel_mm, slope_gain=cal.thesis_gain)
-    res = thesis_height(frame, cal.thesis_normalization, params)
+    params = RowwiseParams(pixel_mm=cal.pixel_mm, slope_gain=cal.rowwise_gain)
+    res = rowwise_height(frame, cal.rowwise_normalization, params)
     top = scene.height_mm > BLOCK_HEIGHT_MM - 0.5
     measured = float(np.median(res.height_mm[top]))
     assert measured > BLOCK_HEIGHT_MM

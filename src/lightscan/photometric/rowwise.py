@@ -46,24 +46,24 @@ from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.validation import check_choice, check_positive
 
 __all__ = [
-    "THESIS_L",
-    "THESIS_TAU1",
+    "ROWWISE_L",
+    "ROWWISE_TAU1",
     "Normalization",
-    "ThesisParams",
-    "ThesisResult",
+    "RowwiseParams",
+    "RowwiseResult",
     "flat_level",
     "integrate_row_from_start",
     "normalization_from_frame",
     "pixel_size_mm",
-    "thesis_height",
+    "rowwise_height",
 ]
 
 #: First threshold of the flat-level search (ratio units), eq. 3.3.
-THESIS_TAU1 = 0.1
+ROWWISE_TAU1 = 0.1
 #: Second threshold of the flat-level search (ratio units), eq. 3.5.
-THESIS_L = 0.6
+ROWWISE_L = 0.6
 #: Side length of the Gaussian filter on the ratio maps (px).
-THESIS_KERNEL_PX = 5
+ROWWISE_KERNEL_PX = 5
 #: Smallest channel value used as a divisor (DN): keeps black pixels finite.
 _MIN_DN = 1.0
 
@@ -102,7 +102,7 @@ def pixel_size_mm(distance_mm: float, focal_mm: float, sensor_width_mm: float, i
 
 
 @dataclass(frozen=True)
-class ThesisParams:
+class RowwiseParams:
     """Parameters of the published algorithm.
 
     ==============  ========  =====================================================
@@ -119,10 +119,10 @@ class ThesisParams:
 
     pixel_mm: float
     blue_side: Side = "left"
-    tau1: float = THESIS_TAU1
-    l: float = THESIS_L  # noqa: E741 (the published symbol)
+    tau1: float = ROWWISE_TAU1
+    l: float = ROWWISE_L  # noqa: E741 (the published symbol)
     slope_gain: float = 1.0
-    kernel_px: int = THESIS_KERNEL_PX
+    kernel_px: int = ROWWISE_KERNEL_PX
 
     def __post_init__(self) -> None:
         check_positive(self.pixel_mm, "pixel_mm")
@@ -146,18 +146,18 @@ class ThesisParams:
         }
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> ThesisParams:
+    def from_dict(cls, data: dict[str, Any]) -> RowwiseParams:
         try:
             return cls(
                 pixel_mm=float(data["pixel_mm"]),
                 blue_side=data.get("blue_side", "left"),
-                tau1=float(data.get("tau1", THESIS_TAU1)),
-                l=float(data.get("l", THESIS_L)),
+                tau1=float(data.get("tau1", ROWWISE_TAU1)),
+                l=float(data.get("l", ROWWISE_L)),
                 slope_gain=float(data.get("slope_gain", 1.0)),
-                kernel_px=int(data.get("kernel_px", THESIS_KERNEL_PX)),
+                kernel_px=int(data.get("kernel_px", ROWWISE_KERNEL_PX)),
             )
         except (KeyError, TypeError, ValueError) as exc:
-            raise InputError(f"ThesisParams: expected a mapping with at least 'pixel_mm', got {data!r}") from exc
+            raise InputError(f"RowwiseParams: expected a mapping with at least 'pixel_mm', got {data!r}") from exc
 
 
 @dataclass(frozen=True)
@@ -228,7 +228,7 @@ def normalization_from_frame(empty_frame: np.ndarray, *, smooth_px: float = 0.0)
     return Normalization(red=(m / r0).astype(np.float32), blue=(m / b0).astype(np.float32), level_dn=m)
 
 
-def flat_level(row: np.ndarray, tau1: float = THESIS_TAU1, l: float = THESIS_L) -> float:  # noqa: E741
+def flat_level(row: np.ndarray, tau1: float = ROWWISE_TAU1, l: float = ROWWISE_L) -> float:  # noqa: E741
     """The flat level of one row of a ratio map (eq. 3.3-3.6).
 
     Parameters
@@ -271,7 +271,7 @@ def integrate_row_from_start(slope_mm: np.ndarray) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class ThesisResult:
+class RowwiseResult:
     """What the published algorithm produces for one frame (all (H, W)).
 
     ==============  ======  =====================================================
@@ -298,7 +298,7 @@ class ThesisResult:
         for name in ("height_blue_mm", "height_red_mm", "ratio_br", "ratio_rb", "slope_mask"):
             if np.asarray(getattr(self, name)).shape != shape:
                 raise ShapeError(
-                    f"ThesisResult.{name}: expected shape {shape}, got {np.asarray(getattr(self, name)).shape}"
+                    f"RowwiseResult.{name}: expected shape {shape}, got {np.asarray(getattr(self, name)).shape}"
                 )
 
 
@@ -312,7 +312,7 @@ def _ratio_maps(frame: np.ndarray, norm: Normalization, kernel_px: int) -> tuple
     return ratio_br, ratio_rb
 
 
-def _one_pass(ratio: np.ndarray, params: ThesisParams, reverse: bool) -> tuple[np.ndarray, np.ndarray]:
+def _one_pass(ratio: np.ndarray, params: RowwiseParams, reverse: bool) -> tuple[np.ndarray, np.ndarray]:
     """Integrate every row of one ratio map; ``reverse`` runs right to left."""
     h, w = ratio.shape
     height = np.zeros((h, w), dtype=np.float64)
@@ -329,7 +329,7 @@ def _one_pass(ratio: np.ndarray, params: ThesisParams, reverse: bool) -> tuple[n
     return height, spotted
 
 
-def thesis_height(frame: np.ndarray, normalization: Normalization, params: ThesisParams) -> ThesisResult:
+def rowwise_height(frame: np.ndarray, normalization: Normalization, params: RowwiseParams) -> RowwiseResult:
     """Height map of one frame by the published algorithm (a Python loop over rows).
 
     Parameters
@@ -338,12 +338,12 @@ def thesis_height(frame: np.ndarray, normalization: Normalization, params: Thesi
         RGB frame (R, G, B) with both arrays on.
     normalization : Normalization
         From :func:`normalization_from_frame` on the empty surface.
-    params : ThesisParams
+    params : RowwiseParams
         Pixel size, side of the blue array, thresholds, slope gain.
 
     Returns
     -------
-    ThesisResult
+    RowwiseResult
         Combined and per-direction heights (mm, positive above the reference level),
         the ratio maps and the spotted slopes.
 
@@ -361,7 +361,7 @@ def thesis_height(frame: np.ndarray, normalization: Normalization, params: Thesi
     h_blue, s_blue = _one_pass(ratio_br, params, reverse=not blue_left)
     h_red, s_red = _one_pass(ratio_rb, params, reverse=blue_left)
     combined = 0.5 * (h_blue + h_red)
-    return ThesisResult(
+    return RowwiseResult(
         height_mm=combined,
         height_blue_mm=h_blue,
         height_red_mm=h_red,
