@@ -40,7 +40,7 @@ from numba import njit
 
 from lightscan._core.errors import InputError, ShapeError
 from lightscan.photometric.calibrate import LedCalibration
-from lightscan.photometric.integrate import integrate_rows_numpy
+from lightscan.photometric.integrate import anchor_line, integrate_rows_numpy
 from lightscan.photometric.masks import specular_mask
 
 __all__ = ["DEFAULT_BORDER_PX", "HeightResult", "measure_height", "measure_height_numpy"]
@@ -270,15 +270,7 @@ def _anchored_cumsum(steps: np.ndarray, masked: np.ndarray, border_px: int, out:
             sxx += x * x
             sxz += x * acc
         acc += steps[j]
-    a = 0.0
-    c = 0.0
-    if n > 0.0:
-        den = n * sxx - sx * sx
-        if den > 1e-9 * n * n * w * w:
-            c = (n * sxz - sx * sz) / den
-            a = (sz - c * sx) / n
-        else:
-            a = sz / n
+    a, c = anchor_line(n, sx, sz, sxx, sxz, w)
     for j in range(w):
         out[j] = out[j] - (a + c * j)
 

@@ -32,7 +32,7 @@ from numba import njit
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.validation import check_positive
 
-__all__ = ["border_anchors", "frankot_chellappa", "integrate_rows", "integrate_rows_numpy"]
+__all__ = ["anchor_line", "border_anchors", "frankot_chellappa", "integrate_rows", "integrate_rows_numpy"]
 
 
 def border_anchors(shape: tuple[int, int], border_px: int) -> np.ndarray:
@@ -65,6 +65,25 @@ def _check(slope: np.ndarray, anchors: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 @njit(cache=True, error_model="numpy")
+def anchor_line(n: float, sx: float, sz: float, sxx: float, sxz: float, w: int) -> tuple[float, float]:
+    """Least-squares line ``z = a + b x`` from the sums over ``n`` anchor points (``sx``, ``sz``, ``sxx``, ``sxz``).
+
+    A constant (``b = 0``) when the anchors span too little of the ``w``-pixel row to fix a slope;
+    ``(0, 0)`` without anchors.
+    """
+    a = 0.0
+    b = 0.0
+    if n > 0.0:
+        den = n * sxx - sx * sx
+        if den > 1e-9 * n * n * w * w:
+            b = (n * sxz - sx * sz) / den
+            a = (sz - b * sx) / n
+        else:
+            a = sz / n
+    return a, b
+
+
+@njit(cache=True, error_model="numpy")
 def _integrate_rows_kernel(slope: np.ndarray, anchors: np.ndarray, pixel_mm: float, out: np.ndarray) -> None:
     h, w = slope.shape
     for i in range(h):
@@ -85,15 +104,7 @@ def _integrate_rows_kernel(slope: np.ndarray, anchors: np.ndarray, pixel_mm: flo
                 sxx += x * x
                 sxz += x * acc
             acc += slope[i, j] * pixel_mm
-        a = 0.0
-        b = 0.0
-        if n > 0.0:
-            den = n * sxx - sx * sx
-            if den > 1e-9 * n * n * w * w:
-                b = (n * sxz - sx * sz) / den
-                a = (sz - b * sx) / n
-            else:
-                a = sz / n
+        a, b = anchor_line(n, sx, sz, sxx, sxz, w)
         for j in range(w):
             out[i, j] = out[i, j] - (a + b * j)
 
