@@ -16,7 +16,10 @@ Layout (paths relative to the scan folder; ``<i>`` is the camera index)::
 
 Every file is written atomically (:mod:`lightscan._core.files`). The manifest is
 written last and marks a complete scan: :meth:`ScanFolder.open` refuses a folder
-without one. A folder made with ``ScanFolder.create(path, overwrite=True)`` keeps
+without one. A folder made with :meth:`ScanFolder.stage` is written under a staging
+name (``<name>.partial-<pid>-<random>``) and renamed into place when its manifest is
+written, so a scan killed at any point leaves no folder (or the previous one) rather
+than a half-written one. A folder made with ``ScanFolder.create(path, overwrite=True)`` keeps
 every file it does not write; the files it writes are replaced.
 
 Examples
@@ -47,7 +50,7 @@ import numpy as np
 
 from lightscan import __version__
 from lightscan._core.errors import FileFormatError, InputError, MissingFileError
-from lightscan._core.files import atomic_path, atomic_write_text, ensure_new_dir
+from lightscan._core.files import StagedDir, atomic_path, atomic_write_text, ensure_new_dir
 from lightscan._core.images import read_image_stack, write_image_stack
 from lightscan._core.types import ImageSize
 
@@ -321,11 +324,29 @@ class ScanFolder:
     def __init__(self, path: PathLike, *, overwrite: bool = False) -> None:
         self._path = Path(path)
         self._overwrite = bool(overwrite)
+        self._staged: StagedDir | None = None
 
     @property
     def path(self) -> Path:
-        """The scan folder."""
+        """The scan folder (while a staged folder is being written: its staging folder)."""
         return self._path
+
+    @property
+    def destination(self) -> Path:
+        """Where the scan folder ends up (:attr:`path` unless staged and not yet complete)."""
+        return self._staged.final if self._staged is not None else self._path
+
+    def __enter__(self) -> ScanFolder:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc_type is not None:
+            self.discard()
+
+    def discard(self) -> None:
+        """Delete the staging folder of an incomplete staged scan (nothing else is touched)."""
+        if self._staged is not None and not self._staged.committed:
+            self._staged.discard()
 
     @property
     def overwrite(self) -> bool:
@@ -346,6 +367,27 @@ class ScanFolder:
             With ``overwrite`` nothing is deleted: the files written are replaced.
         """
         return cls(ensure_new_dir(path, overwrite=overwrite), overwrite=overwrite)
+
+    @classmethod
+    def stage(cls, path: PathLike, *, overwrite: bool = False) -> ScanFolder:
+        """Start a new scan folder under a staging name; :meth:`write_manifest` puts it in place.
+
+        Until the manifest is written, :attr:`path` is the staging folder
+        ``<path>.partial-<pid>-<random>`` next to ``path``; then it is renamed onto
+        ``path`` in one step and :attr:`path` becomes ``path``. Used as a context
+        manager, an exception deletes the staging folder (see :meth:`discard`).
+        With ``overwrite`` the files of an existing scan are kept unless written again,
+        and the old folder is replaced only at the end.
+
+        Raises
+        ------
+        OutputExistsError
+            ``path`` is a non-empty folder and ``overwrite`` is false, or a file.
+        """
+        staged = StagedDir(path, overwrite=overwrite)
+        folder = cls(staged.path, overwrite=overwrite)
+        folder._staged = staged
+        return folder
 
     @classmethod
     def open(cls, path: PathLike, *, overwrite: bool = False) -> ScanFolder:
@@ -497,11 +539,26 @@ class ScanFolder:
     # ---- manifest
 
     def write_manifest(self, manifest: ScanManifest) -> Path:
-        """Write ``manifest.json`` (always replacing it, atomically); return its path."""
+        """Write ``manifest.json`` (always replacing it, atomically); return its path.
+
+        For a folder made with :meth:`stage` this completes the scan: the staging
+        folder is renamed onto its destination, which :attr:`path` then is.
+
+        Raises
+        ------
+        InputError
+            ``manifest`` is not a :class:`ScanManifest`.
+        OutputExistsError
+            A staged folder's destination was filled by someone else meanwhile.
+        """
         if not isinstance(manifest, ScanManifest):
             raise InputError(f"manifest: expected a ScanManifest, got {type(manifest).__name__}")
         text = json.dumps(manifest.to_dict(), indent=2, allow_nan=False) + "\n"
-        return atomic_write_text(self._path / MANIFEST_NAME, text, overwrite=True)
+        written = atomic_write_text(self._path / MANIFEST_NAME, text, overwrite=True)
+        if self._staged is not None and not self._staged.committed:
+            self._path = self._staged.commit()
+            return self._path / MANIFEST_NAME
+        return written
 
     def read_manifest(self) -> ScanManifest:
         """Read and check ``manifest.json``.
