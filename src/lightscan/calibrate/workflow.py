@@ -34,7 +34,7 @@ from typing import Any, Literal
 import numpy as np
 
 from lightscan._core.errors import CalibrationError, InputError, MissingFileError
-from lightscan._core.files import atomic_write_text, ensure_new_dir
+from lightscan._core.files import StagedDir, atomic_write_text
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
 from lightscan.calibrate.boards import Board, detect_board
@@ -440,8 +440,36 @@ def _write_rig(
     tables: Sequence[ReportTable] = (),
     trust: TrustReport | None = None,
 ) -> tuple[Path, Path]:
-    """Write ``rig.json``, ``trust.json`` (with ``trust``) and the report into ``out`` (a new or empty folder unless ``overwrite``)."""
-    ensure_new_dir(out, overwrite=overwrite)
+    """Write ``rig.json``, ``trust.json`` (with ``trust``) and the report into ``out`` (a new or empty folder unless ``overwrite``).
+
+    The files are written into a staging folder next to ``out`` that replaces ``out`` in one
+    step at the end, so an interrupted calibration leaves the previous folder or none.
+    """
+    staged = StagedDir(out, overwrite=overwrite)
+    work = staged.path
+    try:
+        rig_path, report = _write_rig_files(
+            work, result, not_used, options, source, extra, overwrite, fmt, tables, trust
+        )
+    except BaseException:
+        staged.discard()
+        raise
+    final = staged.commit()
+    return final / rig_path.relative_to(work), final / report.relative_to(work)
+
+
+def _write_rig_files(
+    out: Path,
+    result: StereoCalibration | MultiCameraCalibration,
+    not_used: dict[str, str],
+    options: CalibrationOptions,
+    source: str,
+    extra: dict[str, Any],
+    overwrite: bool,
+    fmt: Literal["markdown", "html"],
+    tables: Sequence[ReportTable] = (),
+    trust: TrustReport | None = None,
+) -> tuple[Path, Path]:
     rig_path = save_rig_calibration(out / "rig.json", result.to_rig_calibration(source), overwrite=overwrite)
     images: list[tuple[str, str]] = []
     if trust is not None:
@@ -610,7 +638,8 @@ def calibrate_camera_folder(
     all_not_used = {**not_used, **result.rejected}
     if out is None:
         return CalibrationRun(result, None, None, all_not_used, extra, tuple(views))
-    out_dir = ensure_new_dir(Path(out), overwrite=overwrite)
+    staged = StagedDir(Path(out), overwrite=overwrite)  # put in place in one step at the end
+    out_dir = staged.path
     doc = {
         "format": "lightscan-camera",
         "version": 1,
@@ -620,18 +649,24 @@ def calibrate_camera_folder(
         "not_used": all_not_used,
         "board": options.board.to_dict(),
     }
-    cam_path = atomic_write_text(out_dir / "camera.json", json.dumps(doc, indent=2) + "\n", overwrite=overwrite)
-    report = write_calibration_report(
-        out_dir,
-        result,
-        title="Camera calibration report",
-        board_text=options.board.describe(),
-        not_used=not_used,
-        extra=extra,
-        fmt=report_format,
-        overwrite=overwrite,
-        tables=tables,
-    )
+    try:
+        cam_path = atomic_write_text(out_dir / "camera.json", json.dumps(doc, indent=2) + "\n", overwrite=overwrite)
+        report = write_calibration_report(
+            out_dir,
+            result,
+            title="Camera calibration report",
+            board_text=options.board.describe(),
+            not_used=not_used,
+            extra=extra,
+            fmt=report_format,
+            overwrite=overwrite,
+            tables=tables,
+        )
+    except BaseException:
+        staged.discard()
+        raise
+    final = staged.commit()
+    cam_path, report = final / cam_path.relative_to(out_dir), final / report.relative_to(out_dir)
     return CalibrationRun(result, cam_path, report, all_not_used, extra, tuple(views))
 
 
