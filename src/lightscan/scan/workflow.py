@@ -508,45 +508,46 @@ def scan_virtual(
     if rig is not None and camera_channels != 1:
         raise InputError("camera_channels: expected 1 with a ready rig (its cameras are what they are), got 3")
     settings = RenderSettings(colour=CameraColour()) if camera_channels == 3 else None
-    folder = ScanFolder.create(out, overwrite=overwrite)
-    report("set up rig", 0, 1)
-    if rig is not None:
-        vrig = rig
-    elif n_cams == 1 and rig_scale == 1.0:
-        vrig = make_virtual_rig(scene, rng=rng, mesh_path=mesh_path, settings=settings)
-    else:
-        rig_model = scaled_rig_model(float(rig_scale), n_cameras=n_cams)  # type: ignore[arg-type]
-        vrig = make_virtual_rig(scene, model=rig_model, rng=rng, mesh_path=mesh_path, settings=settings)
-    report("set up rig", 1, 1)
-    model: RigModel = vrig.model
-    the_codec = codec_from_name(codec, model.projector.size, **(codec_params or {}))
-    frames = the_codec.generate()
-    labels = the_codec.frame_labels()
-    capture = Sequencer(vrig.projector, vrig.cameras[:n_cams]).run(
-        frames, labels=labels, progress=lambda done, total: report("capture", done, total)
-    )
-    if n_cams > 1:
-        return _scan_virtual_multi(folder, the_codec, vrig, capture.stacks, scene=scene, progress=report)
-    stack = capture.stacks[0]
-    folder.write_captures(0, stack)
-    save_rig_calibration(folder.path_of("rig.json"), RigCalibration(model, source="virtual rig"), overwrite=True)
-    report("decode and triangulate", 0, 1)
-    view = captures_to_maps(the_codec, stack, model, 0)
-    corr, pmap = view.correspondence, view.pointmap
-    report("decode and triangulate", 1, 1)
-    stats = truth_stats(pmap, vrig.truth(0))
-    return _finish(
-        folder,
-        the_codec,
-        corr,
-        pmap,
-        rig_source="virtual",
-        stack=stack,
-        extra_stats=stats,
-        notes=f"virtual rig, scene {scene!r}",
-        progress=report,
-        model=model,
-    )
+    folder = ScanFolder.stage(out, overwrite=overwrite)
+    with folder:  # a failure deletes the staging folder
+        report("set up rig", 0, 1)
+        if rig is not None:
+            vrig = rig
+        elif n_cams == 1 and rig_scale == 1.0:
+            vrig = make_virtual_rig(scene, rng=rng, mesh_path=mesh_path, settings=settings)
+        else:
+            rig_model = scaled_rig_model(float(rig_scale), n_cameras=n_cams)  # type: ignore[arg-type]
+            vrig = make_virtual_rig(scene, model=rig_model, rng=rng, mesh_path=mesh_path, settings=settings)
+        report("set up rig", 1, 1)
+        model: RigModel = vrig.model
+        the_codec = codec_from_name(codec, model.projector.size, **(codec_params or {}))
+        frames = the_codec.generate()
+        labels = the_codec.frame_labels()
+        capture = Sequencer(vrig.projector, vrig.cameras[:n_cams]).run(
+            frames, labels=labels, progress=lambda done, total: report("capture", done, total)
+        )
+        if n_cams > 1:
+            return _scan_virtual_multi(folder, the_codec, vrig, capture.stacks, scene=scene, progress=report)
+        stack = capture.stacks[0]
+        folder.write_captures(0, stack)
+        save_rig_calibration(folder.path_of("rig.json"), RigCalibration(model, source="virtual rig"), overwrite=True)
+        report("decode and triangulate", 0, 1)
+        view = captures_to_maps(the_codec, stack, model, 0)
+        corr, pmap = view.correspondence, view.pointmap
+        report("decode and triangulate", 1, 1)
+        stats = truth_stats(pmap, vrig.truth(0))
+        return _finish(
+            folder,
+            the_codec,
+            corr,
+            pmap,
+            rig_source="virtual",
+            stack=stack,
+            extra_stats=stats,
+            notes=f"virtual rig, scene {scene!r}",
+            progress=report,
+            model=model,
+        )
 
 
 def _check_n_cameras(n_cameras: Any, rig: Any) -> int:
@@ -632,18 +633,19 @@ def reconstruct_captures(
         captures_dir, pattern=pattern, expected_count=codec.n_frames, codec_name=codec.name, colour=colour
     )
     calib.model.check_capture_size(0, stack.shape[1], stack.shape[2])
-    folder = ScanFolder.create(out, overwrite=overwrite)
-    source = str(calibration) if not isinstance(calibration, RigCalibration) else (calib.source or "in memory")
-    return reconstruct_stack(
-        stack,
-        calib,
-        codec,
-        folder,
-        rig_source=source,
-        notes=f"reconstructed from {captures_dir}",
-        free_running=free_running,
-        progress=progress,
-    )
+    folder = ScanFolder.stage(out, overwrite=overwrite)
+    with folder:  # a failure deletes the staging folder
+        source = str(calibration) if not isinstance(calibration, RigCalibration) else (calib.source or "in memory")
+        return reconstruct_stack(
+            stack,
+            calib,
+            codec,
+            folder,
+            rig_source=source,
+            notes=f"reconstructed from {captures_dir}",
+            free_running=free_running,
+            progress=progress,
+        )
 
 
 def reconstruct_stack(
@@ -821,18 +823,19 @@ def reconstruct_scan(
         )
         calib.model.check_capture_size(i, stack.shape[1], stack.shape[2])
         stacks.append(stack)
-    folder = ScanFolder.create(out, overwrite=overwrite)
-    source = str(calibration) if not isinstance(calibration, RigCalibration) else (calib.source or "in memory")
-    return reconstruct_stacks(
-        stacks,
-        calib,
-        the_codec,
-        folder,
-        rig_source=source,
-        notes=f"reconstructed from scan {scan_dir}",
-        free_running=free_running,
-        progress=progress,
-    )
+    folder = ScanFolder.stage(out, overwrite=overwrite)
+    with folder:  # a failure deletes the staging folder
+        source = str(calibration) if not isinstance(calibration, RigCalibration) else (calib.source or "in memory")
+        return reconstruct_stacks(
+            stacks,
+            calib,
+            the_codec,
+            folder,
+            rig_source=source,
+            notes=f"reconstructed from scan {scan_dir}",
+            free_running=free_running,
+            progress=progress,
+        )
 
 
 def decode_captures(
@@ -855,35 +858,36 @@ def decode_captures(
     stack, _files = read_image_stack(
         captures_dir, pattern=pattern, expected_count=codec.n_frames, codec_name=codec.name
     )
-    folder = ScanFolder.create(out, overwrite=overwrite)
-    report("decode", 0, 1)
-    corr = decode_stack(codec, stack, free_running=free_running)
-    report("decode", 1, 1)
-    maps: dict[str, np.ndarray] = {"valid": corr.valid}
-    outputs: dict[str, str] = {"decoded": "cam0/decoded.npz"}
-    for axis, values in (("u", corr.u_proj), ("v", corr.v_proj)):
-        if values is None:
-            continue
-        maps[f"{axis}_proj"] = values
-        limit = codec.projector_size.width if axis == "u" else codec.projector_size.height
-        save_depth_png(
-            folder.path_of(f"decoded_{axis}.png"),
-            depth_to_rgb(values, corr.valid, vmin_mm=0.0, vmax_mm=float(limit - 1)),
-            overwrite=True,
+    folder = ScanFolder.stage(out, overwrite=overwrite)
+    with folder:  # a failure deletes the staging folder
+        report("decode", 0, 1)
+        corr = decode_stack(codec, stack, free_running=free_running)
+        report("decode", 1, 1)
+        maps: dict[str, np.ndarray] = {"valid": corr.valid}
+        outputs: dict[str, str] = {"decoded": "cam0/decoded.npz"}
+        for axis, values in (("u", corr.u_proj), ("v", corr.v_proj)):
+            if values is None:
+                continue
+            maps[f"{axis}_proj"] = values
+            limit = codec.projector_size.width if axis == "u" else codec.projector_size.height
+            save_depth_png(
+                folder.path_of(f"decoded_{axis}.png"),
+                depth_to_rgb(values, corr.valid, vmin_mm=0.0, vmax_mm=float(limit - 1)),
+                overwrite=True,
+            )
+            outputs[f"decoded_{axis}"] = f"decoded_{axis}.png"
+        if corr.contrast is not None:
+            maps["contrast"] = corr.contrast
+        folder.write_maps("cam0/decoded", **maps)
+        stats = {"valid_pixels": int(corr.valid.sum()), "valid_fraction": round(corr.valid_fraction, 6)}
+        manifest = _manifest(
+            codec,
+            stack,
+            rig_source="none (decode only)",
+            outputs=outputs,
+            stats=stats,
+            notes=f"decoded from {captures_dir}",
+            captures=str(Path(captures_dir).resolve()),
         )
-        outputs[f"decoded_{axis}"] = f"decoded_{axis}.png"
-    if corr.contrast is not None:
-        maps["contrast"] = corr.contrast
-    folder.write_maps("cam0/decoded", **maps)
-    stats = {"valid_pixels": int(corr.valid.sum()), "valid_fraction": round(corr.valid_fraction, 6)}
-    manifest = _manifest(
-        codec,
-        stack,
-        rig_source="none (decode only)",
-        outputs=outputs,
-        stats=stats,
-        notes=f"decoded from {captures_dir}",
-        captures=str(Path(captures_dir).resolve()),
-    )
-    folder.write_manifest(manifest)
-    return ScanSummary(folder.path, 0, corr.valid_fraction, outputs, stats)
+        folder.write_manifest(manifest)
+        return ScanSummary(folder.path, 0, corr.valid_fraction, outputs, stats)
