@@ -201,8 +201,11 @@ def _reconstruct_captures(item: CaptureItem, out: Path) -> Any:
         raise InputError(
             f"captures: codec {codec.name!r} needs {codec.n_frames} frames, {item.path!r} has {stacks[0].shape[0]}"
         )
-    folder = ScanFolder.create(out, overwrite=True)
-    return reconstruct_stacks(stacks, calib, codec, folder, rig_source=calibration, notes=f"batch, from {item.path}")
+    folder = ScanFolder.stage(out, overwrite=True)  # put in place when complete
+    with folder:
+        return reconstruct_stacks(
+            stacks, calib, codec, folder, rig_source=calibration, notes=f"batch, from {item.path}"
+        )
 
 
 def _clean(out: Path, pipeline: Pipeline) -> dict[str, Any]:
