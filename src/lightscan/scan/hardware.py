@@ -175,7 +175,7 @@ def scan_with_devices(
     if isinstance(sync, str):
         if sync not in SYNC_NAMES:
             raise InputError(f"sync: expected one of {', '.join(SYNC_NAMES)}, got {sync!r}")
-    folder = ScanFolder.create(out, overwrite=overwrite)  # refuse early, before any capture
+    folder = ScanFolder.stage(out, overwrite=overwrite)  # refuse early, before any capture; in place when complete
     opened: list[Any] = []
     record: dict[str, Any] = {"format": "lightscan-capture", "version": 1}
     try:
