@@ -1,0 +1,464 @@
+"""Camera-to-camera matching through decoded projector coordinates, and ray triangulation.
+
+In stereo mode the projector only labels the surface: a camera-0 pixel and the place in
+camera ``k`` that decoded the same projector coordinates ``(u_p, v_p)`` see the same surface
+point, whatever the projector's pose and lens. :func:`match_projector_coordinates` finds
+that place with sub-pixel accuracy for every camera-0 pixel:
+
+1. a first guess: the centroid of the camera-``k`` pixels whose rounded coordinates equal the
+   camera-0 pixel's (the projector-pixel cell);
+2. a local affine model of camera ``k``'s decoded maps, ``u_p(x, y) ~ a_u + b_u . (x, y)`` and
+   the same for ``v_p``, fitted by least squares over the valid pixels of a
+   ``(2 window_px + 1)^2`` window around the guess;
+3. the point where the model equals the camera-0 coordinates (a 2x2 solve), repeated with the
+   window moved there until it stays (at most :data:`MATCH_ITERATIONS` times).
+
+Matches whose window holds fewer than ``min_samples`` valid pixels, whose fit leaves an RMS
+residual above ``max_fit_rms_px`` (a window across a depth edge), or whose solution leaves the
+window are dropped. The fit also gives the matched position's sensitivity to the decoded
+coordinates, ``d(x, y)/d(u_p, v_p)`` (the inverse of the 2x2 model), and the leverage of the
+solution point (the variance of the fitted model there, per unit variance of one sample), which
+:func:`triangulate_matches` uses to carry the decoders' ``uncertainty_px`` into millimetres.
+
+Points are the least-squares intersection of the matched camera rays (the midpoint of the
+common perpendicular for two cameras, :func:`~lightscan.geometry.triangulate.closest_point_rays`);
+the residual is twice the RMS distance of the point from its rays (for two cameras: the
+distance between the rays).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from lightscan._core.correspondence import Correspondence
+from lightscan._core.errors import InputError, ShapeError
+from lightscan.geometry.camera import CameraModel
+from lightscan.geometry.pose import Pose
+
+__all__ = [
+    "DEFAULT_MAX_FIT_RMS_PX",
+    "DEFAULT_MIN_SAMPLES",
+    "DEFAULT_WINDOW_PX",
+    "MATCH_ITERATIONS",
+    "StereoMatch",
+    "StereoPoints",
+    "match_projector_coordinates",
+    "triangulate_matches",
+]
+
+#: Half-size of the fit window (camera px): 5x5 pixels, several projector pixels on the default rig.
+DEFAULT_WINDOW_PX = 2
+#: Fewest valid window pixels for the affine fit (3 unknowns per coordinate, with margin).
+DEFAULT_MIN_SAMPLES = 6
+#: Largest RMS residual of the window's affine fit (projector px): a Gray code's staircase leaves
+#: 1/sqrt(12) = 0.29 px; a window across a depth edge leaves far more.
+DEFAULT_MAX_FIT_RMS_PX = 0.75
+#: Window moves of the affine solve (it converges in one or two on smooth surfaces).
+MATCH_ITERATIONS = 3
+#: Rows of camera-0 queries solved at once (bounds the window arrays' memory).
+_CHUNK = 65536
+#: Half-step (camera px) of the finite differences of the triangulated point.
+_STEP_PX = 0.5
+_KEY_SCALE = 1 << 20
+
+
+@dataclass(frozen=True)
+class StereoMatch:
+    """Where each camera-0 pixel's decoded projector coordinates lie in another camera.
+
+    Attributes
+    ----------
+    uv : (H0, W0, 2) float64
+        Sub-pixel ``(u, v)`` (column, row) in the other camera, NaN where not matched.
+    valid : (H0, W0) bool
+    jacobian : (H0, W0, 2, 2) float64
+        ``d(u, v) / d(u_p, v_p)`` at the match (camera px per projector px), NaN where not matched.
+    leverage : (H0, W0) float64
+        Variance of the fitted projector coordinates at the match, per unit variance of one
+        window sample (about ``1 / n`` for ``n`` samples), NaN where not matched.
+    sample_sigma_px : (H0, W0) float64
+        Mean decoder ``uncertainty_px`` of the window's samples in the other camera, NaN where
+        not matched or not given.
+    """
+
+    uv: np.ndarray
+    valid: np.ndarray
+    jacobian: np.ndarray
+    leverage: np.ndarray
+    sample_sigma_px: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.valid.sum())
+
+
+@dataclass(frozen=True)
+class StereoPoints:
+    """Triangulated stereo points per camera-0 pixel (world frame, mm).
+
+    Attributes
+    ----------
+    points_mm : (H, W, 3) float64
+        NaN where not valid.
+    valid : (H, W) bool
+    residual_mm : (H, W) float64
+        Twice the RMS distance of the point from its camera rays (two cameras: the distance
+        between the rays), NaN where not valid.
+    sigma_mm : (H, W) float64 or None
+        Predicted standard deviation of the point (root of the trace of its covariance, mm)
+        from the decoders' ``uncertainty_px``; ``None`` when they give none.
+    n_views : (H, W) int16
+        Cameras whose rays meet at the point (0 where not valid).
+    """
+
+    points_mm: np.ndarray
+    valid: np.ndarray
+    residual_mm: np.ndarray
+    sigma_mm: np.ndarray | None
+    n_views: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.valid.sum())
+
+
+def _coords(corr: Correspondence, name: str) -> tuple[np.ndarray, np.ndarray]:
+    if corr.u_proj is None or corr.v_proj is None:
+        raise InputError(
+            f"{name}: stereo matching needs both projector coordinates (axes 'uv'), got axes {corr.axes!r}"
+        )
+    return np.asarray(corr.u_proj, np.float64), np.asarray(corr.v_proj, np.float64)
+
+
+def _cell_keys(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.rint(u).astype(np.int64) * _KEY_SCALE + np.rint(v).astype(np.int64)
+
+
+def _first_guess(
+    u1: np.ndarray, v1: np.ndarray, valid1: np.ndarray, qu: np.ndarray, qv: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centroid (x, y) of camera-1 pixels in each query's projector cell, and whether one exists."""
+    rows, cols = np.nonzero(valid1)
+    keys = _cell_keys(u1[rows, cols], v1[rows, cols])
+    uniq, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    cx = np.bincount(inverse, weights=cols, minlength=uniq.size) / counts
+    cy = np.bincount(inverse, weights=rows, minlength=uniq.size) / counts
+    qkeys = _cell_keys(qu, qv)
+    pos = np.clip(np.searchsorted(uniq, qkeys), 0, max(uniq.size - 1, 0))
+    found = uniq.size > 0
+    hit = (uniq[pos] == qkeys) if found else np.zeros(qkeys.shape, bool)
+    return np.where(hit, cx[pos] if found else 0.0, np.nan), np.where(hit, cy[pos] if found else 0.0, np.nan), hit
+
+
+def _affine_solve(
+    maps: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None],
+    qu: np.ndarray,
+    qv: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    r: int,
+    min_samples: int,
+    max_fit_rms_px: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One affine step for queries at (x, y): new (x, y), ok, jacobian, leverage, sample sigma."""
+    u1, v1, valid1, sig1 = maps
+    h, w = valid1.shape
+    cx = np.rint(x).astype(np.int64)
+    cy = np.rint(y).astype(np.int64)
+    d = np.arange(-r, r + 1)
+    grid_y, grid_x = np.meshgrid(d, d, indexing="ij")
+    xs = cx[:, None] + grid_x.ravel()[None, :]
+    ys = cy[:, None] + grid_y.ravel()[None, :]
+    dx, dy = grid_x.ravel().astype(np.float64), grid_y.ravel().astype(np.float64)
+    inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+    xs_c, ys_c = np.clip(xs, 0, w - 1), np.clip(ys, 0, h - 1)
+    wgt = (inside & valid1[ys_c, xs_c]).astype(np.float64)
+    su = np.where(wgt > 0, u1[ys_c, xs_c], 0.0)
+    sv = np.where(wgt > 0, v1[ys_c, xs_c], 0.0)
+    n = wgt.sum(axis=1)
+    # Normal equations of [1, dx, dy] per query.
+    a = np.stack([np.ones_like(dx), dx, dy], axis=-1)  # (S, 3)
+    m = np.einsum("qs,si,sj->qij", wgt, a, a)
+    bu = np.einsum("qs,qs,si->qi", wgt, su, a)
+    bv = np.einsum("qs,qs,si->qi", wgt, sv, a)
+    ok = n >= min_samples
+    det = np.linalg.det(m)
+    ok &= np.abs(det) > 1e-9
+    m_safe = np.where(ok[:, None, None], m, np.eye(3))
+    inv_m = np.linalg.inv(m_safe)
+    cu = np.einsum("qij,qj->qi", inv_m, bu)
+    cv = np.einsum("qij,qj->qi", inv_m, bv)
+    res_u = su - cu @ a.T
+    res_v = sv - cv @ a.T
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rms = np.sqrt((wgt * (res_u**2 + res_v**2)).sum(axis=1) / np.maximum(2 * n, 1))
+    ok &= rms <= max_fit_rms_px
+    c = np.stack([np.stack([cu[:, 1], cu[:, 2]], -1), np.stack([cv[:, 1], cv[:, 2]], -1)], axis=-2)  # (Q, 2, 2)
+    cdet = np.linalg.det(c)
+    ok &= np.abs(cdet) > 1e-6
+    c_safe = np.where(ok[:, None, None], c, np.eye(2))
+    jac = np.linalg.inv(c_safe)
+    rhs = np.stack([qu - cu[:, 0], qv - cv[:, 0]], axis=-1)
+    e = np.einsum("qij,qj->qi", jac, rhs)
+    ok &= np.all(np.abs(e) <= r, axis=-1)
+    av = np.stack([np.ones_like(e[:, 0]), e[:, 0], e[:, 1]], axis=-1)
+    leverage = np.einsum("qi,qij,qj->q", av, inv_m, av)
+    if sig1 is not None:
+        ss = np.where(wgt > 0, sig1[ys_c, xs_c], 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sample_sigma = (wgt * ss).sum(axis=1) / n
+    else:
+        sample_sigma = np.full(n.shape, np.nan)
+    return cx + e[:, 0], cy + e[:, 1], ok, jac, leverage, sample_sigma
+
+
+def match_projector_coordinates(
+    reference: Correspondence,
+    other: Correspondence,
+    *,
+    window_px: int = DEFAULT_WINDOW_PX,
+    min_samples: int = DEFAULT_MIN_SAMPLES,
+    max_fit_rms_px: float = DEFAULT_MAX_FIT_RMS_PX,
+) -> StereoMatch:
+    """For every valid reference pixel, the sub-pixel place in ``other`` with the same projector coordinates.
+
+    Parameters
+    ----------
+    reference, other : Correspondence
+        Decoded coordinates (both axes) of camera 0 and of another camera, for the same
+        projector; their image sizes may differ.
+    window_px : int
+        Half-size of the affine fit window (camera px, >= 1).
+    min_samples : int
+        Fewest valid pixels in the window (>= 3).
+    max_fit_rms_px : float
+        Largest RMS residual of the affine fit (projector px, > 0).
+
+    Returns
+    -------
+    StereoMatch
+        In the reference camera's pixel grid.
+
+    Raises
+    ------
+    InputError
+        A correspondence without both axes, different projector sizes, bad parameters.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from lightscan._core.types import ImageSize
+    >>> v, u = np.mgrid[0:20, 0:30].astype(float)
+    >>> ref = Correspondence(u, v, np.ones((20, 30), bool), ImageSize(64, 64))
+    >>> shifted = Correspondence(u + 2.0, v, np.ones((20, 30), bool), ImageSize(64, 64))
+    >>> m = match_projector_coordinates(ref, shifted)
+    >>> m.uv[10, 10].round(6).tolist()  # projector column 10 is at column 8 in the other camera
+    [8.0, 10.0]
+    """
+    u0, v0 = _coords(reference, "reference")
+    u1, v1 = _coords(other, "other")
+    if reference.projector_size != other.projector_size:
+        raise InputError(
+            f"other: expected the projector size of the reference ({reference.projector_size}), "
+            f"got {other.projector_size}"
+        )
+    if isinstance(window_px, bool) or not isinstance(window_px, (int, np.integer)) or window_px < 1:
+        raise InputError(f"window_px: expected an integer >= 1 (camera px), got {window_px!r}")
+    if isinstance(min_samples, bool) or not isinstance(min_samples, (int, np.integer)) or min_samples < 3:
+        raise InputError(f"min_samples: expected an integer >= 3, got {min_samples!r}")
+    if not (isinstance(max_fit_rms_px, (int, float, np.floating)) and max_fit_rms_px > 0):
+        raise InputError(f"max_fit_rms_px: expected a number > 0 (projector px), got {max_fit_rms_px!r}")
+    valid0 = reference.valid & np.isfinite(u0) & np.isfinite(v0)
+    valid1 = other.valid & np.isfinite(u1) & np.isfinite(v1)
+    sig1 = None if other.uncertainty_px is None else np.asarray(other.uncertainty_px, np.float64)
+    maps = (u1, v1, valid1, sig1)
+    shape = reference.shape
+    out_uv = np.full((*shape, 2), np.nan)
+    out_valid = np.zeros(shape, bool)
+    out_jac = np.full((*shape, 2, 2), np.nan)
+    out_lev = np.full(shape, np.nan)
+    out_sig = np.full(shape, np.nan)
+    rows, cols = np.nonzero(valid0)
+    if rows.size == 0 or not valid1.any():
+        return StereoMatch(out_uv, out_valid, out_jac, out_lev, out_sig)
+    pairs = np.stack([u0[rows, cols], v0[rows, cols]], axis=-1)
+    uniq, inverse = np.unique(pairs, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    q_uv = np.full((uniq.shape[0], 2), np.nan)
+    q_ok = np.zeros(uniq.shape[0], bool)
+    q_jac = np.full((uniq.shape[0], 2, 2), np.nan)
+    q_lev = np.full(uniq.shape[0], np.nan)
+    q_sig = np.full(uniq.shape[0], np.nan)
+    for start in range(0, uniq.shape[0], _CHUNK):
+        sl = slice(start, start + _CHUNK)
+        qu, qv = uniq[sl, 0], uniq[sl, 1]
+        x, y, alive = _first_guess(u1, v1, valid1, qu, qv)
+        idx = np.nonzero(alive)[0]
+        x, y = x[idx], y[idx]
+        ok = np.zeros(idx.size, bool)
+        jac = np.full((idx.size, 2, 2), np.nan)
+        lev = np.full(idx.size, np.nan)
+        sig = np.full(idx.size, np.nan)
+        for _ in range(MATCH_ITERATIONS):
+            nx, ny, ok, jac, lev, sig = _affine_solve(
+                maps, qu[idx], qv[idx], x, y, int(window_px), int(min_samples), float(max_fit_rms_px)
+            )
+            settled = (np.rint(nx) == np.rint(x)) & (np.rint(ny) == np.rint(y))
+            x, y = np.where(ok, nx, x), np.where(ok, ny, y)
+            if np.all(settled | ~ok):
+                break
+        h1, w1 = other.shape
+        ok &= (x >= -0.5) & (x <= w1 - 0.5) & (y >= -0.5) & (y <= h1 - 0.5)
+        full = np.arange(start, min(start + _CHUNK, uniq.shape[0]))[idx]
+        q_uv[full] = np.stack([x, y], axis=-1)
+        q_ok[full] = ok
+        q_jac[full] = jac
+        q_lev[full] = lev
+        q_sig[full] = sig
+    good = q_ok[inverse]
+    r, c = rows[good], cols[good]
+    g = inverse[good]
+    out_uv[r, c] = q_uv[g]
+    out_valid[r, c] = True
+    out_jac[r, c] = q_jac[g]
+    out_lev[r, c] = q_lev[g]
+    out_sig[r, c] = q_sig[g]
+    return StereoMatch(out_uv, out_valid, out_jac, out_lev, out_sig)
+
+
+def _world_rays(camera: CameraModel, cam_from_world: Pose, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Origins and unit directions (world frame) of the rays through pixels ``uv`` ``(N, 2)``."""
+    world_from_cam = cam_from_world.inverse()
+    dirs = camera.pixel_rays(uv) @ world_from_cam.rotation.T
+    origins = np.broadcast_to(world_from_cam.translation_mm, dirs.shape)
+    return origins, dirs
+
+
+def _intersect(
+    origins: Sequence[np.ndarray], dirs: Sequence[np.ndarray], weights: Sequence[np.ndarray]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares intersection of K rays per point (K arrays of ``(N, 3)``, weights 0 or 1 ``(N,)``).
+
+    Returns the points and twice the RMS distance of each point from its rays of weight 1.
+    """
+    a = np.zeros((origins[0].shape[0], 3, 3))
+    b = np.zeros((origins[0].shape[0], 3))
+    eye = np.eye(3)
+    for o, d, w in zip(origins, dirs, weights, strict=True):
+        p = (eye - d[:, :, None] * d[:, None, :]) * w[:, None, None]
+        a += p
+        b += np.einsum("nij,nj->ni", p, o)
+    det = np.linalg.det(a)
+    ok = np.abs(det) > 1e-12
+    x = np.full(b.shape, np.nan)
+    x[ok] = np.linalg.solve(a[ok], b[ok][..., None])[..., 0]
+    dist2 = np.zeros(b.shape[0])
+    n = np.zeros(b.shape[0])
+    for o, d, w in zip(origins, dirs, weights, strict=True):
+        rel = x - o
+        perp = rel - np.sum(rel * d, axis=-1, keepdims=True) * d
+        dist2 += w * np.sum(perp**2, axis=-1)
+        n += w
+    return x, 2.0 * np.sqrt(dist2 / np.maximum(n, 1))
+
+
+def triangulate_matches(
+    reference: Correspondence,
+    matches: Sequence[StereoMatch],
+    cameras: Sequence[CameraModel],
+    cams_from_world: Sequence[Pose],
+) -> StereoPoints:
+    """Intersect camera 0's pixel rays with the matched rays of the other cameras.
+
+    Parameters
+    ----------
+    reference : Correspondence
+        Camera 0's decoded coordinates (its ``uncertainty_px`` feeds ``sigma_mm``).
+    matches : sequence of StereoMatch
+        One per other camera (``matches[k - 1]`` is camera ``k``), from
+        :func:`match_projector_coordinates`.
+    cameras, cams_from_world : sequences
+        All cameras (camera 0 first) and their ``cam_from_world`` poses.
+
+    Returns
+    -------
+    StereoPoints
+        A point wherever camera 0 and at least one other camera matched.
+
+    Notes
+    -----
+    ``sigma_mm`` is first-order propagation: camera 0's decoded coordinates carry
+    ``uncertainty_px`` per axis (independent), which moves every match by its ``jacobian``;
+    each match's own window fit adds ``leverage * sample_sigma_px**2`` per axis. The point's
+    sensitivity to each match position is found by central differences of the intersection
+    (half-step 0.5 px); camera 0's pixel centre is exact.
+
+    Raises
+    ------
+    InputError, ShapeError
+        Mismatched counts or shapes.
+    """
+    n_other = len(matches)
+    if n_other < 1 or len(cameras) != n_other + 1 or len(cams_from_world) != n_other + 1:
+        raise InputError(
+            f"matches: expected one match per camera after camera 0 ({len(cameras) - 1} cameras, "
+            f"{len(cams_from_world)} poses), got {n_other}"
+        )
+    shape = reference.shape
+    if (cameras[0].size.height, cameras[0].size.width) != shape:
+        raise ShapeError(f"reference: expected camera 0's image shape {cameras[0].size.shape}, got {shape}")
+    for k, m in enumerate(matches, start=1):
+        if m.valid.shape != shape:
+            raise ShapeError(f"matches[{k - 1}]: expected shape {shape}, got {m.valid.shape}")
+    n_views = 1 + np.sum([m.valid for m in matches], axis=0).astype(np.int16)
+    valid = n_views >= 2
+    rows, cols = np.nonzero(valid)
+    uv0 = np.stack([cols, rows], axis=-1).astype(np.float64)
+    o0, d0 = _world_rays(cameras[0], cams_from_world[0], uv0)
+    used = [m.valid[rows, cols] for m in matches]
+    uvk = [np.where(u[:, None], m.uv[rows, cols], uv0) for m, u in zip(matches, used, strict=True)]
+
+    def solve(uv_list: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        origins, dirs, weights = [o0], [d0], [np.ones(rows.size)]
+        for k, (uv, u) in enumerate(zip(uv_list, used, strict=True), start=1):
+            o, d = _world_rays(cameras[k], cams_from_world[k], uv)
+            origins.append(o)
+            dirs.append(d)
+            weights.append(u.astype(np.float64))  # a camera without a match for a point has no ray
+        return _intersect(origins, dirs, weights)
+
+    pts, res = solve(uvk)
+    sigma = None
+    sig0 = reference.uncertainty_px
+    if sig0 is not None:
+        s0 = np.asarray(sig0, np.float64)[rows, cols]
+        total = np.zeros((rows.size, 3, 2))  # dX / d(u_p, v_p) of camera 0's coordinates
+        own = np.zeros(rows.size)  # variance (mm^2) from the other cameras' window fits
+        for k, m in enumerate(matches):
+            sens = np.zeros((rows.size, 3, 2))  # dX / d(x_k, y_k)
+            for axis in (0, 1):
+                step = np.zeros(2)
+                step[axis] = _STEP_PX
+                plus = [uv + step if j == k else uv for j, uv in enumerate(uvk)]
+                minus = [uv - step if j == k else uv for j, uv in enumerate(uvk)]
+                sens[:, :, axis] = (solve(plus)[0] - solve(minus)[0]) / (2 * _STEP_PX)
+            jac = np.nan_to_num(m.jacobian[rows, cols])
+            g = np.einsum("nij,njk->nik", sens, jac)
+            g = np.where(used[k][:, None, None], g, 0.0)
+            total += g
+            own_k = np.nan_to_num(m.leverage[rows, cols] * m.sample_sigma_px[rows, cols] ** 2)
+            own += np.where(used[k], own_k * np.sum(g**2, axis=(1, 2)), 0.0)
+        var = s0**2 * np.sum(total**2, axis=(1, 2)) + own
+        sigma = np.full(shape, np.nan)
+        sigma[rows, cols] = np.sqrt(var)
+    points = np.full((*shape, 3), np.nan)
+    points[rows, cols] = pts
+    residual = np.full(shape, np.nan)
+    residual[rows, cols] = res
+    finite = np.all(np.isfinite(pts), axis=-1)
+    valid[rows[~finite], cols[~finite]] = False
+    n_views = np.where(valid, n_views, 0).astype(np.int16)
+    return StereoPoints(points, valid, residual, sigma, n_views)
