@@ -24,6 +24,7 @@ from lightscan.cli import (
     photometric_cmd,
     results_cmd,
     scan_cmd,
+    studio_cmd,
 )
 from lightscan.cli._common import console, err_console
 
@@ -45,6 +46,7 @@ measure_cmd.register(app)
 photometric_cmd.register(app)
 correct_cmd.register(app)
 batch_cmd.register(app)
+studio_cmd.register(app)
 
 
 @app.command()
