@@ -63,6 +63,7 @@ class SyncName(StrEnum):
 class Layout(StrEnum):
     lightscan = "lightscan"
     slstudio = "slstudio"
+    opencv = "opencv"
 
 
 @dataclass(frozen=True)
@@ -97,6 +98,12 @@ def _codec_params(
             raise LightscanInputError(
                 f"--layout slstudio: expected --codec gray (scans) or phase_cue (calibration sequences), got {codec.value}"
             )
+    elif layout is Layout.opencv:
+        if codec is not CodecName.gray:
+            raise LightscanInputError(
+                f"--layout opencv: expected --codec gray (OpenCV's Gray-code pattern), got {codec.value}"
+            )
+        params = {"axes": "uv", "inverse": True, "references": "last"}
     elif is_fringe:
         f = fringe or FringeOptions()
         params = {"axes": axes.value, "n_steps": f.steps, "pitch_px": f.pitch}
@@ -173,8 +180,10 @@ LayoutOpt = Annotated[
     Layout,
     typer.Option(
         help=(
-            "Frame layout: lightscan (this codec's own order) or slstudio (--codec gray: white, black, bits; "
-            "--codec phase_cue: SLStudio's 12-frame calibration sequence, 3-step, 16 periods + cue, u then v)."
+            "Frame layout: lightscan (this codec's own order), slstudio (--codec gray: white, black, bits; "
+            "--codec phase_cue: SLStudio's 12-frame calibration sequence, 3-step, 16 periods + cue, u then v) or "
+            "opencv (OpenCV structured_light's Gray code: pattern and inverse per bit, columns then rows, white and "
+            "black last)."
         )
     ),
 ]
@@ -430,12 +439,57 @@ def reconstruct(
             "white frame) or read them as grey. Scan folders keep what they hold.",
         ),
     ] = False,
+    stereo_calibration: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--stereo-calibration",
+            help="Stereo mode: a two-camera calibration (OpenCV FileStorage YAML/XML with M1, D1, M2, D2, R, T, "
+            "or a stereo.json; repeat for OpenCV's intrinsics.yml and extrinsics.yml). CAPTURES then holds cam0/ "
+            "and cam1/; their pixels are matched through the decoded projector coordinates (both axes) and "
+            "triangulated camera to camera, so the projector needs no calibration.",
+            rich_help_panel="Stereo mode",
+        ),
+    ] = None,
+    projector_size: Annotated[
+        str | None,
+        typer.Option(
+            "--projector-size",
+            help="Stereo mode: the projector's resolution WIDTHxHEIGHT (e.g. 1280x800).",
+            rich_help_panel="Stereo mode",
+        ),
+    ] = None,
+    image_size: Annotated[
+        str | None,
+        typer.Option(
+            "--image-size",
+            help="Stereo mode: the cameras' resolution WIDTHxHEIGHT, for calibration files that do not store it.",
+            rich_help_panel="Stereo mode",
+        ),
+    ] = None,
 ) -> None:
-    """Reconstruct a point cloud from captures on disk with a calibration file, or a whole scan folder again."""
+    """Reconstruct a point cloud from captures on disk with a calibration file, or a whole scan folder again.
+
+    Stereo mode (--stereo-calibration): CAPTURES holds one folder of frames per camera (cam0/, cam1/);
+    the output is a scan folder whose cloud.ply carries each point's ray residual and predicted sigma (mm).
+    """
     from lightscan.calibrate.rig_file import load_rig_calibration
     from lightscan.scan.folder import MANIFEST_NAME
     from lightscan.scan.workflow import reconstruct_captures, reconstruct_scan
 
+    if stereo_calibration:
+        _reconstruct_stereo(
+            captures,
+            stereo_calibration,
+            out,
+            projector_size=projector_size,
+            image_size=image_size,
+            layout=layout,
+            codec=codec,
+            min_contrast=min_contrast,
+            pattern=pattern,
+            overwrite=overwrite,
+        )
+        return
     if (captures / MANIFEST_NAME).is_file():
         try:
             with progress() as report:
@@ -484,6 +538,71 @@ def reconstruct(
     except LightscanError as exc:
         fail(exc)
     summary_table(summary, f"reconstruction of {captures}")
+
+
+def _reconstruct_stereo(
+    captures: Path,
+    calibration: list[Path],
+    out: Path,
+    *,
+    projector_size: str | None,
+    image_size: str | None,
+    layout: Layout,
+    codec: CodecName,
+    min_contrast: float | None,
+    pattern: str,
+    overwrite: bool,
+) -> None:
+    """``reconstruct --stereo-calibration``: parse, call :func:`lightscan.scan.stereo.reconstruct_stereo`, print."""
+    from lightscan.scan.stereo import load_stereo_calibration, opencv_gray_codec, reconstruct_stereo
+
+    if projector_size is None:
+        raise typer.BadParameter(
+            "stereo mode needs --projector-size WIDTHxHEIGHT (the projector is not calibrated)",
+            param_hint="--projector-size",
+        )
+    size = parse_size(projector_size)
+    cam_size = parse_size(image_size) if image_size is not None else None
+    if layout is Layout.slstudio:
+        raise typer.BadParameter(
+            "stereo mode: expected --layout lightscan or opencv, got slstudio", param_hint="--layout"
+        )
+    try:
+        if codec is not CodecName.gray:
+            raise LightscanInputError(f"stereo mode: expected --codec gray (both axes are decoded), got {codec.value}")
+        the_codec: Any
+        if layout is Layout.opencv:
+            the_codec = opencv_gray_codec(size, min_contrast=min_contrast)
+        else:
+            from lightscan.patterns.registry import codec_from_name
+
+            extra = {} if min_contrast is None else {"min_contrast": min_contrast}
+            the_codec = codec_from_name("gray", size, axes="uv", inverse=True, **extra)
+        rig = load_stereo_calibration(calibration, image_size=cam_size)
+        with progress() as report:
+            summary = reconstruct_stereo(
+                captures,
+                rig,
+                out,
+                codec=the_codec,
+                layout=layout.value,  # type: ignore[arg-type]
+                pattern=pattern,
+                overwrite=overwrite,
+                progress=report,
+            )
+    except LightscanError as exc:
+        fail(exc)
+    summary_table(summary, f"stereo reconstruction of {captures}")
+    from lightscan.cli._common import console
+
+    stats = summary.stats
+    if "median_ray_residual_mm" in stats:
+        line = (
+            f"ray residual: median {stats['median_ray_residual_mm']:.4f} mm, p99 {stats['p99_ray_residual_mm']:.4f} mm"
+        )
+        if "predicted_rms_sigma_mm" in stats:
+            line += f"; predicted point sigma (RMS) {stats['predicted_rms_sigma_mm']:.4f} mm"
+        console.print(line)
 
 
 def decode(

@@ -49,8 +49,8 @@ __all__ = [
     "triangulate_matches",
 ]
 
-#: Half-size of the fit window (camera px): 5x5 pixels, several projector pixels on the default rig.
-DEFAULT_WINDOW_PX = 2
+#: Half-size of the fit window (camera px): 7x7 pixels, about five projector pixels across on the default rig.
+DEFAULT_WINDOW_PX = 3
 #: Fewest valid window pixels for the affine fit (3 unknowns per coordinate, with margin).
 DEFAULT_MIN_SAMPLES = 6
 #: Largest RMS residual of the window's affine fit (projector px): a Gray code's staircase leaves
