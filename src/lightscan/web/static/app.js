@@ -75,7 +75,7 @@ const view = (() => {
     return [Math.min(Math.max(r, 0), 1), Math.min(Math.max(g, 0), 1), Math.min(Math.max(b, 0), 1)];
   }
 
-  function setPoints(positions) {
+  function setPoints(positions, resetView = true) {
     if (cloud) {
       scene.remove(cloud);
       cloud.geometry.dispose();
@@ -107,6 +107,7 @@ const view = (() => {
     const material = new THREE.PointsMaterial({ size: 1.5, sizeAttenuation: false, vertexColors: true });
     cloud = new THREE.Points(geometry, material);
     scene.add(cloud);
+    if (!resetView) return;
     const radius = geometry.boundingSphere.radius || 100;
     controls.target.set(cx, cy, cz);
     camera.position.set(cx, cy, cz - 2.5 * radius); // from the camera's side, looking along +z
@@ -162,7 +163,7 @@ function onJob(job) {
   $("progress-bar").style.width = `${pct}%`;
   let text = job.status === "idle" ? "idle" : `${job.kind} ${job.name}: ${job.status}`;
   if (job.status === "running") text += ` — ${job.stage} ${job.done}/${job.total}`;
-  if (job.message) text += ` — ${job.message}`;
+  if (job.message) text = job.status === "failed" ? `${text} — ${job.message}` : job.message;
   $("job-status").textContent = text;
   $("job-status").dataset.status = job.status;
   $("scan-button").disabled = job.status === "running";
@@ -245,13 +246,14 @@ async function applyThreshold(withPoints) {
   if (withPoints) await loadPoints();
 }
 
-async function loadPoints() {
+async function loadPoints(resetView = false) {
   const t = state.threshold;
   const res = await api(`/api/scans/${encodeURIComponent(state.scan)}/points`, { params: { threshold: t } });
   const buf = await res.arrayBuffer();
   if (state.threshold !== t) return;
   const positions = new Float32Array(buf);
-  view.setPoints(positions);
+  view.setPoints(positions, resetView || state.viewScan !== state.scan);
+  state.viewScan = state.scan;
   state.points = positions.length / 3;
   state.pointsTotal = Number(res.headers.get("X-Point-Total"));
   const dec = state.points < state.pointsTotal ? ` (decimated from ${state.pointsTotal.toLocaleString("en")})` : "";
