@@ -35,9 +35,13 @@ PARAMS: dict[str, dict] = {
     "phase_cue": dict(axes="uv", n_steps=3, n_periods=8, saturation_dn=256),
     "heterodyne": dict(axes="uv", n_steps=4, pitch_px=8, saturation_dn=256),
     "gray_phase": dict(axes="uv", n_steps=4, pitch_px=8, saturation_dn=256),
+    "xor02": dict(axes="uv"),
+    "xor04": dict(axes="uv"),
+    "maxminsw": dict(axes="uv"),
+    "ensemble": dict(axes="uv"),
 }
 #: Binary codes decode to the stripe centre exactly.
-BINARY_CODECS = ("gray", "binary")
+BINARY_CODECS = ("gray", "binary", "xor02", "xor04", "maxminsw", "ensemble")
 #: Largest coordinate error accepted for the fringe codecs (px). The frames are rounded to uint8: an error
 #: of at most 0.5 DN per frame on a fringe amplitude B = 127.5 DN moves the N-step phase by at most
 #: (2 / (N B)) * 0.5 * max_phi sum_k |sin(phi - delta_k)| rad (first order), i.e.

@@ -5,9 +5,12 @@
 
 from lightscan._core.colour import LUMA_WEIGHTS_RGB, rgb_to_grey
 from lightscan.patterns._base import Codec, CodecParams
+from lightscan.patterns.ensemble import EnsembleCodec, EnsembleParams
 from lightscan.patterns.gray import (
     GrayCodeCodec,
     GrayCodeParams,
+    RobustGrayCodec,
+    RobustGrayParams,
     gray_decode,
     gray_encode,
     n_code_bits,
@@ -55,6 +58,10 @@ __all__ = [
     "gray_decode",
     "gray_encode",
     "n_code_bits",
+    "EnsembleCodec",
+    "EnsembleParams",
+    "RobustGrayCodec",
+    "RobustGrayParams",
     "register_codec_family",
     "rgb_to_grey",
     "slstudio_calibration_params",

@@ -13,7 +13,8 @@ from typing import Any
 from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
 from lightscan.patterns._base import Codec
-from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
+from lightscan.patterns.ensemble import EnsembleCodec, EnsembleParams
+from lightscan.patterns.gray import ROBUST_CODES, GrayCodeCodec, GrayCodeParams, RobustGrayCodec, RobustGrayParams
 from lightscan.patterns.phase_shift import (
     GrayPhaseCodec,
     HeterodyneCodec,
@@ -73,6 +74,37 @@ def _gray_builder(code: str) -> Callable[..., Codec]:
     return build
 
 
+def _robust_builder(code: str) -> Callable[..., Codec]:
+    def build(projector_size: ImageSize, **params: Any) -> Codec:
+        given = params.pop("code", code)
+        if given != code:
+            raise InputError(f"code: codec {code!r} has code={code!r}, got {given!r}")
+        allowed = [f.name for f in fields(RobustGrayParams) if f.name not in ("projector_size", "code")]
+        unknown = sorted(set(params) - set(allowed))
+        if unknown:
+            raise InputError(f"{code} codec: unknown parameters {unknown}; expected some of {allowed}")
+        return RobustGrayCodec(RobustGrayParams(projector_size=projector_size, code=code, **params))  # type: ignore[arg-type]
+
+    return build
+
+
+def _build_ensemble(projector_size: ImageSize, **params: Any) -> Codec:
+    allowed = [f.name for f in fields(EnsembleParams) if f.name != "projector_size"]
+    unknown = sorted(set(params) - set(allowed))
+    if unknown:
+        raise InputError(f"ensemble codec: unknown parameters {unknown}; expected some of {allowed}")
+    if isinstance(params.get("codes"), list):
+        params["codes"] = tuple(params["codes"])
+    return EnsembleCodec(EnsembleParams(projector_size=projector_size, **params))
+
+
+_ROBUST_DESCRIPTIONS = {
+    "xor02": "Gray code XOR its 2 px stripes (robust to interreflections)",
+    "xor04": "Gray code XOR its 4 px stripes (robust to interreflections)",
+    "maxminsw": "Gray code with the widest narrowest stripe (robust to blur and subsurface scattering)",
+}
+
+
 def _fringe_builder(codec_cls: Any) -> Callable[..., Codec]:
     def build(projector_size: ImageSize, **params: Any) -> Codec:
         allowed = [f.name for f in fields(codec_cls.PARAMS) if f.name != "projector_size"]
@@ -111,6 +143,16 @@ CODEC_FAMILIES: dict[str, CodecFamily] = {
         _fringe_builder(GrayPhaseCodec),
         GrayPhaseCodec.from_dict,
         "Gray-code period order + N-step phase shift, complementary Gray bit",
+    ),
+    **{
+        code: CodecFamily(code, _robust_builder(code), RobustGrayCodec.from_dict, _ROBUST_DESCRIPTIONS[code])
+        for code in ROBUST_CODES
+    },
+    "ensemble": CodecFamily(
+        "ensemble",
+        _build_ensemble,
+        EnsembleCodec.from_dict,
+        "Gray, XOR-04, XOR-02 and max-min-SW codes; pixels where they disagree are masked",
     ),
 }
 
