@@ -15,7 +15,8 @@ The scan folder written by :func:`reconstruct_stereo`::
     cam<i>/captures/     the frames, in the codec's order
     cam<i>/decoded.npz   u_proj, v_proj, valid, contrast, uncertainty_px
     cam0/pointmap.npz    points_mm, valid, residual_mm, sigma_mm (camera 0's pixel grid), n_views
-    cloud.ply            binary PLY: x y z (float32, mm), residual_mm, sigma_mm (float32, mm)
+    cloud.ply            binary PLY: x y z (float32, mm), residual_mm and uncertainty_mm (the predicted
+                         sigma), float32 mm
     cloud.xyz            ASCII x y z
     depth.png, depth_figure.png   camera 0's depth map
 """
@@ -440,7 +441,7 @@ def _write_folder(
     xyz = pts.points_mm[pts.valid]
     scalars = {"residual_mm": pts.residual_mm[pts.valid]}
     if pts.sigma_mm is not None:
-        scalars["sigma_mm"] = pts.sigma_mm[pts.valid]
+        scalars["uncertainty_mm"] = pts.sigma_mm[pts.valid]
     comments = (f"lightscan {__version__}", "frame world (camera 0)", f"stereo from {n} cameras", "units mm")
     _write_ply(folder.path_of("cloud.ply"), xyz, scalars, comments)
     outputs["cloud_ply"] = "cloud.ply"
