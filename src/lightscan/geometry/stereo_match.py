@@ -153,6 +153,26 @@ def _first_guess(
     return np.where(hit, cx[pos] if found else 0.0, np.nan), np.where(hit, cy[pos] if found else 0.0, np.nan), hit
 
 
+def _inverse3(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverses (adjugate / determinant) and determinants of ``(N, 3, 3)`` matrices; NaN where singular."""
+    c00 = m[:, 1, 1] * m[:, 2, 2] - m[:, 1, 2] * m[:, 2, 1]
+    c01 = m[:, 1, 2] * m[:, 2, 0] - m[:, 1, 0] * m[:, 2, 2]
+    c02 = m[:, 1, 0] * m[:, 2, 1] - m[:, 1, 1] * m[:, 2, 0]
+    det = m[:, 0, 0] * c00 + m[:, 0, 1] * c01 + m[:, 0, 2] * c02
+    adj = np.empty_like(m)
+    adj[:, 0, 0] = c00
+    adj[:, 1, 0] = c01
+    adj[:, 2, 0] = c02
+    adj[:, 0, 1] = m[:, 0, 2] * m[:, 2, 1] - m[:, 0, 1] * m[:, 2, 2]
+    adj[:, 1, 1] = m[:, 0, 0] * m[:, 2, 2] - m[:, 0, 2] * m[:, 2, 0]
+    adj[:, 2, 1] = m[:, 0, 1] * m[:, 2, 0] - m[:, 0, 0] * m[:, 2, 1]
+    adj[:, 0, 2] = m[:, 0, 1] * m[:, 1, 2] - m[:, 0, 2] * m[:, 1, 1]
+    adj[:, 1, 2] = m[:, 0, 2] * m[:, 1, 0] - m[:, 0, 0] * m[:, 1, 2]
+    adj[:, 2, 2] = m[:, 0, 0] * m[:, 1, 1] - m[:, 0, 1] * m[:, 1, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return adj / det[:, None, None], det
+
+
 def _affine_solve(
     maps: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None],
     qu: np.ndarray,
@@ -174,21 +194,21 @@ def _affine_solve(
     ys = cy[:, None] + grid_y.ravel()[None, :]
     dx, dy = grid_x.ravel().astype(np.float64), grid_y.ravel().astype(np.float64)
     inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
-    xs_c, ys_c = np.clip(xs, 0, w - 1), np.clip(ys, 0, h - 1)
-    wgt = (inside & valid1[ys_c, xs_c]).astype(np.float64)
-    su = np.where(wgt > 0, u1[ys_c, xs_c], 0.0)
-    sv = np.where(wgt > 0, v1[ys_c, xs_c], 0.0)
+    flat = np.clip(ys, 0, h - 1) * w + np.clip(xs, 0, w - 1)
+    use = inside & valid1.ravel()[flat]
+    wgt = use.astype(np.float64)
+    su = np.where(use, u1.ravel()[flat], 0.0)
+    sv = np.where(use, v1.ravel()[flat], 0.0)
     n = wgt.sum(axis=1)
     # Normal equations of [1, dx, dy] per query.
     a = np.stack([np.ones_like(dx), dx, dy], axis=-1)  # (S, 3)
-    m = np.einsum("qs,si,sj->qij", wgt, a, a)
-    bu = np.einsum("qs,qs,si->qi", wgt, su, a)
-    bv = np.einsum("qs,qs,si->qi", wgt, sv, a)
+    m = (wgt @ (a[:, :, None] * a[:, None, :]).reshape(-1, 9)).reshape(-1, 3, 3)
+    bu = (wgt * su) @ a
+    bv = (wgt * sv) @ a
     ok = n >= min_samples
-    det = np.linalg.det(m)
+    inv_m, det = _inverse3(m)
     ok &= np.abs(det) > 1e-9
-    m_safe = np.where(ok[:, None, None], m, np.eye(3))
-    inv_m = np.linalg.inv(m_safe)
+    inv_m[~ok] = np.eye(3)
     cu = np.einsum("qij,qj->qi", inv_m, bu)
     cv = np.einsum("qij,qj->qi", inv_m, bv)
     res_u = su - cu @ a.T
@@ -207,7 +227,7 @@ def _affine_solve(
     av = np.stack([np.ones_like(e[:, 0]), e[:, 0], e[:, 1]], axis=-1)
     leverage = np.einsum("qi,qij,qj->q", av, inv_m, av)
     if sig1 is not None:
-        ss = np.where(wgt > 0, sig1[ys_c, xs_c], 0.0)
+        ss = np.where(use, sig1.ravel()[flat], 0.0)
         with np.errstate(invalid="ignore", divide="ignore"):
             sample_sigma = (wgt * ss).sum(axis=1) / n
     else:
@@ -348,13 +368,12 @@ def _intersect(
     b = np.zeros((origins[0].shape[0], 3))
     eye = np.eye(3)
     for o, d, w in zip(origins, dirs, weights, strict=True):
-        p = (eye - d[:, :, None] * d[:, None, :]) * w[:, None, None]
-        a += p
-        b += np.einsum("nij,nj->ni", p, o)
-    det = np.linalg.det(a)
-    ok = np.abs(det) > 1e-12
-    x = np.full(b.shape, np.nan)
-    x[ok] = np.linalg.solve(a[ok], b[ok][..., None])[..., 0]
+        # (I - d d^T) w, and its product with the origin without forming it twice.
+        a += (eye - d[:, :, None] * d[:, None, :]) * w[:, None, None]
+        b += (o - np.sum(d * o, axis=-1, keepdims=True) * d) * w[:, None]
+    inv_a, det = _inverse3(a)
+    x = np.einsum("nij,nj->ni", inv_a, b)
+    x[~(np.abs(det) > 1e-12)] = np.nan
     dist2 = np.zeros(b.shape[0])
     n = np.zeros(b.shape[0])
     for o, d, w in zip(origins, dirs, weights, strict=True):
