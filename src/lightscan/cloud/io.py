@@ -1,15 +1,31 @@
-"""Point-cloud files: PLY (binary little-endian or ASCII) and ASCII XYZ.
+"""Point-cloud and mesh files: PLY (binary little-endian or ASCII), XYZ, OBJ, STL and E57.
 
 PLY files written here hold one ``vertex`` element with ``x y z`` (``float`` by
 default, ``double`` with ``dtype="float64"``), optionally ``nx ny nz`` (same type as
-the points) and ``red green blue`` (``uchar``). The header carries the comments
-``units mm`` and, when given, ``frame <name>``, then the caller's comments. Such files
-open in MeshLab, CloudCompare and Open3D.
+the points), ``red green blue`` (``uchar``) and ``uncertainty_mm`` (the per-point
+standard uncertainty, same type as the points); a mesh adds a ``face`` element
+(``list uchar int vertex_indices``). The header carries the comments ``units mm``
+and, when given, ``frame <name>``, then the caller's comments. Such files open in
+MeshLab, CloudCompare and Open3D.
 
-:func:`read_ply` reads those files and generic vertex PLYs in ``ascii`` or
-``binary_little_endian`` format; elements after ``vertex`` (faces of a mesh, ...) are
-ignored. XYZ files are one ``x y z`` line per point in mm (no colour: the common
-plain-text exchange format).
+=========  ========================  ==========================  ======================
+format     cloud                     mesh                        round trip
+=========  ========================  ==========================  ======================
+PLY        :func:`write_ply`,        :func:`write_mesh`,         exact with float64,
+           :func:`read_ply`          :func:`read_mesh`           float32 rounding else
+XYZ        :func:`write_xyz`,        --                          ``0.5 * 10**-precision``
+           :func:`read_xyz`                                      mm
+OBJ        --                        :func:`write_mesh`,         exact (17 digits);
+                                     :func:`read_mesh`           colours to 1/255
+STL        --                        :func:`write_mesh`,         float32 rounding; no
+                                     :func:`read_mesh`           colours or normals
+E57        :func:`write_e57`,        --                          float32 metres (0.03 µm
+           :func:`read_e57`                                      at 500 mm); colours
+=========  ========================  ==========================  ======================
+
+:func:`read_cloud` and :func:`write_cloud` pick the format from the file's suffix.
+Every writer is atomic and refuses to replace a file unless ``overwrite=True``. E57
+needs the optional package pye57 (``pip install lightscan[e57]``).
 """
 
 from __future__ import annotations
@@ -19,7 +35,7 @@ import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Literal
+from typing import Any, BinaryIO, Literal
 
 import numpy as np
 
@@ -27,7 +43,22 @@ from lightscan._core.errors import FileFormatError, InputError, MissingFileError
 from lightscan._core.files import atomic_path
 from lightscan._core.validation import check_choice, check_shape
 
-__all__ = ["PointCloudData", "read_ply", "read_xyz", "write_ply", "write_xyz"]
+__all__ = [
+    "CLOUD_FORMATS",
+    "MESH_FORMATS",
+    "MeshData",
+    "PointCloudData",
+    "read_cloud",
+    "read_e57",
+    "read_mesh",
+    "read_ply",
+    "read_xyz",
+    "write_cloud",
+    "write_e57",
+    "write_mesh",
+    "write_ply",
+    "write_xyz",
+]
 
 PathLike = str | os.PathLike[str]
 
@@ -54,6 +85,8 @@ _COORD_TYPE = {"float32": ("float", "<f4", "%.9g"), "float64": ("double", "<f8",
 #: Longest PLY header read before giving up (bytes); real headers are a few hundred.
 _MAX_HEADER_BYTES = 1 << 20
 _UNITS_COMMENT = "units mm"
+#: PLY vertex property of the per-point standard uncertainty (mm).
+_UNCERTAINTY = "uncertainty_mm"
 
 
 @dataclass(frozen=True)
@@ -72,6 +105,8 @@ class PointCloudData:
         Every header comment of the file, in order (``"units mm"``, ``"frame cam0"``, ...).
     frame : str or None
         The frame named by a ``frame <name>`` comment, ``None`` when the file has none.
+    uncertainty_mm : (N,) float64 or None
+        Standard uncertainty (1 sigma, mm) of each point, finite and >= 0.
     """
 
     points_mm: np.ndarray
@@ -79,6 +114,7 @@ class PointCloudData:
     normals: np.ndarray | None = None
     comments: tuple[str, ...] = ()
     frame: str | None = None
+    uncertainty_mm: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         points = np.asarray(check_shape(self.points_mm, (None, 3), "PointCloudData.points_mm"), dtype=np.float64)
@@ -92,12 +128,79 @@ class PointCloudData:
         if self.normals is not None:
             normals = np.asarray(check_shape(self.normals, (n, 3), "PointCloudData.normals"), dtype=np.float64)
             object.__setattr__(self, "normals", normals)
+        if self.uncertainty_mm is not None:
+            sigma = np.asarray(check_shape(self.uncertainty_mm, (n,), "PointCloudData.uncertainty_mm"), np.float64)
+            if not np.all(sigma >= 0):  # also refuses NaN
+                raise InputError("PointCloudData.uncertainty_mm: expected finite values >= 0 (mm)")
+            object.__setattr__(self, "uncertainty_mm", sigma)
         object.__setattr__(self, "comments", tuple(str(c) for c in self.comments))
 
     @property
     def count(self) -> int:
         """Number of points ``N``."""
         return int(self.points_mm.shape[0])
+
+
+@dataclass(frozen=True)
+class MeshData:
+    """A triangle mesh: what :func:`read_mesh` returns and :func:`write_mesh` writes.
+
+    Attributes
+    ----------
+    vertices_mm : (V, 3) float64
+        Vertex coordinates in mm, finite.
+    triangles : (F, 3) int64
+        Vertex indices of each triangle, counter-clockwise seen from the front (the
+        side the normals point to).
+    colors : (V, 3) uint8 or None
+        Per-vertex RGB colour.
+    normals : (V, 3) float64 or None
+        Per-vertex unit normals.
+    comments : tuple of str
+        Header comments (PLY, OBJ) in order.
+    frame : str or None
+        Coordinate frame named by a ``frame <name>`` comment.
+    """
+
+    vertices_mm: np.ndarray
+    triangles: np.ndarray
+    colors: np.ndarray | None = None
+    normals: np.ndarray | None = None
+    comments: tuple[str, ...] = ()
+    frame: str | None = None
+
+    def __post_init__(self) -> None:
+        vertices = _check_points(self.vertices_mm, "MeshData.vertices_mm")
+        object.__setattr__(self, "vertices_mm", vertices)
+        n = vertices.shape[0]
+        object.__setattr__(self, "triangles", _check_triangles(self.triangles, n, "MeshData.triangles"))
+        if self.colors is not None:
+            colors = check_shape(self.colors, (n, 3), "MeshData.colors")
+            if colors.dtype != np.uint8:
+                raise InputError(f"MeshData.colors: expected dtype uint8, got {colors.dtype}")
+            object.__setattr__(self, "colors", colors)
+        if self.normals is not None:
+            check_shape(np.asarray(self.normals), (n, 3), "MeshData.normals")
+            object.__setattr__(self, "normals", _check_points(self.normals, "MeshData.normals"))
+        object.__setattr__(self, "comments", tuple(str(c) for c in self.comments))
+
+    @property
+    def n_vertices(self) -> int:
+        """Number of vertices ``V``."""
+        return int(self.vertices_mm.shape[0])
+
+    @property
+    def n_triangles(self) -> int:
+        """Number of triangles ``F``."""
+        return int(self.triangles.shape[0])
+
+    def triangle_normals(self) -> np.ndarray:
+        """Unit normal of each triangle ``(F, 3)`` (zero for degenerate triangles)."""
+        v = self.vertices_mm
+        t = self.triangles
+        cross = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
+        norm = np.linalg.norm(cross, axis=1, keepdims=True)
+        return np.divide(cross, norm, out=np.zeros_like(cross), where=norm > 0)
 
 
 # --------------------------------------------------------------------------- validation
@@ -167,13 +270,14 @@ def write_ply(
     *,
     colors: np.ndarray | None = None,
     normals: np.ndarray | None = None,
+    uncertainty_mm: np.ndarray | None = None,
     binary: bool = True,
     dtype: Literal["float32", "float64"] = "float32",
     frame: str | None = None,
     overwrite: bool = False,
     comments: tuple[str, ...] | list[str] = (),
 ) -> Path:
-    """Write points (and optional colours and normals) to a PLY file, atomically.
+    """Write points (and optional colours, normals, uncertainties) to a PLY file, atomically.
 
     Parameters
     ----------
@@ -185,12 +289,15 @@ def write_ply(
         RGB colour per point (no rescaling is done: convert to uint8 first).
     normals : (N, 3) array_like of float, optional
         Normal per point, finite.
+    uncertainty_mm : (N,) array_like of float, optional
+        Standard uncertainty (1 sigma, mm) per point, finite and >= 0; stored as the
+        vertex property ``uncertainty_mm`` (CloudCompare shows it as a scalar field).
     binary : bool
         ``True`` for ``binary_little_endian`` (compact, fast), ``False`` for ``ascii``.
     dtype : {"float32", "float64"}
-        Type of the stored coordinates and normals. ``"float32"`` (PLY ``float``,
-        the type most viewers expect) keeps about 7 significant digits: 0.06 µm at
-        1 m. ``"float64"`` (PLY ``double``) stores the values exactly.
+        Type of the stored coordinates, normals and uncertainties. ``"float32"`` (PLY
+        ``float``, the type most viewers expect) keeps about 7 significant digits:
+        0.06 µm at 1 m. ``"float64"`` (PLY ``double``) stores the values exactly.
     frame : str, optional
         Name of the coordinate frame, written as the comment ``frame <name>``.
     overwrite : bool
@@ -207,10 +314,11 @@ def write_ply(
     Raises
     ------
     ShapeError
-        ``points_mm``, ``colors`` or ``normals`` does not have shape ``(N, 3)``.
+        ``points_mm``, ``colors``, ``normals`` or ``uncertainty_mm`` has the wrong shape.
     InputError
-        Non-finite rows (the message gives their count), ``colors`` not uint8, values
-        beyond the float32 range with ``dtype="float32"``, a bad comment or ``dtype``.
+        Non-finite rows (the message gives their count), ``colors`` not uint8, negative
+        uncertainties, values beyond the float32 range with ``dtype="float32"``, a bad
+        comment or ``dtype``.
     OutputExistsError, MissingFileError
         ``path`` exists and not ``overwrite``; its folder does not exist.
 
@@ -222,6 +330,59 @@ def write_ply(
     >>> read_ply(out).points_mm
     array([[  0.,   1., 500.]])
     """
+    return _write_ply_file(
+        path,
+        points_mm,
+        colors=colors,
+        normals=normals,
+        uncertainty_mm=uncertainty_mm,
+        triangles=None,
+        binary=binary,
+        dtype=dtype,
+        frame=frame,
+        overwrite=overwrite,
+        comments=comments,
+    )
+
+
+def _check_uncertainty(values: np.ndarray, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(values)
+    check_shape(arr, (n,), name)
+    if arr.dtype.kind not in "iuf":
+        raise InputError(f"{name}: expected a real numeric array, got dtype {arr.dtype}")
+    arr = arr.astype(np.float64, copy=False)
+    if not np.all(np.isfinite(arr)) or np.any(arr < 0):
+        raise InputError(f"{name}: expected finite values >= 0 (mm), got {int(np.sum(~(arr >= 0)))} that are not")
+    return arr
+
+
+def _check_triangles(triangles: np.ndarray, n_vertices: int, name: str) -> np.ndarray:
+    arr = np.asarray(triangles)
+    check_shape(arr, (None, 3), name)
+    if arr.size and arr.dtype.kind not in "iu":
+        raise InputError(f"{name}: expected integer vertex indices, got dtype {arr.dtype}")
+    arr = arr.astype(np.int64, copy=False)
+    if arr.size and (arr.min() < 0 or arr.max() >= n_vertices):
+        raise InputError(
+            f"{name}: expected vertex indices in 0..{n_vertices - 1}, got {int(arr.min())}..{int(arr.max())}"
+        )
+    return arr
+
+
+def _write_ply_file(
+    path: PathLike,
+    points_mm: np.ndarray,
+    *,
+    colors: np.ndarray | None,
+    normals: np.ndarray | None,
+    uncertainty_mm: np.ndarray | None,
+    triangles: np.ndarray | None,
+    binary: bool,
+    dtype: Literal["float32", "float64"],
+    frame: str | None,
+    overwrite: bool,
+    comments: tuple[str, ...] | list[str],
+) -> Path:
     check_choice(dtype, tuple(_COORD_TYPE), "dtype")
     ply_type, np_type, ascii_fmt = _COORD_TYPE[dtype]
     points = _check_points(points_mm, "points_mm")
@@ -243,6 +404,10 @@ def write_ply(
             )
         fields += [("red", "u1"), ("green", "u1"), ("blue", "u1")]
         columns += [col[:, 0], col[:, 1], col[:, 2]]
+    if uncertainty_mm is not None:
+        fields.append((_UNCERTAINTY, np_type))
+        columns.append(_check_uncertainty(uncertainty_mm, n, "uncertainty_mm"))
+    faces = None if triangles is None else _check_triangles(triangles, n, "triangles")
     header_comments = _header_comments(frame, comments)
 
     lines = ["ply", f"format {'binary_little_endian' if binary else 'ascii'} 1.0"]
@@ -250,6 +415,8 @@ def write_ply(
     lines.append(f"element vertex {n}")
     for name, code in fields:
         lines.append(f"property {ply_type if code == np_type else 'uchar'} {name}")
+    if faces is not None:
+        lines += [f"element face {faces.shape[0]}", "property list uchar int vertex_indices"]
     lines.append("end_header")
     header = ("\n".join(lines) + "\n").encode("ascii")
 
@@ -260,11 +427,19 @@ def write_ply(
             for (name, _), column in zip(fields, columns, strict=True):
                 table[name] = column
             table.tofile(f)
-        elif n:
-            # Round the coordinates to the stored type first, so ASCII and binary files agree.
-            store = np.float32 if dtype == "float32" else np.float64
-            table2d = np.column_stack([c.astype(store).astype(np.float64) for c in columns])
-            _write_rows(f, table2d, [ascii_fmt if code == np_type else "%d" for _, code in fields])
+            if faces is not None:
+                face_table = np.empty(faces.shape[0], dtype=np.dtype([("n", "u1"), ("i", "<i4", (3,))]))
+                face_table["n"] = 3
+                face_table["i"] = faces
+                face_table.tofile(f)
+        else:
+            if n:
+                # Round the coordinates to the stored type first, so ASCII and binary files agree.
+                store = np.float32 if dtype == "float32" else np.float64
+                table2d = np.column_stack([c.astype(store).astype(np.float64) for c in columns])
+                _write_rows(f, table2d, [ascii_fmt if code == np_type else "%d" for _, code in fields])
+            if faces is not None and faces.shape[0]:
+                _write_rows(f, np.column_stack([np.full(faces.shape[0], 3), faces]), ["%d"] * 4)
     return Path(path)
 
 
@@ -275,7 +450,7 @@ def write_ply(
 class _Element:
     name: str
     count: int
-    properties: list[tuple[str, str]]  # (name, numpy code); code "list" for list properties
+    properties: list[tuple[str, str]]  # (name, numpy code); "list:<count code>:<item code>" for lists
 
 
 def _read_header(f: BinaryIO, where: str) -> tuple[str, list[str], list[_Element]]:
@@ -322,8 +497,9 @@ def _read_header(f: BinaryIO, where: str) -> tuple[str, list[str], list[_Element
         elif key == "property":
             if not elements:
                 raise FileFormatError(f"{where}: PLY property before any element: {line!r}")
-            if len(words) == 5 and words[1] == "list":
-                elements[-1].properties.append((words[4], "list"))
+            if len(words) == 5 and words[1] == "list" and words[2] in _PLY_TYPES and words[3] in _PLY_TYPES:
+                code = f"list:{_PLY_TYPES[words[2]]}:{_PLY_TYPES[words[3]]}"
+                elements[-1].properties.append((words[4], code))
             elif len(words) == 3 and words[1] in _PLY_TYPES:
                 elements[-1].properties.append((words[2], _PLY_TYPES[words[1]]))
             else:
@@ -341,7 +517,7 @@ def _skip_element(f: BinaryIO, text: io.TextIOWrapper | None, element: _Element,
             if not text.readline():
                 raise FileFormatError(f"{where}: the file ends inside element {element.name!r}")
         return
-    if any(code == "list" for _, code in element.properties):
+    if any(code.startswith("list") for _, code in element.properties):
         raise FileFormatError(
             f"{where}: element {element.name!r} with list properties comes before 'vertex'; cannot skip it"
         )
@@ -350,14 +526,179 @@ def _skip_element(f: BinaryIO, text: io.TextIOWrapper | None, element: _Element,
         raise FileFormatError(f"{where}: the file ends inside element {element.name!r}")
 
 
+@dataclass
+class _PlyContents:
+    comments: list[str]
+    n: int
+    props: dict[str, str]
+    columns: dict[str, np.ndarray]
+    faces: np.ndarray | None  # (F, 3) int64 after fan triangulation; None without a face element
+
+
+def _read_binary_faces(f: BinaryIO, element: _Element, where: str) -> np.ndarray:
+    if len(element.properties) != 1 or not element.properties[0][1].startswith("list"):
+        raise FileFormatError(
+            f"{where}: the face element must hold one list property (vertex_indices), has {element.properties}"
+        )
+    _, count_code, index_code = element.properties[0][1].split(":")
+    if element.count == 0:
+        return np.empty((0, 3), dtype=np.int64)
+    count_size, index_size = np.dtype(count_code).itemsize, np.dtype(index_code).itemsize
+    start = f.tell()
+    fixed = np.dtype([("n", "<" + count_code), ("i", "<" + index_code, (3,))])
+    data = f.read(fixed.itemsize * element.count)
+    if len(data) == fixed.itemsize * element.count:
+        table = np.frombuffer(data, dtype=fixed)
+        if np.all(table["n"] == 3):
+            return table["i"].astype(np.int64)
+    # Polygons of several sizes: walk them one by one and triangulate each as a fan.
+    f.seek(start)
+    out: list[np.ndarray] = []
+    for _ in range(element.count):
+        raw = f.read(count_size)
+        if len(raw) != count_size:
+            raise FileFormatError(f"{where}: the file ends inside element 'face'")
+        k = int(np.frombuffer(raw, dtype="<" + count_code)[0])
+        raw = f.read(k * index_size)
+        if len(raw) != k * index_size:
+            raise FileFormatError(f"{where}: the file ends inside element 'face'")
+        out.append(_fan(np.frombuffer(raw, dtype="<" + index_code).astype(np.int64), where))
+    return np.concatenate(out) if out else np.empty((0, 3), dtype=np.int64)
+
+
+def _fan(polygon: np.ndarray, where: str) -> np.ndarray:
+    if polygon.size < 3:
+        raise FileFormatError(f"{where}: a face has {polygon.size} vertices; expected at least 3")
+    k = polygon.size
+    return np.column_stack([np.full(k - 2, polygon[0]), polygon[1:-1], polygon[2:]])
+
+
+def _read_ascii_faces(text: io.TextIOWrapper, element: _Element, where: str) -> np.ndarray:
+    if len(element.properties) != 1 or not element.properties[0][1].startswith("list"):
+        raise FileFormatError(
+            f"{where}: the face element must hold one list property (vertex_indices), has {element.properties}"
+        )
+    out: list[np.ndarray] = []
+    for _ in range(element.count):
+        line = text.readline()
+        if not line:
+            raise FileFormatError(f"{where}: the file ends inside element 'face'")
+        try:
+            values = [int(w) for w in line.split()]
+        except ValueError:
+            raise FileFormatError(f"{where}: bad face line {line.strip()!r}") from None
+        if not values or len(values) != values[0] + 1:
+            raise FileFormatError(f"{where}: bad face line {line.strip()!r}")
+        out.append(_fan(np.asarray(values[1:], dtype=np.int64), where))
+    return np.concatenate(out) if out else np.empty((0, 3), dtype=np.int64)
+
+
+def _read_ply_file(p: Path) -> _PlyContents:
+    where = f"PLY file {str(p)!r}"
+    if not p.is_file():
+        raise MissingFileError(f"path: PLY file {str(p)!r} does not exist")
+    with open(p, "rb") as f:
+        fmt, comments, elements = _read_header(f, where)
+        names = [e.name for e in elements]
+        if "vertex" not in names:
+            raise FileFormatError(f"{where}: no 'vertex' element (elements: {names})")
+        vertex = elements[names.index("vertex")]
+        props = dict(vertex.properties)
+        if any(code.startswith("list") for code in props.values()):
+            raise FileFormatError(f"{where}: the vertex element has list properties; expected scalar properties")
+        if not {"x", "y", "z"} <= props.keys():
+            raise FileFormatError(f"{where}: the vertex element has no x, y, z properties (has {list(props)})")
+        for group in (("nx", "ny", "nz"), ("red", "green", "blue")):
+            present = [g for g in group if g in props]
+            if present and len(present) != 3:
+                raise FileFormatError(f"{where}: vertex has {present} but not all of {list(group)}")
+        if "red" in props and any(props[c] != "u1" for c in ("red", "green", "blue")):
+            raise FileFormatError(f"{where}: colour properties must be uchar, got {props['red']!r}")
+
+        text = io.TextIOWrapper(f, encoding="ascii", newline=None) if fmt == "ascii" else None
+        faces = None
+        try:
+            for element in elements[: names.index("vertex")]:
+                _skip_element(f, text, element, where)
+            n = vertex.count
+            columns: dict[str, np.ndarray] = {}
+            if text is None:
+                dtype = np.dtype([(name, "<" + code) for name, code in vertex.properties])
+                need = dtype.itemsize * n
+                data = f.read(need)
+                if len(data) != need:
+                    raise FileFormatError(
+                        f"{where}: truncated: {n} vertices need {need} bytes, the file has {len(data)}"
+                    )
+                table = np.frombuffer(data, dtype=dtype, count=n)
+                columns = {name: np.asarray(table[name]) for name, _ in vertex.properties}
+            else:
+                rows = _read_ascii_rows(text, n, len(vertex.properties), where)
+                for i, (name, code) in enumerate(vertex.properties):
+                    # Decimal text of a PLY 'float' is rounded to float32, as a binary file stores it.
+                    columns[name] = rows[:, i].astype(np.float32) if code == "f4" else rows[:, i]
+            after = elements[names.index("vertex") + 1 :]
+            if "face" in [e.name for e in after]:
+                for element in after:
+                    if element.name == "face":
+                        if text is None:
+                            faces = _read_binary_faces(f, element, where)
+                        else:
+                            faces = _read_ascii_faces(text, element, where)
+                        break
+                    _skip_element(f, text, element, where)
+        finally:
+            if text is not None:
+                text.detach()
+    if faces is not None and faces.size and (faces.min() < 0 or faces.max() >= n):
+        raise FileFormatError(f"{where}: face vertex indices outside 0..{n - 1}")
+    return _PlyContents(comments, n, props, columns, faces)
+
+
+def _cloud_from_ply(c: _PlyContents, where: str) -> PointCloudData:
+    n = c.n
+
+    def stack(names: tuple[str, str, str]) -> np.ndarray:
+        return np.stack([c.columns[k].astype(np.float64) for k in names], axis=1).reshape(n, 3)
+
+    points = stack(("x", "y", "z"))
+    normals = stack(("nx", "ny", "nz")) if "nx" in c.props else None
+    colors = None
+    if "red" in c.props:
+        raw = np.stack([c.columns[k] for k in ("red", "green", "blue")], axis=1).reshape(n, 3)
+        if raw.dtype != np.uint8:  # ASCII values parsed as float
+            if not (np.all(raw == np.round(raw)) and np.all((raw >= 0) & (raw <= 255))):
+                raise FileFormatError(f"{where}: colour values must be integers in 0..255")
+            raw = raw.astype(np.uint8)
+        colors = np.ascontiguousarray(raw)
+    uncertainty = None
+    if _UNCERTAINTY in c.props:
+        uncertainty = c.columns[_UNCERTAINTY].astype(np.float64)
+        if not np.all(uncertainty >= 0):
+            raise FileFormatError(f"{where}: {_UNCERTAINTY} values must be finite and >= 0")
+    frame = None
+    for comment in c.comments:
+        if comment.startswith("frame "):
+            frame = comment[len("frame ") :].strip()
+    return PointCloudData(
+        points_mm=points,
+        colors=colors,
+        normals=normals,
+        comments=tuple(c.comments),
+        frame=frame,
+        uncertainty_mm=uncertainty,
+    )
+
+
 def read_ply(path: PathLike) -> PointCloudData:
     """Read the vertices of a PLY file.
 
     Reads ``ascii`` and ``binary_little_endian`` PLY files with a ``vertex`` element
-    holding scalar ``x y z`` (any PLY number type), optionally ``nx ny nz`` and
-    ``red green blue`` (``uchar``); other vertex properties and elements after the
-    vertices are ignored. Coordinates are returned as float64 as stored; lightscan's
-    files are in mm (the comment ``units mm``).
+    holding scalar ``x y z`` (any PLY number type), optionally ``nx ny nz``,
+    ``red green blue`` (``uchar``) and ``uncertainty_mm``; other vertex properties are
+    ignored, and so are the faces of a mesh (read them with :func:`read_mesh`).
+    Coordinates are returned as float64 as stored; lightscan's files are in mm (the
+    comment ``units mm``).
 
     Parameters
     ----------
@@ -377,75 +718,7 @@ def read_ply(path: PathLike) -> PointCloudData:
         normal or colour properties, non-``uchar`` colours, or a truncated file.
     """
     p = Path(path)
-    where = f"PLY file {str(p)!r}"
-    if not p.is_file():
-        raise MissingFileError(f"path: PLY file {str(p)!r} does not exist")
-    with open(p, "rb") as f:
-        fmt, comments, elements = _read_header(f, where)
-        names = [e.name for e in elements]
-        if "vertex" not in names:
-            raise FileFormatError(f"{where}: no 'vertex' element (elements: {names})")
-        vertex = elements[names.index("vertex")]
-        props = dict(vertex.properties)
-        if any(code == "list" for code in props.values()):
-            raise FileFormatError(f"{where}: the vertex element has list properties; expected scalar properties")
-        if not {"x", "y", "z"} <= props.keys():
-            raise FileFormatError(f"{where}: the vertex element has no x, y, z properties (has {list(props)})")
-        for group in (("nx", "ny", "nz"), ("red", "green", "blue")):
-            present = [g for g in group if g in props]
-            if present and len(present) != 3:
-                raise FileFormatError(f"{where}: vertex has {present} but not all of {list(group)}")
-        has_normals = "nx" in props
-        has_colors = "red" in props
-        if has_colors and any(props[c] != "u1" for c in ("red", "green", "blue")):
-            raise FileFormatError(f"{where}: colour properties must be uchar, got {props['red']!r}")
-
-        text = io.TextIOWrapper(f, encoding="ascii", newline=None) if fmt == "ascii" else None
-        try:
-            for element in elements[: names.index("vertex")]:
-                _skip_element(f, text, element, where)
-            n = vertex.count
-            if text is None:
-                dtype = np.dtype([(name, "<" + code) for name, code in vertex.properties])
-                need = dtype.itemsize * n
-                data = f.read(need)
-                if len(data) != need:
-                    raise FileFormatError(
-                        f"{where}: truncated: {n} vertices need {need} bytes, the file has {len(data)}"
-                    )
-                table = np.frombuffer(data, dtype=dtype, count=n)
-
-                def column(name: str) -> np.ndarray:
-                    return np.asarray(table[name])
-            else:
-                rows = _read_ascii_rows(text, n, len(vertex.properties), where)
-                index = {name: i for i, (name, _) in enumerate(vertex.properties)}
-
-                def column(name: str) -> np.ndarray:
-                    values = rows[:, index[name]]
-                    # Decimal text of a PLY 'float' is rounded to float32, as a binary file stores it.
-                    return values.astype(np.float32) if props[name] == "f4" else values
-        finally:
-            if text is not None:
-                text.detach()
-
-    points = np.stack([column(c).astype(np.float64) for c in ("x", "y", "z")], axis=1).reshape(n, 3)
-    normals = None
-    if has_normals:
-        normals = np.stack([column(c).astype(np.float64) for c in ("nx", "ny", "nz")], axis=1).reshape(n, 3)
-    colors = None
-    if has_colors:
-        raw = np.stack([column(c) for c in ("red", "green", "blue")], axis=1).reshape(n, 3)
-        if raw.dtype != np.uint8:  # ASCII values parsed as float
-            if not (np.all(raw == np.round(raw)) and np.all((raw >= 0) & (raw <= 255))):
-                raise FileFormatError(f"{where}: colour values must be integers in 0..255")
-            raw = raw.astype(np.uint8)
-        colors = np.ascontiguousarray(raw)
-    frame = None
-    for c in comments:
-        if c.startswith("frame "):
-            frame = c[len("frame ") :].strip()
-    return PointCloudData(points_mm=points, colors=colors, normals=normals, comments=tuple(comments), frame=frame)
+    return _cloud_from_ply(_read_ply_file(p), f"PLY file {str(p)!r}")
 
 
 def _read_ascii_rows(text: io.TextIOWrapper, n: int, ncols: int, where: str) -> np.ndarray:
@@ -531,3 +804,457 @@ def read_xyz(path: PathLike) -> np.ndarray:
     if rows.shape[1] != 3:
         raise FileFormatError(f"XYZ file {str(p)!r}: expected 3 numbers per line, found {rows.shape[1]}")
     return rows
+
+
+# --------------------------------------------------------------------------- meshes: PLY, OBJ, STL
+
+MESH_FORMATS = ("ply", "obj", "stl")
+CLOUD_FORMATS = ("ply", "xyz", "e57")
+#: Bytes of a binary STL header (free text) and of one triangle record.
+_STL_HEADER_BYTES = 80
+_STL_DTYPE = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+
+
+def _suffix(path: PathLike, choices: tuple[str, ...], name: str) -> str:
+    ext = Path(path).suffix.lower().lstrip(".")
+    if ext not in choices:
+        listed = ", ".join("." + c for c in choices)
+        raise InputError(f"{name}: expected a file ending in one of {listed}, got {str(path)!r}")
+    return ext
+
+
+def write_mesh(
+    path: PathLike,
+    mesh: MeshData,
+    *,
+    binary: bool = True,
+    dtype: Literal["float32", "float64"] = "float32",
+    overwrite: bool = False,
+) -> Path:
+    """Write a triangle mesh as PLY, OBJ or STL (chosen by the file's suffix), atomically.
+
+    ==========  ==================================================================
+    suffix      what is stored
+    ==========  ==================================================================
+    ``.ply``    vertices, triangles, vertex normals and colours, comments and frame
+                (``binary`` or ASCII; ``dtype`` as for :func:`write_ply`)
+    ``.obj``    ASCII: ``v x y z [r g b]`` (colours as 0..1), ``vn``, ``f`` lines,
+                comments as ``#`` lines; 17 significant digits (exact)
+    ``.stl``    triangles only, float32 (binary or ASCII); facet normals from the
+                vertices; no colours or vertex normals (the format has none)
+    ==========  ==================================================================
+
+    Parameters
+    ----------
+    path : path-like
+        Destination; its suffix picks the format.
+    mesh : MeshData
+    binary : bool
+        Binary PLY/STL (default) or ASCII. OBJ is always text.
+    dtype : {"float32", "float64"}
+        PLY coordinate type.
+    overwrite : bool
+        Replace an existing file.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    InputError
+        Unknown suffix, ``mesh`` not a :class:`MeshData`.
+    OutputExistsError, MissingFileError
+        ``path`` exists and not ``overwrite``; its folder does not exist.
+
+    Examples
+    --------
+    >>> import numpy as np, tempfile, pathlib
+    >>> tri = MeshData(np.array([[0.0, 0, 500], [10, 0, 500], [0, 10, 500]]), np.array([[0, 1, 2]]))
+    >>> out = write_mesh(pathlib.Path(tempfile.mkdtemp()) / "t.obj", tri)
+    >>> read_mesh(out).n_triangles
+    1
+    """
+    ext = _suffix(path, MESH_FORMATS, "path")
+    if not isinstance(mesh, MeshData):
+        raise InputError(f"mesh: expected a MeshData, got {type(mesh).__name__}")
+    if ext == "ply":
+        return _write_ply_file(
+            path,
+            mesh.vertices_mm,
+            colors=mesh.colors,
+            normals=mesh.normals,
+            uncertainty_mm=None,
+            triangles=mesh.triangles,
+            binary=binary,
+            dtype=dtype,
+            frame=mesh.frame,
+            overwrite=overwrite,
+            comments=mesh.comments,
+        )
+    if ext == "obj":
+        return _write_obj(path, mesh, overwrite)
+    return _write_stl(path, mesh, binary, overwrite)
+
+
+def read_mesh(path: PathLike) -> MeshData:
+    """Read a triangle mesh from PLY, OBJ or STL (by the file's suffix).
+
+    Polygons with more than three corners are split into triangle fans. STL files
+    (binary or ASCII, detected from the content) share no vertices: equal corner
+    coordinates are merged into one vertex, in order of first appearance.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    MeshData
+
+    Raises
+    ------
+    InputError
+        Unknown suffix.
+    MissingFileError
+        ``path`` does not exist.
+    FileFormatError
+        A malformed file, or a PLY file without faces (a point cloud: use :func:`read_ply`).
+    """
+    ext = _suffix(path, MESH_FORMATS, "path")
+    p = Path(path)
+    if not p.is_file():
+        raise MissingFileError(f"path: mesh file {str(p)!r} does not exist")
+    if ext == "ply":
+        where = f"PLY file {str(p)!r}"
+        contents = _read_ply_file(p)
+        if contents.faces is None:
+            raise FileFormatError(f"{where}: no 'face' element; it is a point cloud (read it with read_ply)")
+        cloud = _cloud_from_ply(contents, where)
+        return MeshData(cloud.points_mm, contents.faces, cloud.colors, cloud.normals, cloud.comments, cloud.frame)
+    if ext == "obj":
+        return _read_obj(p)
+    return _read_stl(p)
+
+
+def _frame_of(comments: list[str]) -> str | None:
+    frame = None
+    for c in comments:
+        if c.startswith("frame "):
+            frame = c[len("frame ") :].strip()
+    return frame
+
+
+def _write_obj(path: PathLike, mesh: MeshData, overwrite: bool) -> Path:
+    comments = _header_comments(mesh.frame, mesh.comments)
+    with atomic_path(path, overwrite=overwrite) as tmp, open(tmp, "xb") as f:
+        f.write("".join(f"# {c}\n" for c in comments).encode("ascii"))
+        if mesh.n_vertices:
+            if mesh.colors is not None:
+                table = np.column_stack([mesh.vertices_mm, mesh.colors.astype(np.float64) / 255.0])
+                _write_rows(f, table, ["v %.17g"] + ["%.17g"] * 2 + ["%.6f"] * 3)
+            else:
+                _write_rows(f, mesh.vertices_mm, ["v %.17g", "%.17g", "%.17g"])
+            if mesh.normals is not None:
+                _write_rows(f, mesh.normals, ["vn %.17g", "%.17g", "%.17g"])
+        if mesh.n_triangles:
+            one = mesh.triangles + 1
+            if mesh.normals is not None:
+                table = np.repeat(one, 2, axis=1)
+                _write_rows(f, table, ["f %d//%d", "%d//%d", "%d//%d"])
+            else:
+                _write_rows(f, one, ["f %d", "%d", "%d"])
+    return Path(path)
+
+
+def _obj_index(token: str, count: int, where: str, lineno: int) -> int:
+    try:
+        i = int(token)
+    except ValueError:
+        raise FileFormatError(f"{where}: line {lineno}: bad face index {token!r}") from None
+    if i == 0 or abs(i) > count:
+        raise FileFormatError(f"{where}: line {lineno}: face index {i} outside 1..{count}")
+    return i - 1 if i > 0 else count + i
+
+
+def _read_obj(p: Path) -> MeshData:
+    where = f"OBJ file {str(p)!r}"
+    vertices: list[list[float]] = []
+    colors: list[list[float]] = []
+    normals: list[list[float]] = []
+    faces: list[np.ndarray] = []
+    normals_follow_vertices = True
+    comments: list[str] = []
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise FileFormatError(f"{where}: not UTF-8 text") from None
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        words = line.split()
+        if not words:
+            continue
+        key = words[0]
+        try:
+            if key == "#":
+                comments.append(line.strip()[1:].strip())
+            elif key == "v":
+                if len(words) not in (4, 5, 7):
+                    raise ValueError(line)
+                vertices.append([float(w) for w in words[1:4]])
+                if len(words) == 7:
+                    colors.append([float(w) for w in words[4:7]])
+            elif key == "vn":
+                normals.append([float(w) for w in words[1:4]])
+            elif key == "f":
+                parts = [w.split("/") for w in words[1:]]
+                idx = np.array([_obj_index(q[0], len(vertices), where, lineno) for q in parts], dtype=np.int64)
+                if any(len(q) == 3 and q[2] and q[2] != q[0] for q in parts):
+                    normals_follow_vertices = False
+                faces.append(_fan(idx, f"{where}: line {lineno}"))
+        except ValueError:
+            raise FileFormatError(f"{where}: line {lineno}: cannot read {line.strip()!r}") from None
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    col = None
+    if colors:
+        if len(colors) != len(vertices):
+            raise FileFormatError(f"{where}: {len(colors)} of {len(vertices)} vertices have colours; expected all")
+        c = np.asarray(colors)
+        if c.min() < 0 or c.max() > 1:
+            raise FileFormatError(f"{where}: vertex colours must be in 0..1")
+        col = np.rint(c * 255.0).astype(np.uint8)
+    nrm = None
+    if normals and len(normals) == len(vertices) and normals_follow_vertices:
+        nrm = np.asarray(normals, dtype=np.float64)
+    tri = np.concatenate(faces) if faces else np.empty((0, 3), dtype=np.int64)
+    return MeshData(v, tri, col, nrm, tuple(comments), _frame_of(comments))
+
+
+def _write_stl(path: PathLike, mesh: MeshData, binary: bool, overwrite: bool) -> Path:
+    corners = mesh.vertices_mm.astype(np.float32)[mesh.triangles]
+    normals = mesh.triangle_normals().astype(np.float32)
+    with atomic_path(path, overwrite=overwrite) as tmp, open(tmp, "xb") as f:
+        if binary:
+            text = f"lightscan mesh; {_UNITS_COMMENT}" + (f"; frame {mesh.frame}" if mesh.frame else "")
+            f.write(text.encode("ascii")[:_STL_HEADER_BYTES].ljust(_STL_HEADER_BYTES, b" "))
+            f.write(np.uint32(mesh.n_triangles).tobytes())
+            table = np.zeros(mesh.n_triangles, dtype=_STL_DTYPE)
+            table["normal"] = normals
+            table["v"] = corners
+            table.tofile(f)
+        else:
+            f.write(b"solid lightscan\n")
+            if mesh.n_triangles:
+                rows = np.concatenate([normals, corners.reshape(-1, 9)], axis=1).astype(np.float64)
+                first = ["facet normal %.9g", "%.9g", "%.9g\n outer loop\n  vertex %.9g", "%.9g"]
+                rest = ["%.9g\n  vertex %.9g", "%.9g", "%.9g\n  vertex %.9g", "%.9g", "%.9g\n endloop\nendfacet"]
+                fmt = [*first, *rest]
+                _write_rows(f, rows, fmt)
+            f.write(b"endsolid lightscan\n")
+    return Path(path)
+
+
+def _read_stl(p: Path) -> MeshData:
+    where = f"STL file {str(p)!r}"
+    data = p.read_bytes()
+    corners: np.ndarray
+    if len(data) >= _STL_HEADER_BYTES + 4:
+        n = int(np.frombuffer(data, dtype="<u4", count=1, offset=_STL_HEADER_BYTES)[0])
+        binary = len(data) == _STL_HEADER_BYTES + 4 + n * _STL_DTYPE.itemsize
+    else:
+        binary = False
+    comments: list[str] = []
+    if binary:
+        table = np.frombuffer(data, dtype=_STL_DTYPE, count=n, offset=_STL_HEADER_BYTES + 4)
+        corners = table["v"].astype(np.float64).reshape(-1, 3)
+        header = data[:_STL_HEADER_BYTES].decode("ascii", errors="replace").strip(" \x00")
+        comments = [c.strip() for c in header.split(";")[1:] if c.strip()]
+    else:
+        if not data.lstrip().startswith(b"solid"):
+            raise FileFormatError(f"{where}: neither binary STL (size does not match) nor ASCII STL ('solid ...')")
+        values: list[float] = []
+        try:
+            for line in data.decode("ascii").splitlines():
+                words = line.split()
+                if words[:1] == ["vertex"]:
+                    values += [float(w) for w in words[1:4]]
+        except (UnicodeDecodeError, ValueError):
+            raise FileFormatError(f"{where}: cannot read the ASCII STL vertex lines") from None
+        if len(values) % 9:
+            raise FileFormatError(f"{where}: the vertex count is not a multiple of 3")
+        corners = np.asarray(values, dtype=np.float32).astype(np.float64).reshape(-1, 3)  # STL is float32
+    if corners.size and not np.isfinite(corners).all():
+        raise FileFormatError(f"{where}: non-finite vertex coordinates")
+    if corners.size == 0:
+        return MeshData(np.empty((0, 3)), np.empty((0, 3), dtype=np.int64), comments=tuple(comments))
+    unique, first, inverse = np.unique(corners, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)  # vertices in order of first appearance
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    triangles = rank[inverse.reshape(-1)].reshape(-1, 3)
+    return MeshData(unique[order], triangles, comments=tuple(comments), frame=_frame_of(comments))
+
+
+# --------------------------------------------------------------------------- E57
+
+#: E57 stores metres; lightscan works in mm.
+_MM_PER_M = 1000.0
+
+
+def _pye57() -> Any:
+    try:
+        import pye57
+    except ImportError:
+        raise InputError("E57 files need the optional package pye57: pip install lightscan[e57]") from None
+    return pye57
+
+
+def write_e57(path: PathLike, cloud: PointCloudData, *, overwrite: bool = False) -> Path:
+    """Write a point cloud as one E57 scan (ASTM E2807), atomically.
+
+    Coordinates are stored in metres as E57 requires (``points_mm / 1000``, single
+    precision as pye57 writes them: a relative rounding of at most 6e-8, 0.03 µm at
+    500 mm), colours as 8-bit ``colorRed/Green/Blue``. Normals and uncertainties are not stored
+    (E57 has no standard field for them).
+
+    Parameters
+    ----------
+    path : path-like
+        Destination ``.e57`` file.
+    cloud : PointCloudData
+        At least one point.
+    overwrite : bool
+        Replace an existing file.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    InputError
+        pye57 is not installed (``pip install lightscan[e57]``), an empty cloud.
+    OutputExistsError, MissingFileError
+        ``path`` exists and not ``overwrite``; its folder does not exist.
+    """
+    pye57 = _pye57()
+    if not isinstance(cloud, PointCloudData):
+        raise InputError(f"cloud: expected a PointCloudData, got {type(cloud).__name__}")
+    if cloud.count == 0:
+        raise InputError("cloud: E57 cannot store an empty scan; expected at least one point, got 0")
+    pts_m = cloud.points_mm / _MM_PER_M
+    data: dict[str, np.ndarray] = {
+        "cartesianX": pts_m[:, 0].copy(),
+        "cartesianY": pts_m[:, 1].copy(),
+        "cartesianZ": pts_m[:, 2].copy(),
+    }
+    if cloud.colors is not None:
+        data["colorRed"] = cloud.colors[:, 0].copy()
+        data["colorGreen"] = cloud.colors[:, 1].copy()
+        data["colorBlue"] = cloud.colors[:, 2].copy()
+    name = f"lightscan {cloud.frame}" if cloud.frame else "lightscan"
+    with atomic_path(path, overwrite=overwrite) as tmp:
+        e57 = pye57.E57(str(tmp), mode="w")
+        try:
+            e57.write_scan_raw(data, name=name)
+        finally:
+            e57.close()
+    return Path(path)
+
+
+def read_e57(path: PathLike) -> PointCloudData:
+    """Read every scan of an E57 file into one cloud (mm), each scan moved by its pose.
+
+    Returns
+    -------
+    PointCloudData
+        Points in mm in the file's common frame; colours when every scan has them.
+
+    Raises
+    ------
+    InputError
+        pye57 is not installed (``pip install lightscan[e57]``).
+    MissingFileError
+        ``path`` does not exist.
+    FileFormatError
+        Not a readable E57 file, or no scans.
+    """
+    pye57 = _pye57()
+    p = Path(path)
+    if not p.is_file():
+        raise MissingFileError(f"path: E57 file {str(p)!r} does not exist")
+    try:
+        e57 = pye57.E57(str(p), mode="r")
+    except Exception as exc:  # libE57 raises its own exception types
+        raise FileFormatError(f"E57 file {str(p)!r}: cannot be read: {exc}") from None
+    try:
+        if e57.scan_count == 0:
+            raise FileFormatError(f"E57 file {str(p)!r}: holds no scans")
+        points, colors = [], []
+        for i in range(e57.scan_count):
+            try:
+                scan = e57.read_scan(i, colors=True, ignore_missing_fields=True)
+            except Exception as exc:
+                raise FileFormatError(f"E57 file {str(p)!r}: scan {i} cannot be read: {exc}") from None
+            xyz = np.column_stack([scan["cartesianX"], scan["cartesianY"], scan["cartesianZ"]]).astype(np.float64)
+            points.append(xyz * _MM_PER_M)
+            if "colorRed" in scan:
+                colors.append(np.column_stack([scan["colorRed"], scan["colorGreen"], scan["colorBlue"]]))
+    finally:
+        e57.close()
+    col = np.concatenate(colors).astype(np.uint8) if len(colors) == len(points) else None
+    return PointCloudData(np.concatenate(points), colors=col, comments=(_UNITS_COMMENT,))
+
+
+# --------------------------------------------------------------------------- any cloud file
+
+
+def read_cloud(path: PathLike) -> PointCloudData:
+    """Read a point cloud from ``.ply``, ``.xyz`` or ``.e57`` (by suffix); the vertices of an ``.obj``/``.stl`` mesh.
+
+    Raises
+    ------
+    InputError
+        Unknown suffix; ``.e57`` without pye57.
+    MissingFileError, FileFormatError
+        As for the format's reader.
+    """
+    ext = _suffix(path, (*CLOUD_FORMATS, "obj", "stl"), "path")
+    if ext == "ply":
+        return read_ply(path)
+    if ext == "xyz":
+        return PointCloudData(read_xyz(path))
+    if ext == "e57":
+        return read_e57(path)
+    mesh = read_mesh(path)
+    return PointCloudData(mesh.vertices_mm, mesh.colors, mesh.normals, mesh.comments, mesh.frame)
+
+
+def write_cloud(path: PathLike, cloud: PointCloudData, *, binary: bool = True, overwrite: bool = False) -> Path:
+    """Write a point cloud as ``.ply`` (all fields), ``.xyz`` (points only) or ``.e57`` (by suffix).
+
+    Raises
+    ------
+    InputError
+        Unknown suffix; ``.e57`` without pye57.
+    OutputExistsError, MissingFileError
+        As for the format's writer.
+    """
+    ext = _suffix(path, CLOUD_FORMATS, "path")
+    if not isinstance(cloud, PointCloudData):
+        raise InputError(f"cloud: expected a PointCloudData, got {type(cloud).__name__}")
+    if ext == "ply":
+        return write_ply(
+            path,
+            cloud.points_mm,
+            colors=cloud.colors,
+            normals=cloud.normals,
+            uncertainty_mm=cloud.uncertainty_mm,
+            binary=binary,
+            frame=cloud.frame,
+            overwrite=overwrite,
+            comments=cloud.comments,
+        )
+    if ext == "xyz":
+        return write_xyz(path, cloud.points_mm, overwrite=overwrite)
+    return write_e57(path, cloud, overwrite=overwrite)
