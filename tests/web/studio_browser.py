@@ -40,7 +40,9 @@ def require_browser() -> str:
     path = find_chromium()
     if path is None:
         if required:
-            pytest.fail(f"LIGHTSCAN_REQUIRE_BROWSER=1 but no Chromium was found (tried {', '.join(CHROMIUM_CANDIDATES)})")
+            pytest.fail(
+                f"LIGHTSCAN_REQUIRE_BROWSER=1 but no Chromium was found (tried {', '.join(CHROMIUM_CANDIDATES)})"
+            )
         pytest.skip("no Chromium found (apt-get install chromium)")
     return path
 

@@ -14,7 +14,7 @@ from studio_testing import TEST_RIG_SCALE, make_client, run_job
 from lightscan._core.errors import InputError
 from lightscan.cloud.io import read_ply, read_xyz
 from lightscan.web import StudioConfig
-from lightscan.web.maps import SCALE_BAR_PX
+from lightscan.web.maps import scale_bar_height
 from lightscan.web.security import confined_path
 
 #: Camera of the test rig (1280 x 1024 scaled by TEST_RIG_SCALE).
@@ -172,7 +172,7 @@ def test_maps_are_colour_mapped_pngs_with_scale_bars(scanned) -> None:
         r = client.get(f"/api/scans/sphere1/maps/{kind}.png")
         assert r.status_code == 200 and r.headers["content-type"] == "image/png"
         image = _png(r.content)
-        assert image.shape == (CAM_H + SCALE_BAR_PX, CAM_W, 3)
+        assert image.shape == (CAM_H + scale_bar_height(CAM_W), CAM_W, 3)
         lo, hi = float(r.headers["x-map-min"]), float(r.headers["x-map-max"])
         assert lo < hi
         ramp = image[CAM_H + 8, 10:-10].astype(int)

@@ -19,6 +19,7 @@ __all__ = [
     "map_png",
     "mask_png",
     "points_payload",
+    "scale_bar_height",
 ]
 
 MapKind = Literal["projector_u", "projector_v", "contrast", "depth"]
@@ -29,8 +30,14 @@ MAP_KINDS: dict[str, tuple[str, str, str]] = {
     "contrast": ("contrast", "DN", "viridis"),
     "depth": ("depth", "mm", "turbo"),
 }
-#: Height of the scale bar strip under a map (px).
-SCALE_BAR_PX = 34
+#: Height of the scale bar strip under a map, as a fraction of the map's width (at least 34 px).
+SCALE_BAR_FRACTION = 0.1
+
+
+def scale_bar_height(width: int) -> int:
+    """Height (px) of the scale bar strip under a map ``width`` px wide: it scales with the map, so its
+    labels stay readable when the page shows the map smaller."""
+    return max(34, round(SCALE_BAR_FRACTION * width))
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,19 +136,23 @@ def _tick_text(value: float) -> str:
 
 
 def _scale_bar(width: int, lo: float, hi: float, unit: str, cmap: str) -> np.ndarray:
-    """A strip ``(SCALE_BAR_PX, width, 3)``: the colour ramp from ``lo`` to ``hi`` with labelled ends."""
-    strip = np.full((SCALE_BAR_PX, width, 3), 255, dtype=np.uint8)
-    margin = 6
+    """A strip ``(scale_bar_height(width), width, 3)``: the colour ramp from ``lo`` to ``hi`` with labelled ends."""
+    height = scale_bar_height(width)
+    k = height / 34.0  # everything scales with the strip
+    strip = np.full((height, width, 3), 255, dtype=np.uint8)
+    margin = round(6 * k)
     ramp_w = max(width - 2 * margin, 2)
-    ramp = np.linspace(lo, hi, ramp_w)[None, :].repeat(10, axis=0)
-    strip[4:14, margin : margin + ramp_w] = depth_to_rgb(
+    ramp_h = round(10 * k)
+    ramp = np.linspace(lo, hi, ramp_w)[None, :].repeat(ramp_h, axis=0)
+    top = round(4 * k)
+    strip[top : top + ramp_h, margin : margin + ramp_w] = depth_to_rgb(
         ramp, np.ones_like(ramp, bool), vmin_mm=lo, vmax_mm=hi, cmap=cmap
     )
-    font, scale, thick = cv2.FONT_HERSHEY_SIMPLEX, 0.4, 1
+    font, scale, thick = cv2.FONT_HERSHEY_SIMPLEX, 0.4 * k, max(1, round(k))
     left = _tick_text(lo)
     mid = _tick_text(0.5 * (lo + hi))
     right = f"{_tick_text(hi)} {unit}"
-    y = SCALE_BAR_PX - 6
+    y = height - round(6 * k)
     cv2.putText(strip, left, (margin, y), font, scale, (0, 0, 0), thick, cv2.LINE_AA)
     (mw, _), _ = cv2.getTextSize(mid, font, scale, thick)
     cv2.putText(strip, mid, (width // 2 - mw // 2, y), font, scale, (0, 0, 0), thick, cv2.LINE_AA)
@@ -163,7 +174,7 @@ def map_png(maps: ScanMaps, kind: str, threshold: float | None = None) -> tuple[
     Returns
     -------
     png : bytes
-        ``(H + SCALE_BAR_PX, W, 3)`` image; pixels outside the mask are black.
+        ``(H + scale_bar_height(W), W, 3)`` image; pixels outside the mask are black.
     limits : dict
         ``{"min": lo, "max": hi}`` of the colour ramp in the map's unit.
 

@@ -3,7 +3,6 @@ import * as THREE from "three";
 import { OrbitControls } from "three-orbit";
 
 const TOKEN = window.LIGHTSCAN_TOKEN || "";
-const SCALE_BAR_PX = 34; // height of the scale bar strip under each map (see web/maps.py)
 const $ = (id) => document.getElementById(id);
 
 function url(path, params = {}) {
@@ -59,6 +58,22 @@ const view = (() => {
   controls.enableDamping = false;
   let cloud = null;
   let frames = 0;
+  // Level of detail while the view moves: the points are drawn in a shuffled order, so any prefix is an
+  // even sample of the cloud; while rotating, the prefix drawn adapts to keep ~30 frames/s, and the
+  // whole cloud is drawn as soon as the view stops. Idle frames are not redrawn.
+  const LOD = { adaptive: true, budget: 250000, minPoints: 30000, moving: false, lastMove: 0, dirty: true, lastFrame: 0 };
+  controls.addEventListener("start", () => { LOD.moving = true; });
+  controls.addEventListener("end", () => { LOD.moving = false; LOD.lastMove = performance.now(); LOD.dirty = true; });
+  controls.addEventListener("change", () => { LOD.lastMove = performance.now(); LOD.dirty = true; });
+
+  function shuffleTriples(p) { // Fisher-Yates on xyz triples, a fixed LCG: the same cloud, the same order
+    let seed = 12345;
+    for (let i = p.length / 3 - 1; i > 0; i--) {
+      seed = (seed * 1664525 + 1013904223) >>> 0;
+      const j = seed % (i + 1);
+      for (let k = 0; k < 3; k++) { const t = p[3 * i + k]; p[3 * i + k] = p[3 * j + k]; p[3 * j + k] = t; }
+    }
+  }
 
   function resize() {
     const w = el.clientWidth, h = el.clientHeight;
@@ -83,7 +98,9 @@ const view = (() => {
       cloud = null;
     }
     const n = positions.length / 3;
+    LOD.dirty = true;
     if (n === 0) return;
+    if (n > LOD.minPoints) shuffleTriples(positions);
     let zmin = Infinity, zmax = -Infinity, cx = 0, cy = 0, cz = 0;
     for (let i = 0; i < n; i++) {
       const z = positions[3 * i + 2];
@@ -117,16 +134,37 @@ const view = (() => {
     controls.update();
   }
 
-  function loop() {
+  function loop(now) {
     requestAnimationFrame(loop);
     controls.update();
+    const moving = LOD.moving || now - LOD.lastMove < 150;
+    if (!moving && !LOD.dirty && !LOD.partial) { LOD.lastFrame = 0; return; }
+    if (cloud) {
+      const n = cloud.geometry.attributes.position.count;
+      if (moving && LOD.adaptive) {
+        if (LOD.lastFrame) { // adapt to the last interval between drawn frames
+          const dt = now - LOD.lastFrame;
+          if (dt > 40) LOD.budget = Math.max(LOD.minPoints, Math.floor(Math.min(LOD.budget, n) * Math.max(0.5, 33 / dt)));
+          else if (dt < 25) LOD.budget = Math.min(n, Math.ceil(Math.min(LOD.budget, n) * 1.15));
+        }
+        cloud.geometry.setDrawRange(0, Math.min(n, LOD.budget));
+      } else {
+        cloud.geometry.setDrawRange(0, n);
+      }
+      LOD.drawn = Math.min(n, cloud.geometry.drawRange.count);
+      LOD.partial = LOD.drawn < n; // a decimated frame is followed by a full one once the view stops
+    }
     renderer.render(scene, camera);
+    LOD.lastFrame = moving ? now : 0;
+    LOD.dirty = false;
     frames++;
   }
   requestAnimationFrame(loop);
   return {
     setPoints,
     frames: () => frames,
+    drawn: () => LOD.drawn || 0,
+    setAdaptive: (on) => { LOD.adaptive = on; LOD.dirty = true; },
     cameraPosition: () => camera.position.toArray(),
     canvas: renderer.domElement,
   };
@@ -277,7 +315,7 @@ $("threshold").addEventListener("input", () => {
   function pixel(ev) {
     const rect = img.getBoundingClientRect();
     const sx = img.naturalWidth / rect.width, sy = img.naturalHeight / rect.height;
-    const h = img.naturalHeight - SCALE_BAR_PX;
+    const h = state.info ? state.info.image.height : img.naturalHeight; // the scale bar strip is below
     return {
       u: Math.max(0, Math.min(img.naturalWidth - 1, Math.round((ev.clientX - rect.left) * sx))),
       v: Math.max(0, Math.min(h - 1, Math.round((ev.clientY - rect.top) * sy))),
