@@ -258,6 +258,7 @@ EXPECTED_CONTRACT = {
     "capture_channels",
     "generate",
     "check_captures",
+    "check_sequence",
     "decode",
     "to_dict",
     "from_dict",

@@ -11,6 +11,7 @@ __all__ = [
     "LightscanError",
     "InputError",
     "ShapeError",
+    "SequenceError",
     "FileFormatError",
     "MissingFileError",
     "OutputExistsError",
@@ -30,6 +31,15 @@ class InputError(LightscanError, ValueError):
 
 class ShapeError(InputError):
     """An array has the wrong shape; the message carries expected and actual shape."""
+
+
+class SequenceError(InputError):
+    """A capture stack has the right shape but its frames do not behave as the codec's frames.
+
+    Raised by a codec's sequence check (``decode(..., check=True)``): the reference frames
+    are not references (white not brighter than black), bit frames are not two-level or
+    fringes are not modulated. The message names the frames that look wrong and why.
+    """
 
 
 class FileFormatError(LightscanError, ValueError):

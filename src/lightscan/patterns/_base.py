@@ -20,6 +20,8 @@ member                 kind                        meaning
 ``generate()``         method                      the frames, ``(T, Hp, Wp)`` (or ``(..., 3)``)
                                                    uint8
 ``check_captures()``   method                      the validated (converted) capture stack
+``check_sequence()``   method                      refuse frames that do not behave as the codec's
+                                                   (:class:`~lightscan._core.errors.SequenceError`)
 ``decode()``           method                      captures -> :class:`Correspondence`
 ``to_dict()``          method                      JSON-ready parameters with ``"name"``
 ``from_dict()``        classmethod                 inverse of ``to_dict()``
@@ -39,8 +41,10 @@ import numpy as np
 
 from lightscan._core.colour import rgb_to_grey
 from lightscan._core.correspondence import Correspondence
-from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.errors import InputError, SequenceError, ShapeError
 from lightscan._core.types import ImageSize
+from lightscan.decode.binarize import default_min_contrast
+from lightscan.patterns._sanity import reference_problems, sample_pixels
 
 __all__ = ["CONTRACT_MEMBERS", "Codec", "CodecParams"]
 
@@ -57,6 +61,7 @@ CONTRACT_MEMBERS = (
     "capture_channels",
     "generate",
     "check_captures",
+    "check_sequence",
     "decode",
     "to_dict",
     "from_dict",
@@ -214,9 +219,71 @@ class Codec(ABC):
             return rgb_to_grey(stack) if channels == 3 else stack[..., 0]
         return stack
 
+    def check_sequence(self, captures: np.ndarray) -> None:
+        """Refuse a capture stack whose frames do not behave as this codec's frames.
+
+        Every ``decode`` runs this check first unless called with ``check=False``. It looks
+        at a regular grid of at most 4096 pixels (cheap next to the decode) and applies
+        the codec's rules (see :mod:`lightscan.patterns._sanity`): the white frame is
+        brighter than the black one where they differ, bit frames are two-level and add
+        up with their inverses to white + black, fringes are modulated.
+
+        Parameters
+        ----------
+        captures : (T, H, W) or (T, H, W, C) array
+            As for :meth:`check_captures`.
+
+        Raises
+        ------
+        SequenceError
+            If frames look wrong; the message names them and says why.
+        ShapeError, InputError
+            As :meth:`check_captures`.
+
+        Examples
+        --------
+        >>> from lightscan.patterns import codec_from_name
+        >>> codec = codec_from_name("gray", ImageSize(64, 8), inverse=False)
+        >>> frames = codec.generate()
+        >>> codec.check_sequence(frames)  # the projector looking at itself: fine
+        >>> codec.check_sequence(frames[::-1])  # black and white swapped, bits reversed
+        Traceback (most recent call last):
+        ...
+        lightscan._core.errors.SequenceError: captures: the frames do not fit gray code, axes u, inverse=False: frame 6 ('white') is darker than frame 7 ('black') at 100 % of the pixels where they differ (white and black differ one way; at most 10 % expected); pass check=False to decode anyway
+        """
+        self._check_stack(self.check_captures(captures))
+
+    def _check_stack(self, stack: np.ndarray) -> None:
+        """:meth:`check_sequence` of a stack :meth:`check_captures` has accepted."""
+        grey = stack if stack.ndim == 3 else rgb_to_grey(stack)
+        problems = self._sequence_problems(sample_pixels(grey), grey.dtype)
+        if problems:
+            raise SequenceError(
+                f"captures: the frames do not fit {self._layout_summary()}: "
+                + "; ".join(problems)
+                + "; pass check=False to decode anyway"
+            )
+
+    def _sequence_min_contrast(self, dtype: np.dtype) -> float:
+        """The least white - black (DN) of a lit pixel for the sequence check (codecs with a parameter override)."""
+        return default_min_contrast(dtype)
+
+    def _sequence_problems(self, sample: np.ndarray, dtype: np.dtype) -> list[str]:
+        """The codec's rules on ``(T, n)`` sampled pixels; the default checks the white/black pair, if any."""
+        if self.white_index is None or self.black_index is None:
+            return []
+        problems, _ = reference_problems(
+            sample, self.white_index, self.black_index, self.frame_labels(), self._sequence_min_contrast(dtype)
+        )
+        return problems
+
     @abstractmethod
-    def decode(self, captures: np.ndarray) -> Correspondence:
-        """Decode a capture stack (as accepted by :meth:`check_captures`) into projector coordinates."""
+    def decode(self, captures: np.ndarray, *, check: bool = True) -> Correspondence:
+        """Decode a capture stack (as accepted by :meth:`check_captures`) into projector coordinates.
+
+        With ``check=True`` (the default) :meth:`check_sequence` refuses frames that do
+        not behave as the codec's; ``check=False`` skips it.
+        """
 
     # --- serialisation ----------------------------------------------------------------------------------------
 

@@ -26,9 +26,11 @@ from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
+from lightscan.decode.binarize import default_min_contrast
 from lightscan.decode.plan import UNIFORM_STD_PER_PX
 from lightscan.patterns._base import Codec
 from lightscan.patterns._params import params_from_dict, params_to_dict
+from lightscan.patterns._sanity import binary_problems, reference_problems
 from lightscan.patterns.gray import (
     AXES,
     ROBUST_CODES,
@@ -253,24 +255,45 @@ class EnsembleCodec(Codec):
             raise InputError(f"index: expected 0..{len(self._members) - 1}, got {index!r}")
         return self.check_captures(captures)[self._gather[index]]
 
-    def decode_members(self, captures: np.ndarray) -> tuple[Correspondence, ...]:
+    def _sequence_problems(self, sample: np.ndarray, dtype: np.dtype) -> list[str]:
+        c = self._params.min_contrast
+        min_contrast = float(c) if c is not None else default_min_contrast(dtype)
+        labels = self.frame_labels()
+        problems, lit = reference_problems(sample, self.white_index, self.black_index, labels, min_contrast)
+        if problems:
+            return problems
+        pairs: list[tuple[int, int | None, int]] = []
+        for member, gather in zip(self._members, self._gather, strict=True):
+            assert isinstance(member, (GrayCodeCodec, RobustGrayCodec))
+            own = member.bit_frame_pairs()
+            pairs.extend((int(gather[f]), None if i is None else int(gather[i]), w) for f, i, w in own)
+        return binary_problems(sample, self.white_index, self.black_index, lit, pairs, labels)
+
+    def decode_members(self, captures: np.ndarray, *, check: bool = True) -> tuple[Correspondence, ...]:
         """Each member's own decode, in ``params.codes`` order.
 
         Raises
         ------
+        SequenceError
+            With ``check=True``, for frames that do not fit the ensemble (names them).
         ShapeError, InputError
             As :meth:`check_captures`.
         """
         stack = self.check_captures(captures)
-        return tuple(m.decode(stack[g]) for m, g in zip(self._members, self._gather, strict=True))
+        if check:
+            self._check_stack(stack)
+        return tuple(m.decode(stack[g], check=False) for m, g in zip(self._members, self._gather, strict=True))
 
-    def decode(self, captures: np.ndarray) -> Correspondence:
+    def decode(self, captures: np.ndarray, *, check: bool = True) -> Correspondence:
         """Decode every member and keep the pixels where enough of them agree.
 
         Parameters
         ----------
         captures : (T, H, W) or (T, H, W, 3) array, any integer or float dtype (DN)
             The frames in the order of :meth:`frame_labels`.
+        check : bool
+            Refuse frames that do not behave as the ensemble's (:meth:`check_sequence`);
+            ``False`` skips the check.
 
         Returns
         -------
@@ -282,10 +305,12 @@ class EnsembleCodec(Codec):
 
         Raises
         ------
+        SequenceError
+            With ``check=True``, for frames that do not fit the ensemble (names them).
         ShapeError, InputError
             As :meth:`check_captures`.
         """
-        corrs = self.decode_members(captures)
+        corrs = self.decode_members(captures, check=check)
         p = self._params
         valid_all = np.stack([c.valid for c in corrs])
         valid = np.ones(corrs[0].shape, dtype=bool)

@@ -34,6 +34,7 @@ from lightscan.decode.filters import SPILL_WINDOW_PX, jump_mask, spill_mask
 from lightscan.decode.plan import UNIFORM_STD_PER_PX, GrayAxisPlan, GrayDecodeSettings, GrayPlan, GrayPlanSource
 from lightscan.patterns._base import Codec
 from lightscan.patterns._params import params_from_dict, params_to_dict
+from lightscan.patterns._sanity import binary_problems, reference_problems
 
 __all__ = [
     "GrayCodeCodec",
@@ -370,7 +371,30 @@ class GrayCodeCodec(Codec, GrayPlanSource):
                 frames[bf.inverse_index] = 255 - pattern
         return frames
 
-    def decode(self, captures: np.ndarray, *, backend: Literal["numba", "numpy"] = "numba") -> Correspondence:
+    def _sequence_min_contrast(self, dtype: np.dtype) -> float:
+        c = self._params.min_contrast
+        return float(c) if c is not None else default_min_contrast(dtype)
+
+    def _sequence_problems(self, sample: np.ndarray, dtype: np.dtype) -> list[str]:
+        labels = self.frame_labels()
+        problems, lit = reference_problems(
+            sample, self._white_index, self._black_index, labels, self._sequence_min_contrast(dtype)
+        )
+        if problems:
+            return problems
+        return binary_problems(sample, self._white_index, self._black_index, lit, self.bit_frame_pairs(), labels)
+
+    def bit_frame_pairs(self) -> tuple[tuple[int, int | None, int], ...]:
+        """Each projected bit as (frame, inverse frame or ``None``, narrowest stripe in projector px).
+
+        Bit ``k`` of the Gray code has stripes of ``2**(k + 1)`` px, of the binary code ``2**k`` px.
+        """
+        gray = self._params.code == "gray"
+        return tuple((bf.index, bf.inverse_index, 1 << (bf.bit + 1 if gray else bf.bit)) for bf in self._bit_frames)
+
+    def decode(
+        self, captures: np.ndarray, *, backend: Literal["numba", "numpy"] = "numba", check: bool = True
+    ) -> Correspondence:
         """Decode a capture stack into projector coordinates.
 
         Parameters
@@ -383,6 +407,10 @@ class GrayCodeCodec(Codec, GrayPlanSource):
             "numba" (default): the fused compiled kernel of
             :mod:`lightscan.decode.kernels`, identical results; "numpy": this readable
             reference implementation.
+        check : bool
+            Refuse frames that do not behave as this codec's (:meth:`check_sequence`:
+            white brighter than black, bit frames two-level, inverse pairs adding up);
+            ``False`` skips the check.
 
         Returns
         -------
@@ -400,16 +428,20 @@ class GrayCodeCodec(Codec, GrayPlanSource):
         ShapeError
             If ``captures`` does not hold ``n_frames`` frames of shape (H, W) (grey) or
             (H, W, 3) (RGB).
+        SequenceError
+            With ``check=True``, for frames that do not fit the codec (names them).
         InputError
             For a boolean or non-numeric dtype.
         """
         check_choice(backend, ("numba", "numpy"), "backend")
+        stack = self.check_captures(captures)
+        if check:
+            self._check_stack(stack)
         if backend == "numba":
             from lightscan.decode.kernels import decode_gray_fast
 
-            return decode_gray_fast(self, captures)
+            return decode_gray_fast(self, stack)
         p = self._params
-        stack = self.check_captures(captures)
         is_float = np.issubdtype(stack.dtype, np.floating)
         white = stack[self._white_index]
         black = stack[self._black_index]
@@ -745,6 +777,7 @@ class _RobustAxis:
     frames: tuple[int, ...]  # frame index of each projected bit
     inverse_frames: tuple[int, ...] | None
     fine: tuple[int, ...]  # positions (into ``bits``) of the two finest bit planes
+    stripes_px: tuple[int, ...]  # narrowest stripe of each projected bit plane (projector px)
 
 
 class RobustGrayCodec(Codec):
@@ -799,9 +832,17 @@ class RobustGrayCodec(Codec):
             lookup[codes] = np.arange(size)
             changes = [int(np.count_nonzero(np.diff((codes >> b) & 1))) for b in bits]
             fine = tuple(sorted(np.argsort(changes, kind="stable")[::-1][:2].tolist()))
+            stripes = tuple(min_stripe_width(((codes >> b) & 1) << b) for b in bits)
             axes.append(
                 _RobustAxis(
-                    axis, codes, lookup, bits, tuple(frames), tuple(inverse_frames) if params.inverse else None, fine
+                    axis,
+                    codes,
+                    lookup,
+                    bits,
+                    tuple(frames),
+                    tuple(inverse_frames) if params.inverse else None,
+                    fine,
+                    stripes,
                 )
             )
         labels.extend(["white", "black"])
@@ -850,6 +891,28 @@ class RobustGrayCodec(Codec):
                 return a.codes.copy()
         raise InputError(f"axis: expected one of {list(self._params.axes)}, got {axis!r}")
 
+    def bit_frame_pairs(self) -> tuple[tuple[int, int | None, int], ...]:
+        """Each projected bit plane as (frame, inverse frame or ``None``, narrowest stripe in projector px)."""
+        out = []
+        for a in self._axes:
+            for k, index in enumerate(a.frames):
+                inverse = a.inverse_frames[k] if a.inverse_frames is not None else None
+                out.append((index, inverse, a.stripes_px[k]))
+        return tuple(out)
+
+    def _sequence_min_contrast(self, dtype: np.dtype) -> float:
+        c = self._params.min_contrast
+        return float(c) if c is not None else default_min_contrast(dtype)
+
+    def _sequence_problems(self, sample: np.ndarray, dtype: np.dtype) -> list[str]:
+        labels = self.frame_labels()
+        problems, lit = reference_problems(
+            sample, self.white_index, self.black_index, labels, self._sequence_min_contrast(dtype)
+        )
+        if problems:
+            return problems
+        return binary_problems(sample, self.white_index, self.black_index, lit, self.bit_frame_pairs(), labels)
+
     def generate(self) -> np.ndarray:
         """The frames to project, ``(T, Hp, Wp)`` uint8 (0 or 255), in the order of :meth:`frame_labels`."""
         height, width = self.projector_size.shape
@@ -864,13 +927,16 @@ class RobustGrayCodec(Codec):
                     frames[a.inverse_frames[k]] = 255 - pattern
         return frames
 
-    def decode(self, captures: np.ndarray) -> Correspondence:
+    def decode(self, captures: np.ndarray, *, check: bool = True) -> Correspondence:
         """Decode a capture stack into projector coordinates.
 
         Parameters
         ----------
         captures : (T, H, W) or (T, H, W, 3) array, any integer or float dtype (DN)
             The frames in the order of :meth:`frame_labels`.
+        check : bool
+            Refuse frames that do not behave as this codec's (:meth:`check_sequence`);
+            ``False`` skips the check.
 
         Returns
         -------
@@ -883,6 +949,8 @@ class RobustGrayCodec(Codec):
 
         Raises
         ------
+        SequenceError
+            With ``check=True``, for frames that do not fit the codec (names them).
         ShapeError, InputError
             As :meth:`check_captures`.
         """
@@ -890,6 +958,8 @@ class RobustGrayCodec(Codec):
 
         p = self._params
         stack = self.check_captures(captures)
+        if check:
+            self._check_stack(stack)
         white, black = stack[self.white_index], stack[self.black_index]
         min_contrast = p.min_contrast if p.min_contrast is not None else default_min_contrast(stack.dtype)
         contrast, valid = contrast_mask(white, black, min_contrast)

@@ -52,6 +52,7 @@ from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
+from lightscan.decode.binarize import default_min_contrast
 from lightscan.decode.filters import SPILL_WINDOW_PX, jump_mask, spill_mask
 from lightscan.decode.phase import (
     PHASE_METHODS,
@@ -80,6 +81,7 @@ from lightscan.decode.unwrap import (
 )
 from lightscan.patterns._base import Codec
 from lightscan.patterns._params import params_from_dict, params_to_dict
+from lightscan.patterns._sanity import fringe_problems
 from lightscan.patterns.gray import gray_encode, n_code_bits
 
 __all__ = [
@@ -680,7 +682,14 @@ class _FringeCodec(Codec):
         """Absolute phase of the finest fringe of ``axis`` (rad), its mask and its WrappedPhase."""
         raise NotImplementedError  # pragma: no cover
 
-    def decode(self, captures: np.ndarray, *, backend: Literal["numba", "numpy"] = "numba") -> Correspondence:
+    def _sequence_problems(self, sample: np.ndarray, dtype: Any) -> list[str]:
+        problems = super()._sequence_problems(sample, dtype)
+        fringes = [(f.indices, f.shifts) for f in self._fringes.values()]
+        return problems + fringe_problems(sample, fringes, self._labels_t, default_min_contrast(dtype))
+
+    def decode(
+        self, captures: np.ndarray, *, backend: Literal["numba", "numpy"] = "numba", check: bool = True
+    ) -> Correspondence:
         """Decode a capture stack into sub-pixel projector coordinates.
 
         Parameters
@@ -693,6 +702,9 @@ class _FringeCodec(Codec):
             the same mask but at threshold ties and coordinates within
             :data:`~lightscan.decode.kernels.PHASE_COORD_TOLERANCE_PER_PITCH` x the pitch. Dtypes other
             than uint8, uint16, float32, float64 and ``phase_correction_gamma`` use the reference.
+        check : bool
+            Refuse frames that do not behave as this codec's (:meth:`check_sequence`: white
+            brighter than black, fringes modulated); ``False`` skips the check.
 
         Returns
         -------
@@ -707,11 +719,15 @@ class _FringeCodec(Codec):
         ShapeError
             If ``captures`` does not hold ``n_frames`` frames of shape (H, W) or (H, W, 3)
             (RGB, converted by :meth:`check_captures`).
+        SequenceError
+            With ``check=True``, for frames that do not fit the codec (names them).
         InputError
             For a non-numeric dtype or an unknown backend.
         """
         check_choice(backend, ("numba", "numpy"), "backend")
         stack = self.check_captures(captures)
+        if check:
+            self._check_stack(stack)
         if backend == "numba" and self._params.phase_correction_gamma is None:
             from lightscan.decode.kernels import SUPPORTED_DTYPES, decode_phase_plan
 
