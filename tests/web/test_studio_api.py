@@ -121,6 +121,24 @@ def test_events_stream_pushes_the_state(scanned) -> None:
     assert json.loads(line[6:]) == client.get("/api/job").json()
 
 
+def test_events_push_progress_until_done(tmp_path: Path) -> None:
+    with make_client(tmp_path) as client:
+        assert client.post("/api/scans", json={"name": "p", "scene": "plane"}).status_code == 202
+        states = []
+        with client.stream("GET", "/api/events", params={"max_events": 500}) as response:
+            for line in response.iter_lines():
+                if line.startswith("data: "):
+                    states.append(json.loads(line[6:]))
+                    if states[-1]["status"] == "done":
+                        break
+        client.app.state.studio.board.join(60.0)
+    assert states[-1]["status"] == "done" and states[-1]["name"] == "p"
+    stages = [s["stage"] for s in states if s["status"] == "running"]
+    assert "capture" in stages  # the capture's progress was pushed while it ran
+    versions = [s["version"] for s in states]
+    assert versions == sorted(versions)
+
+
 def test_a_second_job_is_refused_while_one_runs(tmp_path: Path) -> None:
     with make_client(tmp_path) as client:
         first = client.post("/api/scans", json={"name": "a", "scene": "plane"})

@@ -33,6 +33,9 @@ def test_scan_remask_rotate_fit_and_download(tmp_path: Path) -> None:
         page.goto(base + "/")
         page.wait_for_selector("#rig-status:has-text('virtual rig')")
         page.wait_for_function("document.querySelector('#live').naturalWidth > 0", timeout=WAIT_MS)
+        other_tab = page.context.new_page()  # a second tab sees the same job and the same result
+        other_tab.goto(base + "/")
+        other_tab.wait_for_selector("#rig-status:has-text('virtual rig')")
         page.select_option("#scene", "sphere")
         page.select_option("#codec", "gray")
         page.fill("#scan-name", "browser1")
@@ -41,6 +44,10 @@ def test_scan_remask_rotate_fit_and_download(tmp_path: Path) -> None:
         page.wait_for_function("Number(document.querySelector('#points-info').dataset.points) > 0", timeout=WAIT_MS)
         page.wait_for_function("document.querySelector('#map-depth').naturalWidth > 0", timeout=WAIT_MS)
         assert "browser1" in page.inner_text("#scan-list")
+        other_tab.wait_for_function("document.querySelector('#job-status').dataset.status === 'done'", timeout=WAIT_MS)
+        other_tab.wait_for_function("document.querySelector('#scan-title').textContent.includes('browser1')")
+        assert "points" in other_tab.inner_text("#job-status")
+        other_tab.close()
         page.screenshot(path=str(shots / "studio_after_scan.png"))
 
         # the threshold slider re-masks: a higher contrast threshold keeps fewer pixels
