@@ -8,7 +8,13 @@ import pytest
 from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
-from lightscan.geometry.stereo_match import StereoMatch, match_projector_coordinates, triangulate_matches
+from lightscan.geometry.pose import Pose
+from lightscan.geometry.stereo_match import (
+    StereoMatch,
+    match_along_epipolar,
+    match_projector_coordinates,
+    triangulate_matches,
+)
 from lightscan.sim.default_rig import scaled_rig_model
 
 PROJ = ImageSize(400, 300)
@@ -101,3 +107,8 @@ def test_bad_inputs() -> None:
     model = scaled_rig_model(0.125, n_cameras=2)
     with pytest.raises(InputError, match="one match per camera"):
         triangulate_matches(both, [], model.cameras, model.cams_from_world)
+    cams = (model.cameras[0], model.cameras[1])
+    with pytest.raises(InputError, match="centres coincide"):
+        match_along_epipolar(both, both, cams, Pose.identity())
+    with pytest.raises(InputError, match="'v' decoded"):
+        match_along_epipolar(u_only, u_only, cams, model.cams_from_world[1], axis="v")

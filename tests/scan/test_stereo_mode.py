@@ -18,6 +18,9 @@ derived here from the ground truth, independently of the library's matching:
   variance).
 
 predicted RMS = sqrt(mean((sigma_0^2 + leverage sigma_1^2) |n^T S J1|^2)).
+
+With one decoded axis (``u``) the match slides along the epipolar line ``e`` (the image in camera 1
+of camera 0's ray, found by projecting two true points of that ray): ``J1 = e / (grad u1 . e)``.
 """
 
 from __future__ import annotations
@@ -121,6 +124,59 @@ def test_rms_error_within_1_2x_of_the_prediction_from_decoder_uncertainty(plane_
     err3 = np.linalg.norm(pts.points_mm[ok] - truth0.points_mm[ok], axis=-1)
     rms3 = float(np.sqrt(np.mean(err3**2)))
     assert sigma_lib / PREDICTION_FACTOR <= rms3 <= PREDICTION_FACTOR * sigma_lib
+
+
+@pytest.fixture(scope="module")
+def plane_scan_u_only() -> tuple[object, object, StereoRig]:
+    model = scaled_rig_model(SCALE, n_cameras=2)
+    vrig = make_virtual_rig("plane", model=model, rng=11)
+    codec = codec_from_name("gray", model.projector.size, axes="u")
+    stacks = Sequencer(vrig.projector, vrig.cameras).run(codec.generate()).stacks
+    rig = _stereo_rig(model)
+    return vrig, stereo_from_stacks(stacks, rig, codec), rig
+
+
+def test_one_axis_along_the_epipolar_line_within_1_2x_of_the_prediction(plane_scan_u_only) -> None:  # type: ignore[no-untyped-def]
+    vrig, result, rig = plane_scan_u_only
+    truth0, truth1 = vrig.truth(0), vrig.truth(1)
+    corr0, match, pts = result.correspondences[0], result.matches[0], result.points
+    assert corr0.axes == "u"
+    assert match.count >= MIN_MATCHED_FRACTION * int((corr0.valid & truth0.lit).sum())
+    ok = pts.valid & truth0.lit
+    rows, cols = np.nonzero(ok)
+    normals = truth0.normals[rows, cols]
+    err_n = np.sum((pts.points_mm[rows, cols] - truth0.points_mm[rows, cols]) * normals, axis=-1)
+    rms = float(np.sqrt(np.mean(err_n**2)))
+
+    x0 = np.stack([cols, rows], axis=-1).astype(np.float64)
+    x1 = match.uv[rows, cols]
+    # The epipolar direction at the match: camera 0's ray through the true point, seen by camera 1.
+    true_pts = truth0.points_mm[rows, cols]
+    ray = true_pts / np.linalg.norm(true_pts, axis=-1, keepdims=True)
+    pose = rig.cams_from_world[1]
+    ends = [rig.cameras[1].project((true_pts + s * ray) @ pose.rotation.T + pose.translation_mm) for s in (-1, 1)]
+    e = ends[1] - ends[0]
+    e /= np.linalg.norm(e, axis=-1, keepdims=True)
+    gy_u, gx_u = np.gradient(truth1.u_proj)
+    grad_u = np.stack(
+        [map_coordinates(g, [x1[:, 1], x1[:, 0]], order=1, mode="nearest") for g in (gx_u, gy_u)], axis=-1
+    )
+    j1 = e / np.sum(grad_u * e, axis=-1, keepdims=True)  # camera px per projector px, along the line
+    steps = (np.array([STEP_PX, 0.0]), np.array([0.0, STEP_PX]))
+    sens = np.stack(
+        [(_triangulate(rig, x0, x1 + d) - _triangulate(rig, x0, x1 - d)) / (2 * STEP_PX) for d in steps], axis=-1
+    )
+    g_n = np.einsum("ni,nij,nj->n", normals, sens, j1)
+    var = corr0.uncertainty_px[rows, cols] ** 2 + match.leverage[rows, cols] * match.sample_sigma_px[rows, cols] ** 2
+    finite = np.isfinite(g_n) & np.isfinite(var)
+    assert finite.mean() > 0.99
+    predicted = float(np.sqrt(np.mean(var[finite] * g_n[finite] ** 2)))
+    print(
+        f"stereo plane, u only: RMS normal error {rms:.4f} mm, predicted {predicted:.4f} mm, ratio {rms / predicted:.3f}"
+    )
+    assert predicted / PREDICTION_FACTOR <= rms <= PREDICTION_FACTOR * predicted
+    # The match lies on the epipolar line: the rays meet (only round-off left).
+    assert float(np.max(pts.residual_mm[pts.valid])) < 1e-6
 
 
 def test_residuals_are_ray_distances(plane_scan) -> None:  # type: ignore[no-untyped-def]

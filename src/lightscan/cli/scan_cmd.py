@@ -445,8 +445,9 @@ def reconstruct(
             "--stereo-calibration",
             help="Stereo mode: a two-camera calibration (OpenCV FileStorage YAML/XML with M1, D1, M2, D2, R, T, "
             "or a stereo.json; repeat for OpenCV's intrinsics.yml and extrinsics.yml). CAPTURES then holds cam0/ "
-            "and cam1/; their pixels are matched through the decoded projector coordinates (both axes) and "
-            "triangulated camera to camera, so the projector needs no calibration.",
+            "and cam1/; their pixels are matched through the decoded projector coordinates (--axes uv: both; u or "
+            "v: one, along the epipolar line; --layout opencv: both) and triangulated camera to camera, so the "
+            "projector needs no calibration.",
             rich_help_panel="Stereo mode",
         ),
     ] = None,
@@ -485,6 +486,7 @@ def reconstruct(
             image_size=image_size,
             layout=layout,
             codec=codec,
+            axes=axes,
             min_contrast=min_contrast,
             pattern=pattern,
             overwrite=overwrite,
@@ -549,6 +551,7 @@ def _reconstruct_stereo(
     image_size: str | None,
     layout: Layout,
     codec: CodecName,
+    axes: Axes,
     min_contrast: float | None,
     pattern: str,
     overwrite: bool,
@@ -569,7 +572,7 @@ def _reconstruct_stereo(
         )
     try:
         if codec is not CodecName.gray:
-            raise LightscanInputError(f"stereo mode: expected --codec gray (both axes are decoded), got {codec.value}")
+            raise LightscanInputError(f"stereo mode: expected --codec gray, got {codec.value}")
         the_codec: Any
         if layout is Layout.opencv:
             the_codec = opencv_gray_codec(size, min_contrast=min_contrast)
@@ -577,7 +580,7 @@ def _reconstruct_stereo(
             from lightscan.patterns.registry import codec_from_name
 
             extra = {} if min_contrast is None else {"min_contrast": min_contrast}
-            the_codec = codec_from_name("gray", size, axes="uv", inverse=True, **extra)
+            the_codec = codec_from_name("gray", size, axes=axes.value, inverse=True, **extra)
         rig = load_stereo_calibration(calibration, image_size=cam_size)
         with progress() as report:
             summary = reconstruct_stereo(

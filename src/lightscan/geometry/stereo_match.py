@@ -45,6 +45,7 @@ __all__ = [
     "MATCH_ITERATIONS",
     "StereoMatch",
     "StereoPoints",
+    "match_along_epipolar",
     "match_projector_coordinates",
     "triangulate_matches",
 ]
@@ -174,17 +175,25 @@ def _inverse3(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _affine_solve(
-    maps: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None],
+    maps: tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray | None],
     qu: np.ndarray,
-    qv: np.ndarray,
+    qv: np.ndarray | None,
     x: np.ndarray,
     y: np.ndarray,
     r: int,
     min_samples: int,
     max_fit_rms_px: float,
+    line: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One affine step for queries at (x, y): new (x, y), ok, jacobian, leverage, sample sigma."""
-    u1, v1, valid1, sig1 = maps
+    """One affine step for queries at (x, y): new (x, y), ok, jacobian, leverage, sample sigma.
+
+    With ``maps[1]`` (the second coordinate) ``None`` the second equation is the pixel-frame
+    line ``line[:, 0] x + line[:, 1] y + line[:, 2] = 0`` (the epipolar line, linearized), and
+    the jacobian's second column is zero.
+    """
+    u1, v1_map, valid1, sig1 = maps
+    one_axis = v1_map is None or qv is None
+    v1 = u1 if v1_map is None else v1_map
     h, w = valid1.shape
     cx = np.rint(x).astype(np.int64)
     cy = np.rint(y).astype(np.int64)
@@ -214,15 +223,27 @@ def _affine_solve(
     res_u = su - cu @ a.T
     res_v = sv - cv @ a.T
     with np.errstate(invalid="ignore", divide="ignore"):
-        rms = np.sqrt((wgt * (res_u**2 + res_v**2)).sum(axis=1) / np.maximum(2 * n, 1))
+        sq = res_u**2 if one_axis else res_u**2 + res_v**2
+        rms = np.sqrt((wgt * sq).sum(axis=1) / np.maximum((1 if one_axis else 2) * n, 1))
     ok &= rms <= max_fit_rms_px
-    c = np.stack([np.stack([cu[:, 1], cu[:, 2]], -1), np.stack([cv[:, 1], cv[:, 2]], -1)], axis=-2)  # (Q, 2, 2)
+    if one_axis:
+        assert line is not None
+        second = line[:, :2]
+        rhs2 = -(line[:, 0] * cx + line[:, 1] * cy + line[:, 2])
+    else:
+        assert qv is not None
+        second = np.stack([cv[:, 1], cv[:, 2]], -1)
+        rhs2 = qv - cv[:, 0]
+    c = np.stack([np.stack([cu[:, 1], cu[:, 2]], -1), second], axis=-2)  # (Q, 2, 2)
     cdet = np.linalg.det(c)
     ok &= np.abs(cdet) > 1e-6
     c_safe = np.where(ok[:, None, None], c, np.eye(2))
-    jac = np.linalg.inv(c_safe)
-    rhs = np.stack([qu - cu[:, 0], qv - cv[:, 0]], axis=-1)
-    e = np.einsum("qij,qj->qi", jac, rhs)
+    inv_c = np.linalg.inv(c_safe)
+    rhs = np.stack([qu - cu[:, 0], rhs2], axis=-1)
+    e = np.einsum("qij,qj->qi", inv_c, rhs)
+    jac = inv_c.copy()
+    if one_axis:
+        jac[:, :, 1] = 0.0  # no second projector coordinate: the line is exact
     ok &= np.all(np.abs(e) <= r, axis=-1)
     av = np.stack([np.ones_like(e[:, 0]), e[:, 0], e[:, 1]], axis=-1)
     leverage = np.einsum("qi,qij,qj->q", av, inv_m, av)
@@ -285,12 +306,7 @@ def match_projector_coordinates(
             f"other: expected the projector size of the reference ({reference.projector_size}), "
             f"got {other.projector_size}"
         )
-    if isinstance(window_px, bool) or not isinstance(window_px, (int, np.integer)) or window_px < 1:
-        raise InputError(f"window_px: expected an integer >= 1 (camera px), got {window_px!r}")
-    if isinstance(min_samples, bool) or not isinstance(min_samples, (int, np.integer)) or min_samples < 3:
-        raise InputError(f"min_samples: expected an integer >= 3, got {min_samples!r}")
-    if not (isinstance(max_fit_rms_px, (int, float, np.floating)) and max_fit_rms_px > 0):
-        raise InputError(f"max_fit_rms_px: expected a number > 0 (projector px), got {max_fit_rms_px!r}")
+    _check_match_params(window_px, min_samples, max_fit_rms_px)
     valid0 = reference.valid & np.isfinite(u0) & np.isfinite(v0)
     valid1 = other.valid & np.isfinite(u1) & np.isfinite(v1)
     sig1 = None if other.uncertainty_px is None else np.asarray(other.uncertainty_px, np.float64)
@@ -347,6 +363,221 @@ def match_projector_coordinates(
     out_lev[r, c] = q_lev[g]
     out_sig[r, c] = q_sig[g]
     return StereoMatch(out_uv, out_valid, out_jac, out_lev, out_sig)
+
+
+def _coordinate(corr: Correspondence, axis: str | None, name: str) -> tuple[str, np.ndarray]:
+    if axis is None:
+        axis = "u" if corr.u_proj is not None else "v"
+    if axis not in ("u", "v"):
+        raise InputError(f"axis: expected 'u' or 'v', got {axis!r}")
+    values = corr.u_proj if axis == "u" else corr.v_proj
+    if values is None:
+        raise InputError(f"{name}: expected the projector coordinate {axis!r} decoded, got axes {corr.axes!r}")
+    return axis, np.asarray(values, np.float64)
+
+
+def _skew(t: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -t[2], t[1]], [t[2], 0.0, -t[0]], [-t[1], t[0], 0.0]])
+
+
+def _pixel_lines(camera: CameraModel, lines_n: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """The normalized-plane lines ``(N, 3)`` as pixel-frame lines, linearized at the points ``uv`` ``(N, 2)``."""
+    normal = lines_n[:, :2]
+    nn2 = np.sum(normal**2, axis=-1)
+    q = camera.pixel_to_normalized(uv)
+    off = (np.sum(normal * q, axis=-1) + lines_n[:, 2]) / nn2
+    foot = q - off[:, None] * normal
+    direction = np.stack([-normal[:, 1], normal[:, 0]], axis=-1) / np.sqrt(nn2)[:, None]
+    p1 = camera.normalized_to_pixel(foot)
+    p2 = camera.normalized_to_pixel(foot + 1e-4 * direction)
+    d = p2 - p1
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    n_pix = np.stack([-d[:, 1], d[:, 0]], axis=-1)
+    return np.concatenate([n_pix, -np.sum(n_pix * p1, axis=-1, keepdims=True)], axis=-1)
+
+
+def _plane_angle_px(rays: np.ndarray, baseline: np.ndarray, scale_px: float) -> np.ndarray:
+    """The epipolar plane of each ray ``(N, 3)`` (reference frame) as an angle about the baseline, in px units."""
+    b = baseline / np.linalg.norm(baseline)
+    e1 = np.cross(b, [0.0, 0.0, 1.0] if abs(b[2]) < 0.9 else [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(b, e1)
+    n = np.cross(b, rays)
+    return np.arctan2(n @ e2, n @ e1) * scale_px
+
+
+@dataclass(frozen=True)
+class _BandTable:
+    """Centroids of the other camera's pixels per (epipolar band, rounded coordinate) key."""
+
+    keys: np.ndarray
+    cx: np.ndarray
+    cy: np.ndarray
+    baseline: np.ndarray
+    scale_px: float
+
+
+def _band_table(
+    cameras: tuple[CameraModel, CameraModel], other_from_reference: Pose, c1: np.ndarray, valid1: np.ndarray
+) -> _BandTable:
+    cam0, cam1 = cameras
+    reference_from_other = other_from_reference.inverse()
+    baseline = reference_from_other.translation_mm  # the other camera's centre, reference frame
+    scale = max(cam0.fx, cam0.fy)
+    rows1, cols1 = np.nonzero(valid1)
+    rays1 = cam1.pixel_rays(np.stack([cols1, rows1], axis=-1).astype(np.float64)) @ reference_from_other.rotation.T
+    band1 = np.rint(_plane_angle_px(rays1, baseline, scale)).astype(np.int64)
+    keys = band1 * _KEY_SCALE + np.rint(c1[rows1, cols1]).astype(np.int64)
+    uniq, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+    cx = np.bincount(inverse, weights=cols1, minlength=uniq.size) / counts
+    cy = np.bincount(inverse, weights=rows1, minlength=uniq.size) / counts
+    return _BandTable(uniq, cx, cy, baseline, scale)
+
+
+def _epipolar_guess(
+    camera0: CameraModel, table: _BandTable, uv0: np.ndarray, q: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A first guess per reference pixel: the centroid of the other camera's pixels in the same epipolar band
+    (one pixel wide) whose rounded coordinate equals the query's (the neighbouring bands when it has none)."""
+    uniq, cx, cy = table.keys, table.cx, table.cy
+    band0 = _plane_angle_px(camera0.pixel_rays(uv0), table.baseline, table.scale_px)
+    x = np.full(q.shape, np.nan)
+    y = np.full(q.shape, np.nan)
+    found = np.zeros(q.shape, bool)
+    code = np.rint(q).astype(np.int64)
+    nearest = np.rint(band0).astype(np.int64)
+    side = np.where(band0 >= nearest, 1, -1)
+    for offset in (0, side, -side):
+        qkeys = (nearest + offset) * _KEY_SCALE + code
+        pos = np.clip(np.searchsorted(uniq, qkeys), 0, uniq.size - 1)
+        hit = ~found & (uniq[pos] == qkeys)
+        x[hit], y[hit] = cx[pos[hit]], cy[pos[hit]]
+        found |= hit
+    return x, y, found
+
+
+def match_along_epipolar(
+    reference: Correspondence,
+    other: Correspondence,
+    cameras: tuple[CameraModel, CameraModel],
+    other_from_reference: Pose,
+    *,
+    axis: str | None = None,
+    window_px: int = DEFAULT_WINDOW_PX,
+    min_samples: int = DEFAULT_MIN_SAMPLES,
+    max_fit_rms_px: float = DEFAULT_MAX_FIT_RMS_PX,
+) -> StereoMatch:
+    """One decoded projector coordinate plus the epipolar line: the match for every valid reference pixel.
+
+    The place in ``other`` lies on the epipolar line of the reference pixel (from the two
+    cameras' calibration) where ``other``'s decoded coordinate equals the reference's: a first
+    guess from the other camera's pixels in the same one-pixel epipolar band with the same rounded
+    coordinate, then the window's affine model of the
+    coordinate intersected with the line (linearized through the lens distortion), repeated
+    with the window moved. The match lies on the line, so the two rays meet: the residual of
+    the triangulated points says nothing in this mode.
+
+    Parameters
+    ----------
+    reference, other : Correspondence
+        Camera 0's and the other camera's decoded coordinates (at least ``axis``).
+    cameras : (CameraModel, CameraModel)
+        The reference and the other camera.
+    other_from_reference : Pose
+        ``X_other = R @ X_reference + t`` (mm).
+    axis : {"u", "v"}, optional
+        The projector coordinate to match (default ``"u"`` when decoded, else ``"v"``); the
+        epipolar lines should cross its stripes (``"u"`` for cameras side by side).
+    window_px, min_samples, max_fit_rms_px
+        As for :func:`match_projector_coordinates` (the RMS is of the one coordinate).
+
+    Returns
+    -------
+    StereoMatch
+        ``jacobian[..., :, 1]`` is zero (no second coordinate).
+
+    Raises
+    ------
+    InputError
+        A correspondence without ``axis``, different projector sizes, bad parameters, or
+        cameras whose centres coincide.
+    """
+    axis, c0 = _coordinate(reference, axis, "reference")
+    _, c1 = _coordinate(other, axis, "other")
+    if reference.projector_size != other.projector_size:
+        raise InputError(
+            f"other: expected the projector size of the reference ({reference.projector_size}), "
+            f"got {other.projector_size}"
+        )
+    _check_match_params(window_px, min_samples, max_fit_rms_px)
+    cam0, cam1 = cameras
+    t = other_from_reference.translation_mm
+    if not np.linalg.norm(t) > 0:
+        raise InputError("other_from_reference: the two camera centres coincide; there is no epipolar geometry")
+    essential = _skew(t) @ other_from_reference.rotation
+    valid0 = reference.valid & np.isfinite(c0)
+    valid1 = other.valid & np.isfinite(c1)
+    sig1 = None if other.uncertainty_px is None else np.asarray(other.uncertainty_px, np.float64)
+    shape = reference.shape
+    out = StereoMatch(
+        np.full((*shape, 2), np.nan),
+        np.zeros(shape, bool),
+        np.full((*shape, 2, 2), np.nan),
+        np.full(shape, np.nan),
+        np.full(shape, np.nan),
+    )
+    rows, cols = np.nonzero(valid0)
+    if rows.size == 0 or not valid1.any():
+        return out
+    h1, w1 = other.shape
+    table = _band_table(cameras, other_from_reference, c1, valid1)
+    for start in range(0, rows.size, _CHUNK):
+        r, c = rows[start : start + _CHUNK], cols[start : start + _CHUNK]
+        q = c0[r, c]
+        uv0 = np.stack([c, r], axis=-1).astype(np.float64)
+        xn = cam0.pixel_to_normalized(uv0)
+        lines_n = np.concatenate([xn, np.ones((xn.shape[0], 1))], axis=-1) @ essential.T
+        x, y, found = _epipolar_guess(cam0, table, uv0, q)
+        idx = np.nonzero(found)[0]
+        x, y, q, lines_n = x[idx], y[idx], q[idx], lines_n[idx]
+        ok = np.zeros(idx.size, bool)
+        jac = np.full((idx.size, 2, 2), np.nan)
+        lev = np.full(idx.size, np.nan)
+        sig = np.full(idx.size, np.nan)
+        for _ in range(MATCH_ITERATIONS):
+            line = _pixel_lines(cam1, lines_n, np.stack([x, y], axis=-1))
+            nx, ny, ok, jac, lev, sig = _affine_solve(
+                (c1, None, valid1, sig1),
+                q,
+                None,
+                x,
+                y,
+                int(window_px),
+                int(min_samples),
+                float(max_fit_rms_px),
+                line=line,
+            )
+            settled = (np.rint(nx) == np.rint(x)) & (np.rint(ny) == np.rint(y))
+            x, y = np.where(ok, nx, x), np.where(ok, ny, y)
+            if np.all(settled | ~ok):
+                break
+        ok &= (x >= -0.5) & (x <= w1 - 0.5) & (y >= -0.5) & (y <= h1 - 0.5)
+        rr, cc = r[idx][ok], c[idx][ok]
+        out.uv[rr, cc] = np.stack([x, y], axis=-1)[ok]
+        out.valid[rr, cc] = True
+        out.jacobian[rr, cc] = jac[ok]
+        out.leverage[rr, cc] = lev[ok]
+        out.sample_sigma_px[rr, cc] = sig[ok]
+    return out
+
+
+def _check_match_params(window_px: object, min_samples: object, max_fit_rms_px: object) -> None:
+    if isinstance(window_px, bool) or not isinstance(window_px, (int, np.integer)) or window_px < 1:
+        raise InputError(f"window_px: expected an integer >= 1 (camera px), got {window_px!r}")
+    if isinstance(min_samples, bool) or not isinstance(min_samples, (int, np.integer)) or min_samples < 3:
+        raise InputError(f"min_samples: expected an integer >= 3, got {min_samples!r}")
+    if not (isinstance(max_fit_rms_px, (int, float, np.floating)) and max_fit_rms_px > 0):
+        raise InputError(f"max_fit_rms_px: expected a number > 0 (projector px), got {max_fit_rms_px!r}")
 
 
 def _world_rays(camera: CameraModel, cam_from_world: Pose, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

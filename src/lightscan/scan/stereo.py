@@ -1,8 +1,9 @@
 """Stereo mode: calibrated cameras matched through decoded projector coordinates; the projector is not calibrated.
 
-Each camera's captures are decoded on their own (both projector axes); every camera-0 pixel is
-matched, with sub-pixel accuracy, to the place in each other camera that decoded the same
-projector coordinates (:func:`~lightscan.geometry.stereo_match.match_projector_coordinates`), and
+Each camera's captures are decoded on their own; every camera-0 pixel is matched, with sub-pixel
+accuracy, to the place in each other camera that decoded the same projector coordinates (both
+axes: :func:`~lightscan.geometry.stereo_match.match_projector_coordinates`; one axis, on the
+epipolar line: :func:`~lightscan.geometry.stereo_match.match_along_epipolar`), and
 the camera rays are intersected (:func:`~lightscan.geometry.stereo_match.triangulate_matches`),
 each point with its ray residual and its predicted standard deviation from the decoders'
 ``uncertainty_px``. This is how OpenCV's structured_light module and 3DUNDERWORLD work; the
@@ -52,6 +53,7 @@ from lightscan.geometry.stereo_match import (
     DEFAULT_WINDOW_PX,
     StereoMatch,
     StereoPoints,
+    match_along_epipolar,
     match_projector_coordinates,
     triangulate_matches,
 )
@@ -151,10 +153,16 @@ def stereo_from_correspondences(
 ) -> StereoResult:
     """Match camera 0 with every other camera through the decoded coordinates and triangulate.
 
+    Both projector axes decoded: the match is where the other camera decoded the same ``(u_p, v_p)``
+    (:func:`~lightscan.geometry.stereo_match.match_projector_coordinates`). One axis: the match is
+    where the other camera decoded the same coordinate on the epipolar line
+    (:func:`~lightscan.geometry.stereo_match.match_along_epipolar`; the rays then meet, so the
+    residuals are ~0 and only ``sigma_mm`` describes the points).
+
     Parameters
     ----------
     correspondences : sequence of Correspondence
-        One per camera of ``rig`` (both axes decoded), camera 0 first.
+        One per camera of ``rig``, camera 0 first.
     rig : StereoRig
     window_px : int
         Half-size of the matching window (camera px).
@@ -175,9 +183,16 @@ def stereo_from_correspondences(
         raise InputError(f"correspondences: expected {rig.n_cameras} (one per camera), got {len(corrs)}")
     for i, corr in enumerate(corrs):
         rig.check_capture_size(i, *corr.shape)
-    matches = tuple(match_projector_coordinates(corrs[0], c, window_px=window_px) for c in corrs[1:])
+    matches = []
+    for k, corr in enumerate(corrs[1:], start=1):
+        if corrs[0].axes == "uv" and corr.axes == "uv":
+            matches.append(match_projector_coordinates(corrs[0], corr, window_px=window_px))
+        else:
+            pose = rig.cams_from_world[k] @ rig.cams_from_world[0].inverse()
+            cams = (rig.cameras[0], rig.cameras[k])
+            matches.append(match_along_epipolar(corrs[0], corr, cams, pose, window_px=window_px))
     points = triangulate_matches(corrs[0], matches, rig.cameras, rig.cams_from_world)
-    return StereoResult(corrs, matches, points)
+    return StereoResult(corrs, tuple(matches), points)
 
 
 def _decode(codec: Codec, stack: np.ndarray, layout: str) -> Correspondence:
@@ -315,7 +330,8 @@ def reconstruct_stereo(
     out : path
         The scan folder to create (layout in the module notes).
     codec : Codec, optional
-        The codec of the captures (both axes decoded). Default: the Gray code of ``layout``
+        The codec of the captures (both axes decoded, or one: matched along the epipolar line).
+        Default: the Gray code of ``layout``
         for ``projector_size`` (``"opencv"``: :func:`opencv_gray_codec`; ``"lightscan"``:
         ``gray`` with ``axes="uv"`` and inverses).
     projector_size : ImageSize, optional
