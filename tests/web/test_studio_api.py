@@ -341,6 +341,26 @@ def test_uploads_are_checked_and_limited(tmp_path: Path) -> None:
         assert r.status_code == 413 and "streamed" in r.json()["detail"]
 
 
+def test_scan_of_an_uploaded_mesh_and_a_failed_job(tmp_path: Path) -> None:
+    import open3d as o3d
+
+    box = o3d.geometry.TriangleMesh.create_box(60.0, 60.0, 20.0)
+    box.compute_triangle_normals()
+    o3d.io.write_triangle_mesh(str(tmp_path / "box.stl"), box)
+    with make_client(tmp_path / "scans") as client:
+        up = client.post("/api/uploads", files={"file": ("box.stl", (tmp_path / "box.stl").read_bytes())})
+        assert up.status_code == 201
+        state = run_job(client, "/api/scans", {"name": "box1", "scene": "mesh", "mesh": "box.stl"})
+        assert state["result"]["points"] > 1000
+        # a mesh file that holds no triangles: the job fails and says why
+        client.post("/api/uploads", files={"file": ("broken.stl", b"solid nothing\nendsolid nothing\n")})
+        assert client.post("/api/scans", json={"name": "bad", "scene": "mesh", "mesh": "broken.stl"}).status_code == 202
+        client.app.state.studio.board.join(60.0)
+        failed = client.get("/api/job").json()
+        assert failed["status"] == "failed" and "broken.stl" in failed["message"]
+        assert client.get("/api/status").json()["job"]["status"] == "failed"  # not running: the next job may start
+
+
 # ------------------------------------------------------------------------------------------------- token
 def test_token_is_required_off_loopback(tmp_path: Path) -> None:
     token = "s3cret-token-123"

@@ -23,7 +23,7 @@ from lightscan.web import StudioConfig, create_app
 #: A 2-megapixel camera: 1600 x 1280 = 2,048,000 pixels, every one a point.
 WIDTH, HEIGHT = 1600, 1280
 #: Seconds of rotation the frames are counted over.
-ROTATE_S = 5.0
+ROTATE_S = 4.0
 
 
 def _write_cloud_scan(root: Path, name: str) -> int:
@@ -79,14 +79,14 @@ def test_3d_view_frame_rate_with_2_mpoints(tmp_path: Path) -> None:
         assert box is not None
         cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
 
-        def rotate() -> tuple[float, float]:
-            """Drag for ROTATE_S seconds; the frames per second drawn and the mean points per frame."""
+        def rotate(seconds: float = ROTATE_S) -> tuple[float, float]:
+            """Drag for ``seconds``; the frames per second drawn and the mean points per frame."""
             page.mouse.move(cx, cy)
             page.mouse.down()
             frames0 = page.evaluate("window.studio.view.frames()")
             t0 = time.perf_counter()
             step, drawn = 0, []
-            while time.perf_counter() - t0 < ROTATE_S:
+            while time.perf_counter() - t0 < seconds:
                 step += 1
                 page.mouse.move(cx + 120 * np.sin(step / 10), cy + 40 * np.cos(step / 10))
                 page.wait_for_timeout(20)
@@ -97,7 +97,7 @@ def test_3d_view_frame_rate_with_2_mpoints(tmp_path: Path) -> None:
             assert frames1 > frames0  # the view kept rendering while rotating
             return (frames1 - frames0) / elapsed, float(np.mean(drawn))
 
-        rotate()  # warm up: the adaptive level of detail settles
+        rotate(2.0)  # warm up: the adaptive level of detail settles
         fps_adaptive, drawn_adaptive = rotate()
         page.screenshot(path=str(artifact_dir() / "studio_2mpoints.png"))
         page.evaluate("window.studio.view.setAdaptive(false)")

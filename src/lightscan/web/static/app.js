@@ -371,8 +371,23 @@ $("fit-sphere").onclick = () => measure("sphere");
 $("fit-step").onclick = () => measure("step_height");
 
 // ------------------------------------------------------------------------------------------- buttons
+$("mesh-file").onchange = async () => {
+  const file = $("mesh-file").files[0];
+  if (!file) return;
+  const form = new FormData();
+  form.append("file", file);
+  const headers = TOKEN ? { "X-Lightscan-Token": TOKEN } : {};
+  const res = await fetch(url("/api/uploads"), { method: "POST", body: form, headers });
+  const data = await res.json();
+  if (!res.ok) { showError(data.detail); return; }
+  state.mesh = data.name;
+  const sel = $("scene");
+  if (![...sel.options].some((o) => o.value === "mesh")) sel.add(new Option("mesh (uploaded)", "mesh"));
+  sel.value = "mesh";
+};
 $("scan-button").onclick = async () => {
   const body = { scene: $("scene").value, codec: $("codec").value };
+  if (body.scene === "mesh") body.mesh = state.mesh;
   const name = $("scan-name").value.trim();
   if (name) body.name = name;
   const job = await (await api("/api/scans", { method: "POST", body })).json();
