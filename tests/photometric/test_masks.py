@@ -81,12 +81,16 @@ def test_paint_is_found(svga_rig_and_calibration) -> None:
     assert false_alarm < 0.05
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the rows along a mark's blended top and bottom edges escape the brightness test and carry a "
-    "false slope along the mark: 20-40 % of the paint pixels err by more than 5 mm",
-)
 def test_paint_pixels_carry_no_large_error(svga_rig_and_calibration) -> None:
     rig, cal = svga_rig_and_calibration
     fail, _, _ = _paint_run(rig, cal, 11)
-    assert fail < MASK_FAIL_FRACTION
+    assert fail < MASK_FAIL_FRACTION, f"{100 * fail:.2f} % of the paint pixels err by more than 5 mm"
+
+
+@pytest.mark.parametrize(("name", "seed"), [("block", 12), ("gutter", 12)])
+def test_no_false_paint_on_slopes(name, seed, svga_rig_and_calibration) -> None:
+    """The sides of the block and the gutter are slopes, not paint (this road patch has texture seeds)."""
+    rig, cal = svga_rig_and_calibration
+    scene = led_scene(name, rig, rng=seed)
+    res = measure_height(virtual_frame(rig, scene, rng=seed), cal)
+    assert not res.paint.any(), f"{int(res.paint.sum())} px taken as paint"
