@@ -197,7 +197,7 @@ def test_clear_errors(tmp_path: Path, mesh: MeshData) -> None:
     cloud_only = write_ply(tmp_path / "c.ply", mesh.vertices_mm)
     with pytest.raises(FileFormatError, match="no 'face' element"):
         read_mesh(cloud_only)
-    with pytest.raises(InputError, match="MeshData.triangles"):
+    with pytest.raises(InputError, match=r"MeshData\.triangles"):
         MeshData(mesh.vertices_mm, np.array([[0, 1, mesh.n_vertices]]))
     bad = tmp_path / "bad.stl"
     bad.write_bytes(b"\x00" * 10)

@@ -131,7 +131,7 @@ def test_settings_and_report_round_trip_and_validation() -> None:
     assert MeshSettings.from_dict(s.to_dict()) == s
     rep = mesh_report(mesh_cloud(_hemisphere(20)))
     assert MeshReport.from_dict(rep.to_dict()) == rep
-    with pytest.raises(InputError, match="MeshSettings.method.*'poisson', 'ball_pivoting'"):
+    with pytest.raises(InputError, match=r"MeshSettings\.method.*'poisson', 'ball_pivoting'"):
         MeshSettings(method="marching")  # type: ignore[arg-type]
     with pytest.raises(InputError, match="poisson_depth"):
         MeshSettings(poisson_depth=20)

@@ -70,7 +70,7 @@ def test_colour_mode_keeps_left_and_right() -> None:
 
 def test_nearer_surface_hides_the_farther_one() -> None:
     near, far = _square(colours=True), _square()
-    far_v = far.vertices_mm + [0, 0, 50.0]
+    far_v = far.vertices_mm + np.array([0.0, 0.0, 50.0])
     both = MeshData(
         np.concatenate([far_v, near.vertices_mm]),
         np.concatenate([far.triangles, near.triangles + far.n_vertices]),

@@ -46,6 +46,7 @@ from lightscan._core.validation import check_choice, check_shape
 __all__ = [
     "CLOUD_FORMATS",
     "MESH_FORMATS",
+    "is_mesh_file",
     "MeshData",
     "PointCloudData",
     "read_cloud",
@@ -936,6 +937,31 @@ def read_mesh(path: PathLike) -> MeshData:
     if ext == "obj":
         return _read_obj(p)
     return _read_stl(p)
+
+
+def is_mesh_file(path: PathLike) -> bool:
+    """``True`` for ``.obj`` and ``.stl`` files and for PLY files with a ``face`` element.
+
+    Only a PLY file's header is read.
+
+    Raises
+    ------
+    MissingFileError
+        ``path`` does not exist.
+    FileFormatError
+        A ``.ply`` file whose header cannot be read.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise MissingFileError(f"path: file {str(p)!r} does not exist")
+    ext = p.suffix.lower().lstrip(".")
+    if ext in ("obj", "stl"):
+        return True
+    if ext != "ply":
+        return False
+    with open(p, "rb") as f:
+        _, _, elements = _read_header(f, f"PLY file {str(p)!r}")
+    return any(e.name == "face" for e in elements)
 
 
 def _frame_of(comments: list[str]) -> str | None:
