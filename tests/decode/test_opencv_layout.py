@@ -76,3 +76,25 @@ def test_a_codec_outside_the_layout_is_refused() -> None:
         opencv_frame_order(size, u_only.frame_labels())
     with pytest.raises(InputError, match="at least 2x2"):
         opencv_gray_labels(ImageSize(1, 8))
+
+
+def test_decode_command_with_layout_opencv(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    """``lightscan decode --layout opencv`` on OpenCV's own frames (the projector looking at itself)."""
+    from typer.testing import CliRunner
+
+    from lightscan._core.images import write_image_stack
+    from lightscan.cli.main import app
+
+    size = ImageSize(80, 50)
+    write_image_stack(tmp_path / "frames", _opencv_capture(size), prefix="img_")
+    out = tmp_path / "decoded"
+    args = ["decode", str(tmp_path / "frames"), "--projector-size", "80x50", "--layout", "opencv", "--out", str(out)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    with np.load(out / "cam0" / "decoded.npz") as maps:
+        v, u = np.mgrid[0 : size.height, 0 : size.width]
+        assert maps["valid"].all()
+        np.testing.assert_array_equal(maps["u_proj"], u)
+        np.testing.assert_array_equal(maps["v_proj"], v)
+    bad = CliRunner().invoke(app, [*args[:-1], str(tmp_path / "d2"), "--codec", "phase"])
+    assert bad.exit_code == 1 and "--layout opencv: expected --codec gray" in bad.output
