@@ -206,7 +206,7 @@ def test_reconstruct_scan_from_disk_reproduces_the_scan(two_camera_scan, tmp_pat
 
 def test_bad_camera_counts(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="n_cameras"):
-        scan_virtual(tmp_path / "a", n_cameras=3, rig_scale=RIG_SCALE)
+        scan_virtual(tmp_path / "a", n_cameras=5, rig_scale=RIG_SCALE)
     one = make_virtual_rig("plane", model=scaled_rig_model(RIG_SCALE), rng=0)
     with pytest.raises(InputError, match="n_cameras"):
         scan_virtual(tmp_path / "b", rig=one, n_cameras=2)

@@ -111,7 +111,7 @@ def test_two_camera_rig_converges_on_the_same_point() -> None:
     uv = cam1.project(model.cams_from_world[1].apply(target))
     np.testing.assert_allclose(uv, [cam1.cx, cam1.cy], atol=EXACT_PX)
     with pytest.raises(InputError, match="n_cameras"):
-        default_rig_model(n_cameras=3)  # type: ignore[arg-type]
+        default_rig_model(n_cameras=5)  # type: ignore[arg-type]
 
 
 # -- make_virtual_rig ---------------------------------------------------------------------------------------------------

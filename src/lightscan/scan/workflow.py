@@ -22,7 +22,13 @@ from lightscan._core.types import ImageSize
 from lightscan.calibrate.rig_file import RigCalibration, load_rig_calibration, save_rig_calibration
 from lightscan.cloud.colour import point_colours
 from lightscan.cloud.depth_image import depth_to_rgb, save_depth_figure, save_depth_png
-from lightscan.cloud.fusion import depth_along_camera, fuse_pointmaps, pointmap_in_world
+from lightscan.cloud.fusion import (
+    depth_along_camera,
+    fuse_pointmaps,
+    fuse_weighted,
+    pointmap_in_world,
+    view_clouds_from_pointmaps,
+)
 from lightscan.cloud.io import write_ply, write_xyz
 from lightscan.decode.reorder import reorder_free_running
 from lightscan.geometry.grid_triangulate import triangulate_fast
@@ -317,7 +323,10 @@ def _finish_multi(
     Layout: ``cam<i>/captures``, ``cam<i>/decoded.npz``, ``cam<i>/pointmap.npz`` (world
     frame) and, for ``i >= 1``, ``cam<i>/depth.png`` / ``cam<i>/depth_figure.png`` (depth
     along camera ``i``'s axis); at the top ``cloud.ply`` / ``cloud.xyz`` (all cameras'
-    valid points, world frame = camera 0's frame, camera 0's first), ``depth.png`` /
+    valid points, world frame = camera 0's frame, camera 0's first), ``cloud_fused.ply`` (the
+    cameras merged by uncertainty weights where they overlap, duplicates removed, each point's
+    ``uncertainty_mm``; :func:`~lightscan.cloud.fusion.fuse_weighted`; its counts in the
+    manifest's ``stats["fusion"]``), ``depth.png`` /
     ``depth_figure.png`` (camera 0) and ``rig.json``. Output names: camera 0's keep the
     one-camera names (``decoded``, ``pointmap``, ``captures``); the others are prefixed
     ``cam<i>_``.
@@ -325,13 +334,14 @@ def _finish_multi(
     n = len(pmaps)
     outputs: dict[str, str] = {}
     entries = []
-    colors_all, per_camera = [], []
-    total_steps = 2 * n + 2
+    colors_all, per_camera, sigmas = [], [], []
+    total_steps = 2 * n + 3
     step = 0
     for i in range(n):
         corr, pmap, stack = corrs[i], pmaps[i], stacks[i]
         prefix = "" if i == 0 else f"cam{i}_"
         maps, pm = _view_maps(corr, pmap, model, i)
+        sigmas.append(pm.get("sigma_mm"))
         folder.write_maps(f"cam{i}/decoded", **maps)
         folder.write_maps(f"cam{i}/pointmap", **pm)
         outputs[f"{prefix}decoded"] = f"cam{i}/decoded.npz"
@@ -376,6 +386,10 @@ def _finish_multi(
     progress("export", step, total_steps)
     write_xyz(folder.path_of("cloud.xyz"), points, overwrite=True)
     outputs["cloud_xyz"] = "cloud.xyz"
+    step += 1
+    progress("export", step, total_steps)
+    fusion = _write_weighted_fusion(folder, pmaps, sigmas, model, colors_all)
+    outputs["fused_ply"] = FUSED_CLOUD_NAME
     progress("export", total_steps, total_steps)
     outputs["calibration"] = "rig.json"
     outputs.update(extra_outputs or {})
@@ -390,6 +404,7 @@ def _finish_multi(
     if points.shape[0]:
         stats["depth_min_mm"] = float(np.min(points[:, 2]))
         stats["depth_max_mm"] = float(np.max(points[:, 2]))
+    stats["fusion"] = fusion
     stats.update(extra_stats)
     manifest = ScanManifest(
         created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
@@ -407,6 +422,78 @@ def _finish_multi(
     )
 
 
+#: A projector coordinate carries depth for a camera only when the camera centre is offset from the
+#: projector's along that coordinate's axis (x for u, y for v, projector frame) by at least this
+#: fraction of the baseline. Below it the coordinate's depth sensitivity is over 20 times worse
+#: than along the full baseline (its inverse-variance weight under 1/400) and its triangulation
+#: planes all but contain the camera ray.
+MIN_AXIS_BASELINE_FRACTION = 0.05
+
+
+def _triangulable_axes(model: RigModel, camera_index: int) -> tuple[str, ...]:
+    """The projector coordinates (``"u"``, ``"v"``) that give camera ``camera_index`` a depth.
+
+    In a rig of cameras around one projector, a camera beside the projector triangulates with
+    the columns (u), one above or below it with the rows (v), one on a diagonal with both.
+    """
+    centre = model.proj_from_cam(camera_index).translation_mm
+    baseline = float(np.linalg.norm(centre))
+    axes = tuple(a for a, k in (("u", 0), ("v", 1)) if abs(centre[k]) >= MIN_AXIS_BASELINE_FRACTION * baseline)
+    return axes or ("u", "v")
+
+
+def _keep_triangulable(corr: Correspondence, model: RigModel, camera_index: int) -> Correspondence:
+    """``corr`` without a decoded coordinate that camera ``camera_index`` cannot triangulate with."""
+    usable = _triangulable_axes(model, camera_index)
+    keep = [a for a in corr.axes if a in usable]
+    if not keep or len(keep) == len(corr.axes):
+        return corr
+    return Correspondence(
+        corr.u_proj if "u" in keep else None,
+        corr.v_proj if "v" in keep else None,
+        corr.valid,
+        corr.projector_size,
+        contrast=corr.contrast,
+        uncertainty_px=corr.uncertainty_px,
+    )
+
+
+#: The scan folder's uncertainty-weighted fusion of several cameras (``cloud.ply`` keeps every point).
+FUSED_CLOUD_NAME = "cloud_fused.ply"
+
+
+def _write_weighted_fusion(
+    folder: ScanFolder,
+    pmaps: Sequence[PointMap],
+    sigmas: Sequence[np.ndarray | None],
+    model: RigModel,
+    colors: Sequence[np.ndarray],
+) -> dict[str, Any]:
+    """Fuse the cameras by :func:`~lightscan.cloud.fusion.fuse_weighted`, write ``cloud_fused.ply``, return its summary.
+
+    The PLY carries each point's fused standard deviation (``uncertainty_mm``) when every
+    point has one (the codec states its per-pixel uncertainty).
+    """
+    views = view_clouds_from_pointmaps(pmaps, sigmas, model, colors)
+    fused = fuse_weighted(views)
+    sigma = fused.sigma_mm if fused.count and np.isfinite(fused.sigma_mm).all() else None
+    comments = (
+        f"lightscan {__version__}",
+        "frame world (camera 0)",
+        f"uncertainty-weighted fusion of {len(pmaps)} cameras",
+        "units mm",
+    )
+    write_ply(
+        folder.path_of(FUSED_CLOUD_NAME),
+        fused.points_mm,
+        colors=fused.colors,
+        uncertainty_mm=sigma,
+        overwrite=True,
+        comments=comments,
+    )
+    return fused.summary()
+
+
 def _decode_and_triangulate(
     codec: Codec,
     stacks: Sequence[np.ndarray],
@@ -415,12 +502,17 @@ def _decode_and_triangulate(
     free_running: bool,
     progress: ProgressCallback,
 ) -> tuple[list[Correspondence], list[PointMap]]:
-    """Decode each camera's stack on its own and triangulate it with its camera index (world frame)."""
+    """Decode each camera's stack on its own and triangulate it with its camera index (world frame).
+
+    A coordinate that camera ``i`` cannot triangulate with (see :func:`_triangulable_axes`) is
+    dropped from its correspondence first.
+    """
     n = len(stacks)
     corrs, pmaps = [], []
     progress("decode and triangulate", 0, n)
     for i, stack in enumerate(stacks):
-        view = captures_to_maps(codec, stack, model, i, free_running=free_running)
+        corr = _keep_triangulable(decode_stack(codec, stack, free_running=free_running), model, i)
+        view = ViewMaps(corr, triangulate_fast(corr, model, i))
         corrs.append(view.correspondence)
         pmaps.append(pointmap_in_world(view.pointmap, model, i))
         progress("decode and triangulate", i + 1, n)
@@ -472,7 +564,8 @@ def scan_virtual(
     rng : Generator or int or None
         Randomness of the camera noise.
     n_cameras : int, optional
-        Cameras to scan with: 1 or 2 for the default rig (default 1); for a given
+        Cameras to scan with: 1 to 4 for the default rig (default 1; cameras around the
+        projector, see :func:`~lightscan.sim.default_rig.default_rig_model`); for a given
         ``rig``, its first ``n_cameras`` cameras (default all of them).
     rig_scale : float
         Resolution scale of the default rig (:func:`~lightscan.sim.default_rig.scaled_rig_model`;
@@ -552,7 +645,9 @@ def scan_virtual(
 
 def _check_n_cameras(n_cameras: Any, rig: Any) -> int:
     """The number of cameras to scan with (see :func:`scan_virtual`)."""
-    available = len(rig.model.cameras) if rig is not None else 2
+    from lightscan.sim.default_rig import MULTI_CAMERA_COUNTS
+
+    available = len(rig.model.cameras) if rig is not None else max(MULTI_CAMERA_COUNTS)
     if n_cameras is None:
         return len(rig.model.cameras) if rig is not None else 1
     if isinstance(n_cameras, bool) or not isinstance(n_cameras, (int, np.integer)) or not 1 <= n_cameras <= available:

@@ -9,8 +9,12 @@ Geometry (world frame = camera 0's frame, mm):
   often throw upward, which only shifts the field), slight distortion k1 = 0.02; its
   centre sits ``baseline_mm`` = 150 mm to the camera's right (+x) and it is toed in so
   both optical axes meet at ``(0, 0, working_distance_mm)``;
-- an optional second camera (``n_cameras=2``) mirrors camera 0 on the other side of the
-  projector (at x = 2 * baseline), toed in to the same point.
+- up to three more cameras around the same projector, all toed in to the same point
+  (a four-camera measuring head): camera 1 mirrors camera 0 on the other side of the
+  projector (at x = 2 * baseline), cameras 2 and 3 sit ``baseline_mm`` above and below the
+  projector (at ``(baseline, -baseline, 0)`` and ``(baseline, +baseline, 0)``; image rows
+  grow downward, +y). Each camera pairs with the projector as a structured-light system of
+  its own; together they see round occluding edges that any one of them misses.
 
 At 500 mm the camera sees about 256 x 205 mm and the projector covers about 371 x 232 mm,
 so the whole camera view is lit. Smaller rigs with the same fields of view come from
@@ -42,6 +46,7 @@ __all__ = [
     "DEFAULT_CAMERA_SIZE",
     "DEFAULT_PROJECTOR_SIZE",
     "DEFAULT_WORKING_DISTANCE_MM",
+    "MULTI_CAMERA_COUNTS",
     "VirtualRig",
     "default_rig_model",
     "make_virtual_rig",
@@ -56,6 +61,8 @@ CAMERA_FOCAL_PX = 2500.0  # 12 mm / 4.8 um
 PROJECTOR_FOCAL_PX = 1800.0
 CAMERA_DISTORTION = (-0.05, 0.0, 0.0, 0.0, 0.0)
 PROJECTOR_DISTORTION = (0.02, 0.0, 0.0, 0.0, 0.0)
+#: Camera counts the default rig offers (cameras around one projector).
+MULTI_CAMERA_COUNTS = (1, 2, 3, 4)
 
 
 def _centred_model(
@@ -72,7 +79,7 @@ def default_rig_model(
     projector_size: ImageSize | None = None,
     working_distance_mm: float = DEFAULT_WORKING_DISTANCE_MM,
     baseline_mm: float = DEFAULT_BASELINE_MM,
-    n_cameras: Literal[1, 2] = 1,
+    n_cameras: Literal[1, 2, 3, 4] = 1,
 ) -> RigModel:
     """The rig model of the default desktop scanner (see the module docstring).
 
@@ -85,13 +92,25 @@ def default_rig_model(
         Distance along camera 0's axis where the optical axes converge.
     baseline_mm : float
         Camera-to-projector distance (projector on the camera's +x side).
-    n_cameras : {1, 2}
-        A second camera mirrors the first about the projector.
+    n_cameras : {1, 2, 3, 4}
+        Cameras around the projector (see the module docstring): 2 adds the mirror of
+        camera 0 about the projector, 3 and 4 add the cameras above and below it.
 
     Returns
     -------
     RigModel
         World frame = camera 0's frame.
+
+    Raises
+    ------
+    InputError
+        For sizes that are not ImageSize, non-positive distances or a camera count outside 1..4.
+
+    Examples
+    --------
+    >>> rig = default_rig_model(n_cameras=4)
+    >>> len(rig.cameras), [round(float(p.inverse().translation_mm[1])) for p in rig.cams_from_world]
+    (4, [0, 0, -150, 150])
     """
     cam_size = DEFAULT_CAMERA_SIZE if camera_size is None else camera_size
     proj_size = DEFAULT_PROJECTOR_SIZE if projector_size is None else projector_size
@@ -100,15 +119,16 @@ def default_rig_model(
             raise InputError(f"{name}: expected an ImageSize, got {type(size).__name__}")
     d = check_positive(working_distance_mm, "working_distance_mm")
     b = check_positive(baseline_mm, "baseline_mm")
-    if n_cameras not in (1, 2):
-        raise InputError(f"n_cameras: expected 1 or 2, got {n_cameras!r}")
+    if isinstance(n_cameras, bool) or n_cameras not in MULTI_CAMERA_COUNTS:
+        raise InputError(f"n_cameras: expected 1, 2, 3 or 4, got {n_cameras!r}")
     camera = _centred_model(cam_size, CAMERA_FOCAL_PX, DEFAULT_CAMERA_SIZE.width, CAMERA_DISTORTION)
     projector = _centred_model(proj_size, PROJECTOR_FOCAL_PX, DEFAULT_PROJECTOR_SIZE.width, PROJECTOR_DISTORTION)
     target = (0.0, 0.0, d)
     proj_from_world = Pose.look_at((b, 0.0, 0.0), target).inverse()
+    centres = ((0.0, 0.0, 0.0), (2 * b, 0.0, 0.0), (b, -b, 0.0), (b, b, 0.0))
     cams_from_world = [Pose.identity()]
-    if n_cameras == 2:
-        cams_from_world.append(Pose.look_at((2 * b, 0.0, 0.0), target).inverse())
+    for centre in centres[1:n_cameras]:
+        cams_from_world.append(Pose.look_at(centre, target).inverse())
     return RigModel(projector, (camera,) * n_cameras, proj_from_world, tuple(cams_from_world))
 
 
