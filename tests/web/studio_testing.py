@@ -27,7 +27,7 @@ ARTIFACTS = Path(__file__).parent / "artifacts"
 def make_client(scans_dir: Path, **options: Any) -> TestClient:
     """A test client of a studio over ``scans_dir`` (virtual rig at :data:`TEST_RIG_SCALE`)."""
     config = StudioConfig(scans_dir=scans_dir, rig_scale=options.pop("rig_scale", TEST_RIG_SCALE), **options)
-    return TestClient(create_app(config))
+    return TestClient(create_app(config), base_url=f"http://{config.host}:{config.port}")
 
 
 def run_job(client: TestClient, path: str, body: dict[str, Any]) -> dict[str, Any]:

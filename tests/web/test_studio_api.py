@@ -376,6 +376,19 @@ def test_token_is_required_off_loopback(tmp_path: Path) -> None:
         assert f"three.module.min.js?token={token}" in page  # the page's own assets carry it
 
 
+def test_other_sites_and_rebound_names_are_refused(scanned) -> None:
+    client, _ = scanned
+    r = client.get("/api/status", headers={"Host": "evil.example:8765"})
+    assert r.status_code == 400 and "evil.example" in r.json()["detail"]
+    assert client.get("/api/status", headers={"Host": "localhost:8765"}).status_code == 200
+    r = client.post("/api/scans", json={"scene": "moon"}, headers={"Origin": "http://evil.example"})
+    assert r.status_code == 403 and "evil.example" in r.json()["detail"]
+    r = client.post("/api/uploads", files={"file": ("a.stl", b"x")}, headers={"Origin": "null"})
+    assert r.status_code == 403
+    same_origin = client.post("/api/scans", json={"scene": "moon"}, headers={"Origin": "http://127.0.0.1:8765"})
+    assert same_origin.status_code == 422  # reaches the app (and fails there for the scene)
+
+
 # ------------------------------------------------------------------------------------------------- calibration
 def test_calibration_run_with_its_report(tmp_path: Path) -> None:
     with make_client(tmp_path) as client:

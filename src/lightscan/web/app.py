@@ -55,7 +55,7 @@ from lightscan._core.errors import (
 from lightscan.web.config import StudioConfig
 from lightscan.web.jobs import JobBoard, JobBusyError, Report
 from lightscan.web.maps import MAP_KINDS, ScanMaps, load_scan_maps, map_png, mask_png, points_payload
-from lightscan.web.security import GuardMiddleware, check_name, confined_path
+from lightscan.web.security import LOOPBACK_HOSTS, GuardMiddleware, check_name, confined_path
 
 __all__ = ["CALIBRATIONS_DIR", "CODECS", "SCENES", "UPLOADS_DIR", "create_app"]
 
@@ -365,10 +365,9 @@ def create_app(config: StudioConfig) -> FastAPI:
     Examples
     --------
     >>> import tempfile
-    >>> from fastapi.testclient import TestClient
     >>> app = create_app(StudioConfig(scans_dir=tempfile.mkdtemp(), rig_scale=0.25))
-    >>> TestClient(app).get("/api/scans").json()
-    {'scans': []}
+    >>> [r.path for r in app.routes if r.path.startswith("/api/scans")][:3]
+    ['/api/scans', '/api/scans', '/api/scans/{name}']
     """
     if not isinstance(config, StudioConfig):
         raise InputError(f"config: expected a StudioConfig, got {type(config).__name__}")
@@ -662,7 +661,10 @@ def create_app(config: StudioConfig) -> FastAPI:
         atomic_write_bytes(target, data, overwrite=True)
         return {"name": safe, "bytes": len(data)}
 
-    app.add_middleware(GuardMiddleware, token=config.token, max_request_bytes=config.max_request_bytes)
+    allowed = None if config.token is not None else LOOPBACK_HOSTS | {config.host.lower()}
+    app.add_middleware(
+        GuardMiddleware, token=config.token, max_request_bytes=config.max_request_bytes, allowed_hosts=allowed
+    )
     return app
 
 

@@ -7,16 +7,19 @@ import json
 import re
 from pathlib import Path
 from typing import Any
-from urllib.parse import parse_qs
+from urllib.parse import parse_qs, urlsplit
 
 from lightscan._core.errors import InputError
 
-__all__ = ["NAME_PATTERN", "TOKEN_HEADER", "GuardMiddleware", "check_name", "confined_path"]
+__all__ = ["LOOPBACK_HOSTS", "NAME_PATTERN", "TOKEN_HEADER", "GuardMiddleware", "check_name", "confined_path"]
 
 #: Header that carries the access token (the query parameter ``token`` works too).
 TOKEN_HEADER = "x-lightscan-token"
 #: Names of scans, calibrations and uploads: letters, digits, ``_ - .``, not starting with a dot.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}")
+
+#: Host names of a server on a loopback address.
+LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
 
 Scope = dict[str, Any]
 
@@ -54,6 +57,14 @@ def confined_path(root: Path, relative: str, what: str) -> Path:
     return target
 
 
+def _host_name(netloc: str) -> str:
+    """The host of ``host[:port]`` or ``[v6]:port``, lower case."""
+    netloc = netloc.strip().lower()
+    if netloc.startswith("["):
+        return netloc[1 : netloc.find("]")] if "]" in netloc else netloc
+    return netloc.rsplit(":", 1)[0] if netloc.count(":") == 1 else netloc
+
+
 async def _send_json(send: Any, status: int, detail: str) -> None:
     body = json.dumps({"detail": detail}).encode()
     await send(
@@ -77,12 +88,35 @@ class GuardMiddleware:
         ``token`` query parameter; others get 401 (a WebSocket is closed with code 4401).
     max_request_bytes : int
         Bodies above it get 413, whether announced by ``Content-Length`` or streamed.
+    allowed_hosts : set of str, optional
+        Host names the ``Host`` header may name (400 otherwise), and the only origins a
+        browser may send a changing request (POST, ...) from (403 otherwise). A server on
+        127.0.0.1 without a token allows the loopback names only, so that neither a web
+        page elsewhere (cross-site requests) nor a name re-bound to 127.0.0.1 (DNS
+        rebinding) reaches it. ``None``: any host.
     """
 
-    def __init__(self, app: Any, *, token: str | None, max_request_bytes: int) -> None:
+    def __init__(
+        self, app: Any, *, token: str | None, max_request_bytes: int, allowed_hosts: frozenset[str] | None = None
+    ) -> None:
         self.app = app
         self.token = token
         self.max_request_bytes = max_request_bytes
+        self.allowed_hosts = allowed_hosts
+
+    def _host_problem(self, scope: Scope) -> tuple[int, str] | None:
+        if self.allowed_hosts is None:
+            return None
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope.get("headers", [])}
+        host = _host_name(headers.get("host", ""))
+        if host not in self.allowed_hosts:
+            return 400, f"Host: expected one of {sorted(self.allowed_hosts)}, got {headers.get('host', '')!r}"
+        origin = headers.get("origin")
+        if origin is not None and scope.get("method", "GET") not in ("GET", "HEAD", "OPTIONS"):
+            origin_host = _host_name(urlsplit(origin).netloc) if "://" in origin else origin
+            if origin_host not in self.allowed_hosts:
+                return 403, f"Origin: expected a page of this studio, got a request from {origin!r}"
+        return None
 
     def _token_ok(self, scope: Scope) -> bool:
         if self.token is None:
@@ -108,6 +142,10 @@ class GuardMiddleware:
             return
         if kind != "http":
             await self.app(scope, receive, send)
+            return
+        problem = self._host_problem(scope)
+        if problem is not None:
+            await _send_json(send, *problem)
             return
         if not self._token_ok(scope):
             await _send_json(

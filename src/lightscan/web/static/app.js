@@ -397,7 +397,10 @@ $("calibrate-button").onclick = async () => {
   const job = await (await api("/api/calibrations", { method: "POST", body: { n_views: Number($("cal-views").value) } })).json();
   onJob(job);
 };
-function refreshLive() { $("live").src = url("/api/camera.png", { scene: $("scene").value, t: Date.now() }); }
+function refreshLive() {
+  const scene = $("scene").value === "mesh" ? "sphere" : $("scene").value; // the live view renders the built-in scenes
+  $("live").src = url("/api/camera.png", { scene, t: Date.now() });
+}
 $("live-refresh").onclick = refreshLive;
 setInterval(() => { if ($("live-auto").checked) refreshLive(); }, 1500);
 
