@@ -11,7 +11,7 @@ references             the "white" frame is darker than the "black" one at more 
                        the minimum contrast (a white/black pair differs one way); a stack with no lit
                        pixel passes (its decode masks every pixel)
 inverse pairs          a bit frame plus its inverse departs from white plus black by more than
-                       :data:`MAX_PAIR_SUM_DEPARTURE` of the contrast at the median lit pixel
+                       :data:`MAX_PAIR_SUM_DEPARTURE` of the contrast on average over the lit pixels
 two-level bit frames   more than :data:`MAX_MID_LEVEL_FRACTION` of the lit pixels lie in the middle half
                        between the black and white levels (bit frames whose stripes are at least
                        :data:`MIN_CHECKED_STRIPE_PX` projector px wide: narrower stripes are blurred)
@@ -47,8 +47,9 @@ SAMPLE_PIXELS = 4096
 #: Noise flips the sign of white - black only where the two are close; beyond the minimum contrast a real
 #: white/black pair is the other way round at specular glints and moving parts only.
 MAX_DARKER_WHITE_FRACTION = 0.10
-#: A bit frame and its inverse add up to white + black wherever light adds (blur and defocus included);
-#: global light and saturation move the sum, rarely by a quarter of the contrast at the median pixel.
+#: A bit frame and its inverse add up to white + black wherever light adds (blur, defocus and global light
+#: included: they are linear in the pattern); noise and saturation move the sum, rarely by a quarter of the
+#: contrast on average. Two unrelated stripe frames differ at about half of the pixels: 0.5 on average.
 MAX_PAIR_SUM_DEPARTURE = 0.25
 #: Under a two-level pattern only pixels near stripe edges sit between the levels; a sinusoid puts half there.
 MAX_MID_LEVEL_FRACTION = 0.5
@@ -124,7 +125,7 @@ def binary_problems(
     if with_inverse:
         f_idx, i_idx = (np.array(x, dtype=np.intp) for x in zip(*with_inverse, strict=True))
         sub = sample[:, lit]
-        departure = np.median(np.abs(sub[f_idx] + sub[i_idx] - (w + b)) * inv_contrast, axis=1)
+        departure = (np.abs(sub[f_idx] + sub[i_idx] - (w + b)) * inv_contrast).mean(axis=1)
         over = departure > MAX_PAIR_SUM_DEPARTURE
         bad_sum = [int(x) for x in f_idx[over]]
         worst_sum = float(departure[over].max()) if over.any() else 0.0
@@ -141,7 +142,7 @@ def binary_problems(
     if bad_sum:
         problems.append(
             f"{_frames(bad_sum, labels)} and {'its inverse does' if len(bad_sum) == 1 else 'their inverses do'} not add up to white + black (up to {_pct(worst_sum)} "
-            f"of the contrast at the median lit pixel; at most {_pct(MAX_PAIR_SUM_DEPARTURE)} expected)"
+            f"of the contrast on average; at most {_pct(MAX_PAIR_SUM_DEPARTURE)} expected)"
         )
     if bad_level:
         problems.append(
