@@ -147,9 +147,80 @@ _KEY_SET_LIST = (
 OPENCV_KEY_SETS: dict[str, OpenCVKeySet] = {ks.name: ks for ks in _KEY_SET_LIST}
 
 
+def _yaml_matrix(loader: Any, suffix: str, node: Any) -> dict[str, Any]:
+    """An ``!!opencv-matrix`` node, checked: OpenCV reads past ``data`` when it is shorter than rows x cols."""
+    import re
+
+    import yaml
+
+    if not isinstance(node, yaml.MappingNode):
+        raise ValueError(f"!!opencv-{suffix}: expected a map with rows, cols, dt and data")
+    m = loader.construct_mapping(node, deep=True)
+    rows, cols, dt, data = m.get("rows"), m.get("cols"), m.get("dt"), m.get("data")
+    kind = re.fullmatch(r"([1-9]\d*)?[ucwsifdh]", dt) if isinstance(dt, str) else None
+    if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**20 for v in (rows, cols)) or not kind:
+        raise ValueError(
+            f"!!opencv-{suffix}: expected integer rows and cols and a type dt, got {rows!r}, {cols!r}, {dt!r}"
+        )
+    channels = int(kind.group(1) or 1)
+    assert isinstance(rows, int) and isinstance(cols, int)
+    if not isinstance(data, list) or len(data) != rows * cols * channels:
+        have = len(data) if isinstance(data, list) else type(data).__name__
+        raise ValueError(f"!!opencv-{suffix}: expected {rows * cols * channels} data values, got {have}")
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in data):
+        raise ValueError(f"!!opencv-{suffix}: expected numbers in data")
+    return m
+
+
+def _xml_matrix(el: Any) -> None:
+    """Check an XML ``opencv-matrix`` element as :func:`_yaml_matrix` does."""
+    fields = {child.tag: (child.text or "").split() for child in el}
+    try:
+        rows, cols = (int(fields[k][0]) for k in ("rows", "cols"))
+        dt = fields["dt"][0]
+        values = [float(v) for v in fields["data"]]
+    except (KeyError, IndexError, ValueError):
+        raise ValueError(f"opencv-matrix {el.tag!r}: expected rows, cols, dt and data") from None
+    channels = int(dt[:-1]) if dt[:-1].isdigit() else 1
+    if not (0 <= rows < 2**20 and 0 <= cols < 2**20) or len(values) != rows * cols * channels:
+        raise ValueError(f"opencv-matrix {el.tag!r}: expected {rows}x{cols}x{channels} values, got {len(values)}")
+
+
+def _check_syntax(path: Path) -> None:
+    """Refuse text that is not well-formed XML or YAML before OpenCV parses it.
+
+    OpenCV's FileStorage parsers can corrupt memory (and abort the process) on
+    malformed input, so the file is first parsed by Python's own XML / YAML parsers.
+    """
+    import re
+    import xml.etree.ElementTree as ET
+
+    import yaml
+
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise FileFormatError(f"{path}: not a readable OpenCV FileStorage file (not UTF-8 text: {exc})") from None
+    try:
+        if path.suffix.lower() == ".xml":
+            for el in ET.fromstring(text).iter():
+                if el.get("type_id") == "opencv-matrix":
+                    _xml_matrix(el)
+            return
+        loader: Any = type("_OpenCVLoader", (yaml.SafeLoader,), {})
+        loader.add_multi_constructor("tag:yaml.org,2002:opencv-", _yaml_matrix)
+        data = yaml.load(re.sub(r"\A%YAML[: ]1\.\d+[ \t]*\r?\n", "", text), Loader=loader)
+    except (ET.ParseError, yaml.YAMLError, ValueError, TypeError, RecursionError) as exc:
+        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise FileFormatError(f"{path}: not a readable OpenCV FileStorage file ({detail})") from None
+    if not isinstance(data, dict):
+        raise FileFormatError(f"{path}: not a readable OpenCV FileStorage file (expected a map of keys at the top)")
+
+
 def _open(path: Path) -> Any:
     import cv2
 
+    _check_syntax(path)
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
     except (cv2.error, SystemError) as exc:
@@ -162,8 +233,13 @@ def _open(path: Path) -> Any:
 
 
 def _matrix(fs: Any, key: str, path: Path) -> np.ndarray:
+    import cv2
+
     node = fs.getNode(key)
-    mat = node.mat() if node.isMap() else None
+    try:
+        mat = node.mat() if node.isMap() else None
+    except cv2.error:
+        mat = None
     if mat is None:
         raise FileFormatError(f"{path}: key {key!r}: expected an opencv-matrix")
     return np.asarray(mat, dtype=np.float64)
@@ -293,9 +369,14 @@ def load_opencv_calibration(
             raise InputError(f"{name}: expected an ImageSize or None, got {type(size).__name__}")
     if not path.is_file():
         raise FileFormatError(f"{path}: expected a file, got a directory")
+    import cv2
+
     fs = _open(path)
     try:
-        present = set(fs.root().keys())
+        try:
+            present = set(fs.root().keys())
+        except (cv2.error, UnicodeDecodeError) as exc:
+            raise FileFormatError(f"{path}: not a readable OpenCV FileStorage file ({type(exc).__name__})") from None
         need_cam, need_proj = camera_size is None, projector_size is None
         found = None
         for ks in OPENCV_KEY_SETS.values():
