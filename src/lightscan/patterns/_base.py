@@ -246,7 +246,7 @@ class Codec(ABC):
         >>> codec = codec_from_name("gray", ImageSize(64, 8), inverse=False)
         >>> frames = codec.generate()
         >>> codec.check_sequence(frames)  # the projector looking at itself: fine
-        >>> codec.check_sequence(frames[::-1])  # black and white swapped, bits reversed
+        >>> codec.check_sequence(frames[[0, 1, 2, 3, 4, 5, 7, 6]])  # white and black swapped
         Traceback (most recent call last):
         ...
         lightscan._core.errors.SequenceError: captures: the frames do not fit gray code, axes u, inverse=False: frame 6 ('white') is darker than frame 7 ('black') at 100 % of the pixels where they differ (white and black differ one way; at most 10 % expected); pass check=False to decode anyway

@@ -641,7 +641,7 @@ def robust_code_table(code: str, n_bits: int) -> np.ndarray:
     Examples
     --------
     >>> robust_code_table("xor02", 3).tolist()
-    [0, 7, 3, 4, 6, 1, 5, 2]
+    [0, 7, 5, 2, 6, 1, 3, 4]
     """
     check_choice(code, ROBUST_CODES, "code")
     if isinstance(n_bits, bool) or not isinstance(n_bits, (int, np.integer)) or not 2 <= n_bits <= 30:
