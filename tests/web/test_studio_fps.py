@@ -40,6 +40,7 @@ def _write_cloud_scan(root: Path, name: str) -> int:
     t = np.minimum(t_sphere, t_plane)
     points = ray * t[..., None]
     valid = np.ones((HEIGHT, WIDTH), bool)
+    # contrast above the page's default threshold everywhere: the page shows every point from the start
     contrast = np.where(np.isfinite(t_sphere), 150.0, 90.0).astype(np.float32)
     folder = ScanFolder.create(root / name)
     folder.write_maps("cam0/decoded", valid=valid, contrast=contrast, u_proj=u.astype(np.float32))
@@ -68,10 +69,6 @@ def test_3d_view_frame_rate_with_2_mpoints(tmp_path: Path) -> None:
     with warnings.catch_warnings(), live_server(app, free_port()) as base, browser_page(chromium) as page:
         warnings.simplefilter("ignore", ResourceWarning)
         page.goto(base + "/")
-        page.wait_for_function(
-            f"Number(document.querySelector('#points-info').dataset.points) === {n}", timeout=120_000
-        )
-        page.eval_on_selector("#threshold", "el => { el.value = 0; el.dispatchEvent(new Event('input')); }")
         page.wait_for_function(
             f"Number(document.querySelector('#points-info').dataset.points) === {n}", timeout=120_000
         )
