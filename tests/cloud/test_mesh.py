@@ -15,8 +15,10 @@ from lightscan.measure.fit import fit_sphere
 
 #: The issue's requirement: the radius fitted to the mesh vertices within 0.5 % of the truth (Poisson).
 MAX_RADIUS_REL_ERROR = 0.005
-#: Ball pivoting's vertices are the subset of the noisy points (0.75 mm RMS here) the balls touched;
-#: fitted to them the radius comes out 0.65 % short (centre 0.7 mm nearer) on this rig: held to 1 %.
+#: Ball pivoting's vertices are the points its balls touched. With noise (0.75 mm RMS here) above the
+#: 1 mm spacing the balls roll on the outer envelope: facing the camera they keep half the points,
+#: 0.4 mm outside the sphere on average, at the rim nearly all. The fitted radius comes out 0.65 %
+#: short and the centre 0.7 mm nearer the camera on this rig, so ball pivoting is held to 1 %.
 MAX_RADIUS_REL_ERROR_BALL_PIVOTING = 0.01
 #: Points farther than this from the sphere's centre are the back plane, not the sphere (mm): the
 #: plane is 60 mm behind the centre, the Gray-code noise of the half-size rig ~1 mm.

@@ -29,6 +29,12 @@ components      ``keep_largest_component``: only the connected component with th
 Colours follow the points: ball pivoting keeps each point's colour, Poisson
 interpolates them (Open3D), a hole fill gives new vertices their neighbours' colour.
 
+For measuring on the mesh, prefer Poisson on noisy clouds: ball pivoting keeps the
+points its balls touch, and when the noise exceeds the point spacing they roll on the
+outer envelope of the points (on the virtual sphere, noise 0.75 mm at 1 mm spacing: a
+radius fitted to the vertices 0.65 % short, Poisson's 0.06 %). A coarser ``voxel_mm``
+(a few times the noise) averages the noise before pivoting.
+
 References
 ----------
 F. Bernardini et al., "The ball-pivoting algorithm for surface reconstruction", IEEE
@@ -486,7 +492,9 @@ def _is_self_intersecting(mesh: MeshData) -> bool:
     for members in cells:
         if len(members) < 2:
             continue
-        block = o3d.geometry.TriangleMesh(vertices, o3d.utility.Vector3iVector(mesh.triangles[members].astype(np.int32)))
+        block = o3d.geometry.TriangleMesh(
+            vertices, o3d.utility.Vector3iVector(mesh.triangles[members].astype(np.int32))
+        )
         if block.is_self_intersecting():
             return True
     return False
