@@ -175,3 +175,13 @@ def test_bad_files(tmp_path: Path) -> None:
     )
     with pytest.raises(FileFormatError, match="after k3"):
         load_opencv_stereo_calibration(rational, image_size=SIZE)
+
+
+def test_one_dimensional_arrays_as_cv2_writes_them(tmp_path: Path) -> None:
+    """cv2 writes 1-D arrays (a distortion vector of shape (5,), T of shape (3,)) as !!opencv-nd-matrix."""
+    path = _write(
+        tmp_path / "s.yml",
+        {"M1": K1, "D1": D1.ravel(), "M2": K2, "D2": D2.ravel(), "R": R, "T": T.ravel()},
+    )
+    assert "opencv-nd-matrix" in path.read_text()
+    _check(load_opencv_stereo_calibration(path, image_size=SIZE))

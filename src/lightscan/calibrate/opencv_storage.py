@@ -157,6 +157,10 @@ def _yaml_matrix(loader: Any, suffix: str, node: Any) -> dict[str, Any]:
         raise ValueError(f"!!opencv-{suffix}: expected a map with rows, cols, dt and data")
     m = loader.construct_mapping(node, deep=True)
     rows, cols, dt, data = m.get("rows"), m.get("cols"), m.get("dt"), m.get("data")
+    sizes = m.get("sizes")
+    if suffix == "nd-matrix" and isinstance(sizes, list) and sizes and all(isinstance(v, int) for v in sizes):
+        # cv2 writes 1-D arrays (e.g. a distortion vector of shape (5,)) as n-dimensional matrices.
+        rows, cols = int(np.prod(sizes[:-1], dtype=np.int64)) if len(sizes) > 1 else 1, sizes[-1]
     kind = re.fullmatch(r"([1-9]\d*)?[ucwsifdh]", dt) if isinstance(dt, str) else None
     if not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**20 for v in (rows, cols)) or not kind:
         raise ValueError(
