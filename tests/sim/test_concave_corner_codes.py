@@ -1,10 +1,11 @@
-"""Interreflections in a concave corner: the ensemble of codes against the plain Gray code.
+"""Global light on the virtual rig: the ensemble of codes against the plain Gray code.
 
 The virtual corner (two planes at 90 degrees, albedo 0.9, turned so that one plane meets
 the projector's light at a grazing angle and is lit mostly by the other's reflection)
 with three bounces of interreflection. A pixel is decoded wrongly when its projector
 column is more than one stripe (1 px: no bit is dropped) from the true column of the
-virtual rig's ground truth.
+virtual rig's ground truth. Subsurface scattering on a plane shows the other side: it
+defeats the fine stripes of the XOR codes, not the wide stripes of the max-min-SW code.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 
 from lightscan.patterns import codec_from_name
-from lightscan.sim import Renderer, scaled_rig_model
+from lightscan.sim import Renderer, make_scene, scaled_rig_model
 from lightscan.sim.global_light import GlobalLight, GlobalLightRenderer, concave_corner_scene
 
 SEED = 1811
@@ -73,3 +74,30 @@ def test_ensemble_reduces_wrong_pixels_tenfold(corner) -> None:
     assert gray_wrong >= MIN_GRAY_WRONG_FRACTION * n_lit
     assert ens_wrong * MIN_REDUCTION <= gray_wrong
     assert ens_valid >= MIN_ENSEMBLE_COVERAGE * n_lit
+
+
+#: Subsurface scattering on a plane: 80 % of the light leaves the surface blurred over sigma = 4 camera px
+#: (about 4 projector px on this rig), which washes out stripes of 1-2 px (the XOR codes) but not of 6 px.
+SUBSURFACE = GlobalLight(bounces=0, subsurface_fraction=0.8, subsurface_sigma_px=4.0)
+#: XOR-02 has to fail there (fraction of the lit pixels wrong) ...
+MIN_XOR02_WRONG_FRACTION = 0.03
+#: ... and the wide-stripe code not.
+MAX_WIDE_STRIPE_WRONG_FRACTION = 0.01
+
+
+def test_subsurface_scattering_defeats_fine_stripes_not_wide_ones() -> None:
+    rig = scaled_rig_model(0.25)
+    glr = GlobalLightRenderer(Renderer(make_scene("plane"), rig), SUBSURFACE)
+    truth = glr.truth
+    n_lit = int(truth.lit.sum())
+    rng = np.random.default_rng(SEED)
+    wrong = {}
+    for name in ("xor02", "maxminsw", "ensemble"):
+        codec = codec_from_name(name, rig.projector.size)
+        wrong[name], _ = _wrong_and_valid(codec.decode(glr.render_sequence(codec.generate(), rng)), truth)
+    print(
+        "subsurface scattering, wrong pixels of " + str(n_lit) + ": " + ", ".join(f"{k} {v}" for k, v in wrong.items())
+    )
+    assert wrong["xor02"] >= MIN_XOR02_WRONG_FRACTION * n_lit
+    assert wrong["maxminsw"] <= MAX_WIDE_STRIPE_WRONG_FRACTION * n_lit
+    assert wrong["ensemble"] * MIN_REDUCTION <= wrong["xor02"]
