@@ -101,7 +101,10 @@ def test_hole_filling_and_largest_component() -> None:
     pts = np.concatenate([cloud.points_mm[~hole], island])
     holed = PointCloudData(pts)
     plain = mesh_report(mesh_cloud(holed, MeshSettings(method="ball_pivoting")))
-    filled = mesh_report(mesh_cloud(holed, MeshSettings(method="ball_pivoting", fill_holes_mm=5.0)))
+    filled_mesh = mesh_cloud(holed, MeshSettings(method="ball_pivoting", fill_holes_mm=5.0))
+    filled = mesh_report(filled_mesh)
+    coloured = PointCloudData(cloud.points_mm[~hole], colors=cloud.colors[~hole])
+    assert mesh_cloud(coloured, MeshSettings(method="ball_pivoting", fill_holes_mm=5.0)).colors is not None
     largest = mesh_report(mesh_cloud(holed, MeshSettings(method="ball_pivoting", keep_largest_component=True)))
     assert plain.n_components >= 2
     assert filled.boundary_edges < plain.boundary_edges

@@ -368,7 +368,8 @@ def _fill_holes(m: Any, hole_mm: float) -> Any:
 
     has_colors = m.has_vertex_colors()
     n_before = len(m.vertices)
-    filled = o3d.t.geometry.TriangleMesh.from_legacy(m).fill_holes(hole_size=hole_mm).to_legacy()
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        filled = o3d.t.geometry.TriangleMesh.from_legacy(m).fill_holes(hole_size=hole_mm).to_legacy()
     if (
         has_colors
         and len(filled.vertices)
