@@ -294,8 +294,28 @@ def test_exports_ply_xyz_and_report(scanned, tmp_path: Path) -> None:
     assert read_xyz(tmp_path / "c.xyz").shape == (count, 3)
     report = client.get("/api/scans/sphere1/export/report", params={"threshold": 100}).text
     assert report.startswith("# Scan sphere1") and f"{count:,}" in report
-    r = client.get("/api/scans/sphere1/export/obj")
-    assert r.status_code == 422 and "obj" in r.json()["detail"]
+    r = client.get("/api/scans/sphere1/export/dxf")
+    assert r.status_code == 422 and "dxf" in r.json()["detail"]
+
+
+def test_mesh_job_and_obj_stl_exports(tmp_path: Path) -> None:
+    from lightscan.cloud.io import read_mesh
+
+    with make_client(tmp_path) as client:
+        run_job(client, "/api/scans", {"name": "flat", "scene": "plane"})
+        r = client.get("/api/scans/flat/export/obj")
+        assert r.status_code == 404 and "mesh" in r.json()["detail"]
+        state = run_job(client, "/api/scans/flat/mesh", {"voxel_mm": 8.0})
+        assert state["kind"] == "mesh" and state["result"]["triangles"] > 100
+        for fmt, suffix in (("obj", "obj"), ("stl", "stl"), ("mesh_ply", "ply")):
+            r = client.get(f"/api/scans/flat/export/{fmt}")
+            assert r.status_code == 200 and f"flat-mesh.{suffix}" in r.headers["content-disposition"]
+            (tmp_path / f"m.{suffix}").write_bytes(r.content)
+            assert read_mesh(tmp_path / f"m.{suffix}").n_triangles == state["result"]["triangles"]
+        r = client.post("/api/scans/flat/mesh", json={"voxel_mm": -1})
+        assert r.status_code == 422 and "voxel_mm" in r.json()["detail"]
+        r = client.post("/api/scans/flat/mesh", json={"threshold": 1e6})
+        assert r.status_code == 400 and "at least 10 points" in r.json()["detail"]
 
 
 def test_files_stay_inside_the_scan_folder(scanned) -> None:

@@ -14,7 +14,9 @@ Endpoints (all JSON unless stated; errors are ``{"detail": "..."}`` with a 4xx s
 ``GET /api/scans/{name}/mask``             the mask's pixel count at ``threshold``; ``mask.png`` the picture
 ``GET /api/scans/{name}/points``           masked points as float32 x y z (binary, ``X-Point-Count``)
 ``POST /api/scans/{name}/measure``         plane / sphere fit or step height on pixel regions
-``GET /api/scans/{name}/export/{fmt}``     ``ply``, ``xyz`` (masked cloud) or ``report`` (Markdown)
+``POST /api/scans/{name}/mesh``            mesh the masked cloud (background job, ``lightscan.cloud.mesh``)
+``GET /api/scans/{name}/export/{fmt}``     ``ply``, ``xyz`` (masked cloud), ``report`` (Markdown); ``obj``, ``stl``,
+                                           ``mesh_ply`` (the mesh)
 ``GET /api/scans/{name}/files/{path}``     a file inside the scan folder
 ``POST /api/calibrations``                 start a virtual-rig calibration (background job)
 ``GET /api/calibrations``                  past calibrations; ``.../{name}/report`` one report
@@ -69,6 +71,8 @@ FRINGE_CODECS = frozenset({"gray_phase", "heterodyne", "phase_cue"})
 #: Virtual scenes offered.
 SCENES = ("sphere", "plane", "steps", "dumbbell", "textured", "mesh")
 MESH_SUFFIXES = (".ply", ".obj", ".stl")
+#: The mesh the studio makes of a scan, in the scan folder (replaced when the scan is meshed again).
+MESH_NAME = "studio_mesh.ply"
 #: Contrast threshold (DN) of the scans the studio makes: low, so the slider can explore the whole range.
 SCAN_MIN_CONTRAST_DN = 1.0
 
@@ -105,6 +109,14 @@ class MeasureRequest(BaseModel):
     top_region: Region | None = Field(default=None, description="step_height: the top region")
     threshold: float | None = Field(default=None, ge=0.0, allow_inf_nan=False)
     method: Literal["lsq", "ransac"] = "lsq"
+
+
+class MeshRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    method: Literal["ball_pivoting", "poisson"] = "ball_pivoting"
+    voxel_mm: float | None = Field(default=3.0, gt=0.0, le=100.0, allow_inf_nan=False)
+    threshold: float | None = Field(default=None, ge=0.0, allow_inf_nan=False)
 
 
 class CalibrationRequest(BaseModel):
@@ -295,6 +307,32 @@ class _Studio:
             return {"summary": line, "name": name, "points": summary.n_points, "stats": _json_safe(summary.stats)}
 
         return self.board.start("scan", name, work)
+
+    def start_mesh(self, name: str, req: MeshRequest) -> Any:
+        from lightscan.cloud.io import PointCloudData, write_mesh
+        from lightscan.cloud.mesh import MeshSettings, mesh_cloud
+
+        folder = self.scan_dir(name)
+        maps = self.maps(name)
+        points = maps.points_mm[maps.mask(req.threshold)]
+        if len(points) < 10:
+            raise InputError(f"threshold: expected a mask with at least 10 points to mesh, got {len(points)}")
+        settings = MeshSettings(method=req.method, voxel_mm=req.voxel_mm)
+
+        def work(report: Report) -> dict[str, Any]:
+            report("meshing", 0, 1)
+            mesh = mesh_cloud(PointCloudData(points, frame="world"), settings)
+            if mesh.n_triangles == 0:
+                raise InputError(
+                    f"method: expected a surface from {req.method!r} with voxel_mm={req.voxel_mm}, got no triangles "
+                    "(try the other method or a smaller voxel)"
+                )
+            write_mesh(folder / MESH_NAME, mesh, overwrite=True)
+            report("meshing", 1, 1)
+            line = f"mesh of {name}: {mesh.n_triangles:,} triangles, {mesh.n_vertices:,} vertices ({req.method})"
+            return {"summary": line, "name": name, "triangles": mesh.n_triangles, "vertices": mesh.n_vertices}
+
+        return self.board.start("mesh", name, work)
 
     def calibrations_dir(self) -> Path:
         return confined_path(self.root, CALIBRATIONS_DIR, "calibrations")
@@ -592,10 +630,33 @@ def create_app(config: StudioConfig) -> FastAPI:
         studio.measurements.setdefault(name, []).append(entry)
         return entry
 
-    @app.get("/api/scans/{name}/export/{fmt}")
-    def export(name: str, fmt: Literal["ply", "xyz", "report"], threshold: float | None = None) -> Response:
-        from lightscan.cloud.io import write_ply, write_xyz
+    @app.post("/api/scans/{name}/mesh", status_code=202)
+    def start_mesh(name: str, req: MeshRequest) -> dict[str, Any]:
+        return studio.start_mesh(name, req).to_dict()
 
+    @app.get("/api/scans/{name}/export/{fmt}")
+    def export(
+        name: str, fmt: Literal["ply", "xyz", "report", "obj", "stl", "mesh_ply"], threshold: float | None = None
+    ) -> Response:
+        from lightscan.cloud.io import read_mesh, write_mesh, write_ply, write_xyz
+
+        if fmt in ("obj", "stl", "mesh_ply"):
+            source = studio.scan_dir(name) / MESH_NAME
+            if not source.is_file():
+                raise MissingFileError(
+                    f"fmt: expected a meshed scan for {fmt!r} (POST /api/scans/{name}/mesh first), got no mesh of {name!r}"
+                )
+            suffix = "ply" if fmt == "mesh_ply" else fmt
+            with tempfile.TemporaryDirectory() as tmp:
+                path = Path(tmp) / f"mesh.{suffix}"
+                write_mesh(path, read_mesh(source))
+                data = path.read_bytes()
+            filename = f"{name}-mesh.{suffix}"
+            return Response(
+                data,
+                media_type="application/octet-stream",
+                headers={"Content-Disposition": f'attachment; filename="{filename}"'},
+            )
         maps = studio.maps(name)
         mask = maps.mask(_threshold(threshold))
         if fmt == "report":

@@ -206,6 +206,7 @@ function onJob(job) {
   $("job-status").dataset.status = job.status;
   $("scan-button").disabled = job.status === "running";
   $("calibrate-button").disabled = job.status === "running";
+  $("mesh-button").disabled = job.status === "running";
   const finished = job.status !== state.lastJobStatus && job.status === "done" && state.lastJobVersion !== -1;
   state.lastJobVersion = job.version;
   state.lastJobStatus = job.status;
@@ -213,6 +214,8 @@ function onJob(job) {
     refreshScans().then(() => openScan(job.name));
   } else if (finished && job.kind === "calibration") {
     loadCalibrationReport(job.name);
+  } else if (finished && job.kind === "mesh" && job.name === state.scan) {
+    showMeshLinks(job.name, job.message);
   }
 }
 
@@ -250,6 +253,7 @@ async function openScan(name) {
   state.scan = name;
   state.info = info;
   state.region = state.topRegion = null;
+  $("mesh-links").textContent = "mesh the cloud for OBJ / STL";
   $("region-text").textContent = "none (drag on the depth map)";
   $("top-region-text").textContent = "none (shift-drag for a step height)";
   $("scan-title").textContent = `— ${name} (${info.codec.name || ""})`;
@@ -371,6 +375,25 @@ $("fit-sphere").onclick = () => measure("sphere");
 $("fit-step").onclick = () => measure("step_height");
 
 // ------------------------------------------------------------------------------------------- buttons
+function showMeshLinks(name, text) {
+  const base = `/api/scans/${encodeURIComponent(name)}/export`;
+  const el = $("mesh-links");
+  el.innerHTML = "";
+  for (const [fmt, label] of [["obj", "OBJ"], ["stl", "STL"], ["mesh_ply", "mesh PLY"]]) {
+    const a = document.createElement("a");
+    a.href = url(`${base}/${fmt}`);
+    a.download = "";
+    a.id = `export-${fmt}`;
+    a.textContent = label;
+    el.append(a, " · ");
+  }
+  el.append(text || "");
+}
+$("mesh-button").onclick = async () => {
+  if (!state.scan) { showError("scan: expected a scan to mesh, got none (open or make one)"); return; }
+  const body = { threshold: state.threshold };
+  onJob(await (await api(`/api/scans/${encodeURIComponent(state.scan)}/mesh`, { method: "POST", body })).json());
+};
 $("mesh-file").onchange = async () => {
   const file = $("mesh-file").files[0];
   if (!file) return;
