@@ -26,7 +26,9 @@ from lightscan.cloud.io import (
 FLOAT32_REL_ROUNDING = 2.0**-24
 #: E57 via pye57 stores single-precision metres: float32 rounding of mm / 1000, plus a few float64 ulps.
 E57_REL_ROUNDING = FLOAT32_REL_ROUNDING + 4 * np.finfo(np.float64).eps
-#: OBJ stores colours as 0..1 with 6 decimals: 8-bit values come back exactly.
+#: Open3D's text formats keep 6 significant digits: half a unit in the 6th.
+OPEN3D_TEXT_REL_ROUNDING = 5e-6
+#: Vertices per side of the test grid. (OBJ colours are 0..1 with 6 decimals: 8-bit values come back exactly.)
 N_SIDE = 12
 
 
@@ -208,3 +210,19 @@ def test_clear_errors(tmp_path: Path, mesh: MeshData) -> None:
     with pytest.raises(FileFormatError, match="E57"):
         read_e57(junk)
     assert "MeshData" in cloud_io.__all__
+
+
+def test_open3d_reads_our_obj_and_we_read_open3d_meshes(tmp_path: Path, mesh: MeshData) -> None:
+    import open3d as o3d
+
+    corners = mesh.vertices_mm[mesh.triangles]  # Open3D may renumber the vertices: compare triangle corners
+    ours = write_mesh(tmp_path / "m.obj", mesh)
+    o3d_mesh = o3d.io.read_triangle_mesh(str(ours))
+    o3d_corners = np.asarray(o3d_mesh.vertices)[np.asarray(o3d_mesh.triangles)]
+    np.testing.assert_allclose(o3d_corners, corners, rtol=FLOAT32_REL_ROUNDING * 2)  # its OBJ reader is float32
+    for name, ascii_ in (("o3d.ply", False), ("o3d_ascii.ply", True), ("o3d.obj", True)):
+        path = tmp_path / name
+        assert o3d.io.write_triangle_mesh(str(path), o3d_mesh, write_ascii=ascii_)
+        back = read_mesh(path)
+        rtol = OPEN3D_TEXT_REL_ROUNDING if ascii_ else FLOAT32_REL_ROUNDING * 4
+        np.testing.assert_allclose(back.vertices_mm[back.triangles], corners, rtol=rtol)
