@@ -37,6 +37,7 @@ reference it is tested against (same masks, heights within float32 rounding).
 from __future__ import annotations
 
 import itertools
+import threading
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -56,7 +57,7 @@ DEFAULT_BORDER_PX = 8
 #: Gaussian filter on the frame (px), as the published 5x5.
 KERNEL_PX = 5
 #: Samples of the slope look-up table over q in [-1, 1].
-LUT_SIZE = 65
+LUT_SIZE = 33
 #: A pixel whose q is beyond this fraction of its band's calibrated extreme is in a cast
 #: shadow of one array (the other array alone lights it).
 SHADOW_FRACTION = 0.97
@@ -142,7 +143,8 @@ class _Tables(NamedTuple):
 
 @njit(cache=True, error_model="numpy", fastmath=True, inline="always")
 def _row_ratio(
-    frame_row: np.ndarray,
+    red: np.ndarray,
+    blue: np.ndarray,
     norm_red: np.ndarray,
     norm_blue: np.ndarray,
     t: _Tables,
@@ -156,8 +158,8 @@ def _row_ratio(
     q_lo = t.q_lo
     q_hi = t.q_hi
     for j in range(q.shape[0]):
-        r = max(np.float32(frame_row[j, 0]), one) * norm_red[j]
-        b = max(np.float32(frame_row[j, 2]), one) * norm_blue[j]
+        r = max(np.float32(red[j]), one) * norm_red[j]
+        b = max(np.float32(blue[j]), one) * norm_blue[j]
         q[j] = (b - r) / (b + r)
         bright[j] = (r + b) * level
     for j in range(q.shape[0]):
@@ -218,7 +220,8 @@ def _row_walk(
 
 @njit(cache=True, error_model="numpy")
 def _walk_kernel(
-    blurred: np.ndarray,
+    red: np.ndarray,
+    blue: np.ndarray,
     specular: np.ndarray,
     t: _Tables,
     codes: np.ndarray,
@@ -227,7 +230,7 @@ def _walk_kernel(
 ) -> None:
     """Walk every row once: the slope steps (mm), the paint code, the shadow class.
 
-    Per row, first passes without any dependence from pixel to pixel: ``q``, its
+    ``red`` and ``blue`` are the filtered frame's red and blue channels. Per row, first passes without any dependence from pixel to pixel: ``q``, its
     brightness and shadow class, then from the per-column tables the slope and the
     plates' brightness at the reference height and their change per mm of height.
     Then the walk: the slope at the height reached (held over :data:`Z_STRIDE_PX`
@@ -248,7 +251,7 @@ def _walk_kernel(
     fq = np.empty(w, dtype=np.float32)
     model = np.empty((w, 4), dtype=np.float32)
     for i in range(h):
-        _row_ratio(blurred[i], t.norm_red[i], t.norm_blue[i], t, q, bright, kind[i])
+        _row_ratio(red[i], blue[i], t.norm_red[i], t.norm_blue[i], t, q, bright, kind[i])
         _row_lookup(q, t.coef, iq, fq, model)
         _row_walk(model, bright, specular[i], t, codes[i], steps[i])
 
@@ -480,6 +483,33 @@ def _specular(frame: np.ndarray, saturation_dn: float, grow_px: int) -> np.ndarr
     return grown[:, 1::3]
 
 
+_SCRATCH = threading.local()
+
+
+def _scratch(shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    """This thread's working arrays for frames of ``shape``.
+
+    Red and blue channel, the same filtered, codes, steps, shadow classes.
+
+    Kept from one frame to the next (fresh arrays of a video frame's size cost page faults
+    every frame); nothing returned to the caller refers to them.
+    """
+    bufs = getattr(_SCRATCH, "bufs", None)
+    if bufs is None or bufs[0].shape != shape:
+        h, w = shape
+        bufs = (
+            np.empty((h, w), np.uint8),
+            np.empty((h, w), np.uint8),
+            np.empty((h, w), np.uint8),
+            np.empty((h, w), np.uint8),
+            np.empty((h, w), np.uint8),
+            np.empty((h, w), np.float32),
+            np.empty((h, w), np.int8),
+        )
+        _SCRATCH.bufs = bufs
+    return bufs
+
+
 def measure_height(
     frame: np.ndarray, calibration: LedCalibration, *, border_px: int = DEFAULT_BORDER_PX
 ) -> HeightResult:
@@ -518,14 +548,16 @@ def measure_height(
     """
     arr = _check(frame, calibration)
     bpx = _border(border_px, arr.shape[1])
-    blurred = cv2.GaussianBlur(arr, (KERNEL_PX, KERNEL_PX), 0)
+    red, blue, red_f, blue_f, codes, raw, kinds = _scratch(arr.shape[:2])
+    # one channel at a time: OpenCV filters single channels several times faster than interleaved ones
+    cv2.extractChannel(arr, 0, dst=red)
+    cv2.extractChannel(arr, 2, dst=blue)
+    cv2.GaussianBlur(red, (KERNEL_PX, KERNEL_PX), 0, dst=red_f)
+    cv2.GaussianBlur(blue, (KERNEL_PX, KERNEL_PX), 0, dst=blue_f)
     spec_u8 = _specular(arr, calibration.saturation_dn, SPECULAR_GROW_PX)
     t = _tables(calibration)
     spec_c = np.ascontiguousarray(spec_u8)
-    codes = np.empty(arr.shape[:2], dtype=np.uint8)
-    raw = np.empty(arr.shape[:2], dtype=np.float32)
-    kinds = np.empty(arr.shape[:2], dtype=np.int8)
-    _walk_kernel(blurred, spec_c, t, codes, raw, kinds)
+    _walk_kernel(red_f, blue_f, spec_c, t, codes, raw, kinds)
     paint_u8 = _grow_paint(codes, calibration.pixel_mm)
     masked = cv2.bitwise_or(paint_u8, spec_c)
     height = np.empty(arr.shape[:2], dtype=np.float32)
