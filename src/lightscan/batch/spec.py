@@ -79,6 +79,8 @@ CLEAN_STEP = "clean"
 INSPECTIONS: dict[str, tuple[str, ...]] = {"flatness": ("roi",), "step_height": ("base_roi", "top_roi")}
 _SCENES = ("plane", "sphere", "steps", "dumbbell", "textured", "pcb", "step_gauge")
 _KEY_SAFE = re.compile(r"[^A-Za-z0-9_\-]+")
+#: Most scans one ``[[virtual]]`` table may ask for.
+MAX_COUNT = 100_000
 
 
 def _int(value: Any, name: str, *, lo: int) -> int:
@@ -258,6 +260,8 @@ class VirtualItems:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "count", _int(self.count, "count", lo=1))
+        if self.count > MAX_COUNT:
+            raise InputError(f"count: expected at most {MAX_COUNT} scans per [[virtual]] table, got {self.count}")
         self.expand()  # validates every other field
 
     def expand(self) -> tuple[VirtualScan, ...]:
@@ -602,7 +606,12 @@ def parse_spec(
             raise FileFormatError(f"spec: not valid YAML: {exc}") from None
     else:
         raise InputError(f"format: expected 'toml' or 'yaml', got {format!r}")
-    return BatchSpec.from_dict(data, base=base)
+    try:
+        return BatchSpec.from_dict(data, base=base)
+    except (TypeError, ValueError, AttributeError, KeyError) as exc:
+        if isinstance(exc, (InputError, FileFormatError)):
+            raise
+        raise InputError(f"spec: a value has the wrong type or form ({type(exc).__name__}: {exc})") from None
 
 
 def load_spec(path: str | os.PathLike[str]) -> BatchSpec:
@@ -624,4 +633,8 @@ def load_spec(path: str | os.PathLike[str]) -> BatchSpec:
     if suffix not in (".toml", ".yaml", ".yml"):
         raise FileFormatError(f"spec: expected a .toml, .yaml or .yml file, got {p.name!r}")
     fmt: Literal["toml", "yaml"] = "toml" if suffix == ".toml" else "yaml"
-    return parse_spec(p.read_text(encoding="utf-8"), format=fmt, base=p.parent.resolve())
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise FileFormatError(f"spec: {str(p)!r} is not UTF-8 text: {exc}") from None
+    return parse_spec(text, format=fmt, base=p.parent.resolve())
