@@ -277,3 +277,29 @@ def test_wrong_frame_count_for_the_layout_is_a_clear_error(tmp_path: Path, openc
     with pytest.raises(ShapeError, match=r"expected 34"):
         reconstruct_stereo(captures, calib, tmp_path / "out", projector_size=ImageSize(256, 200), layout="opencv")
     assert opencv_gray_codec(ImageSize(320, 200)).n_frames == 36
+
+
+#: Four cameras around the projector against two: three independent matches per point instead of one.
+#: Measured on this plane (160x128 cameras): 0.64 mm against 1.30 mm RMS (2.0x); the limit leaves room for other seeds.
+MIN_GAIN_FOUR_CAMERAS = 1.5
+#: A smaller rig for the four-camera test (160x128 cameras).
+SMALL_SCALE = 0.125
+
+
+def test_four_cameras_are_more_precise_than_two() -> None:
+    """Stereo mode is not limited to a pair: every camera's rays meet in one least-squares point."""
+    model = scaled_rig_model(SMALL_SCALE, n_cameras=4)
+    vrig = make_virtual_rig("plane", model=model, rng=5)
+    codec = codec_from_name("gray", model.projector.size, axes="uv")
+    stacks = Sequencer(vrig.projector, vrig.cameras).run(codec.generate()).stacks
+    truth = vrig.truth(0)
+    rms = {}
+    for n in (2, 4):
+        rig = StereoRig(model.cameras[:n], model.cams_from_world[:n])
+        pts = stereo_from_stacks(stacks[:n], rig, codec).points
+        ok = pts.valid & truth.lit
+        assert np.all(pts.n_views[ok] == n)
+        err_n = np.sum((pts.points_mm[ok] - truth.points_mm[ok]) * truth.normals[ok], axis=-1)
+        rms[n] = float(np.sqrt(np.mean(err_n**2)))
+    print(f"stereo plane: RMS normal error {rms[2]:.4f} mm with 2 cameras, {rms[4]:.4f} mm with 4")
+    assert rms[4] * MIN_GAIN_FOUR_CAMERAS < rms[2]
