@@ -23,7 +23,7 @@ from lightscan.web import StudioConfig, create_app
 #: A 2-megapixel camera: 1600 x 1280 = 2,048,000 pixels, every one a point.
 WIDTH, HEIGHT = 1600, 1280
 #: Seconds of rotation the frames are counted over.
-ROTATE_S = 4.0
+ROTATE_S = 3.0
 
 
 def _write_cloud_scan(root: Path, name: str) -> int:
@@ -94,7 +94,7 @@ def test_3d_view_frame_rate_with_2_mpoints(tmp_path: Path) -> None:
             assert frames1 > frames0  # the view kept rendering while rotating
             return (frames1 - frames0) / elapsed, float(np.mean(drawn))
 
-        rotate(2.0)  # warm up: the adaptive level of detail settles
+        rotate(1.0)  # warm up: the adaptive level of detail settles
         fps_adaptive, drawn_adaptive = rotate()
         page.screenshot(path=str(artifact_dir() / "studio_2mpoints.png"))
         page.evaluate("window.studio.view.setAdaptive(false)")
