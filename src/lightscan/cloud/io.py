@@ -622,6 +622,9 @@ def _read_ply_file(p: Path) -> _PlyContents:
             for element in elements[: names.index("vertex")]:
                 _skip_element(f, text, element, where)
             n = vertex.count
+            prop_names = [name for name, _ in vertex.properties]
+            if len(set(prop_names)) != len(prop_names):
+                raise FileFormatError(f"{where}: a vertex property is declared twice: {prop_names}")
             columns: dict[str, np.ndarray] = {}
             if text is None:
                 dtype = np.dtype([(name, "<" + code) for name, code in vertex.properties])
@@ -660,7 +663,8 @@ def _cloud_from_ply(c: _PlyContents, where: str) -> PointCloudData:
     n = c.n
 
     def stack(names: tuple[str, str, str]) -> np.ndarray:
-        return np.stack([c.columns[k].astype(np.float64) for k in names], axis=1).reshape(n, 3)
+        with np.errstate(invalid="ignore"):  # a signalling NaN in the file stays a NaN
+            return np.stack([c.columns[k].astype(np.float64) for k in names], axis=1).reshape(n, 3)
 
     points = stack(("x", "y", "z"))
     normals = stack(("nx", "ny", "nz")) if "nx" in c.props else None
