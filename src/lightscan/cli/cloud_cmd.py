@@ -64,10 +64,12 @@ def clean_cmd(
 
 
 def _cloud_of(path: Path) -> Path:
-    """A scan folder's ``cloud.ply``, or the file itself."""
+    """A scan folder's fused cloud (``cloud_fused.ply``, several cameras) or ``cloud.ply``; or the file itself."""
     from lightscan._core.errors import MissingFileError
 
     if path.is_dir():
+        if (path / "cloud_fused.ply").is_file():
+            return path / "cloud_fused.ply"
         cloud = path / "cloud.ply"
         if not cloud.is_file():
             raise MissingFileError(f"input: scan folder {path} has no cloud.ply")
@@ -92,7 +94,10 @@ def _viewpoint(text: str) -> tuple[float, float, float]:
 
 @cloud_app.command("mesh")
 def mesh_cmd(
-    source: Annotated[Path, typer.Argument(help="A point cloud (.ply, .xyz, .e57) or a scan folder (its cloud.ply).")],
+    source: Annotated[
+        Path,
+        typer.Argument(help="A point cloud (.ply, .xyz, .e57) or a scan folder (its cloud_fused.ply, else cloud.ply)."),
+    ],
     out: Annotated[
         Path | None, typer.Option(help="Mesh file (.ply, .obj, .stl). Default: mesh.ply in the scan folder.")
     ] = None,
@@ -257,4 +262,7 @@ def render_cmd(
 
 def register(app: typer.Typer) -> None:
     """Add ``cloud`` to the lightscan app."""
+    from lightscan.cli import cloud_views_cmd
+
+    cloud_views_cmd.add_commands(cloud_app)
     app.add_typer(cloud_app, name="cloud")
