@@ -225,7 +225,12 @@ class ScanManifest:
                 raise InputError(f"{where}['n_frames']: expected an integer >= 0, got {n_frames!r}")
             if not isinstance(entry["size"], Mapping):
                 raise InputError(f"{where}['size']: expected {{'width', 'height'}}, got {entry['size']!r}")
-            ImageSize.from_dict(dict(entry["size"]))
+            try:
+                ImageSize.from_dict(dict(entry["size"]))
+            except (TypeError, ValueError) as exc:
+                if isinstance(exc, InputError):
+                    raise
+                raise InputError(f"{where}['size']: expected integer width and height, got {entry['size']!r}") from None
             if entry.get("channels", 1) not in (1, 3) or isinstance(entry.get("channels"), bool):
                 raise InputError(f"{where}['channels']: expected 1 (grey) or 3 (RGB), got {entry['channels']!r}")
             cameras.append(entry)
