@@ -84,6 +84,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from lightscan._core.errors import FileFormatError, InputError, MissingFileError
 from lightscan._core.files import atomic_write_text
 from lightscan.geometry.rig_model import RigModel
@@ -348,6 +350,9 @@ def load_rig_calibration(path: str | os.PathLike[str]) -> RigCalibration:
     except json.JSONDecodeError as exc:
         raise FileFormatError(f"{path}: not valid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
     try:
-        return RigCalibration.from_dict(data)
+        with np.errstate(over="raise", invalid="raise"):
+            return RigCalibration.from_dict(data)
     except FileFormatError as exc:
         raise FileFormatError(f"{path}: {exc}") from None
+    except FloatingPointError as exc:
+        raise FileFormatError(f"{path}: a value is out of range ({exc})") from None
