@@ -4,8 +4,9 @@
 DISPLAY --camera ID``: it opens the devices (or takes ready ones), optionally chooses the
 exposure and measures the latency, captures the codec's sequence through the
 :class:`~lightscan.rig.sequencer.Sequencer` with the chosen synchronization, and hands
-the captures to :func:`lightscan.scan.workflow.reconstruct_stack`, which writes the
-scan folder. The capture's own record (sync strategy, latency, exposure, attempts,
+the captures to :func:`lightscan.scan.workflow.reconstruct_stacks`, which writes the
+scan folder. Several cameras (a list) share the projector: each frame is shown once and
+grabbed by every camera, and camera ``i`` is camera ``i`` of the calibration. The capture's own record (sync strategy, latency, exposure, attempts,
 timestamps) goes to ``capture.json`` in the scan folder.
 
 Device specifications (strings, as on the command line):
@@ -23,7 +24,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -97,7 +98,7 @@ def scan_with_devices(
     out: str | os.PathLike[str],
     *,
     projector: Projector | str | int,
-    camera: Camera | str | int,
+    camera: Camera | str | int | Sequence[Camera | str | int],
     codec: Codec | str,
     calibration: RigCalibration | str | os.PathLike[str],
     sync: SyncStrategy | str = "software",
@@ -111,7 +112,7 @@ def scan_with_devices(
     overwrite: bool = False,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> Any:
-    """Capture a codec's sequence with a projector and a camera, reconstruct it, write a scan folder.
+    """Capture a codec's sequence with a projector and one or more cameras, reconstruct it, write a scan folder.
 
     Parameters
     ----------
@@ -120,8 +121,10 @@ def scan_with_devices(
         empty, unless ``overwrite``).
     projector : Projector or str or int
         A ready projector, or a specification for :func:`open_projector`.
-    camera : Camera or str or int
-        A ready camera, or a specification for :func:`open_camera` (opened in grey).
+    camera : Camera or str or int, or a sequence of them
+        A ready camera, or a specification for :func:`open_camera` (opened in grey); a
+        list for several cameras sharing the projector (camera ``i`` of the calibration is
+        the list's ``i``-th; the scan folder gets ``cam<i>/`` for each and the fused cloud).
     codec : Codec or str
         A codec, or a registered name built for the calibration's projector size with
         ``codec_params``.
@@ -133,10 +136,11 @@ def scan_with_devices(
         ``"hardware"`` built with ``sync_params``.
     latency_s : float, optional
         For ``"software"``: the wait after each frame; measured with
-        :func:`lightscan.rig.latency.measure_latency` first when not given.
+        :func:`lightscan.rig.latency.measure_latency` first when not given (with every
+        camera; the longest recommended wait is used).
     auto_expose : bool
-        Choose the exposure with :func:`lightscan.rig.exposure.auto_exposure` first
-        (the camera needs an exposure control).
+        Choose the exposure with :func:`lightscan.rig.exposure.auto_exposure` first, for
+        each camera (the cameras need an exposure control).
     retries, partial_dir, grab_timeout_s
         Passed to the :class:`~lightscan.rig.sequencer.Sequencer`.
     overwrite : bool
@@ -155,7 +159,8 @@ def scan_with_devices(
     CalibrationError
         The calibration's projector or camera size differs from the devices'.
     InputError
-        Unknown specifications, sync name or codec.
+        Unknown specifications, sync name or codec; no cameras, or more cameras than the
+        calibration has.
     DeviceError
         A device failed, timed out, or the sequence could not be captured in order (after
         the retries; frames kept in ``partial_dir``).
@@ -164,7 +169,7 @@ def scan_with_devices(
     from lightscan.rig.exposure import auto_exposure
     from lightscan.rig.latency import measure_latency
     from lightscan.scan.folder import ScanFolder
-    from lightscan.scan.workflow import reconstruct_stack
+    from lightscan.scan.workflow import reconstruct_stacks
 
     report = progress or (lambda stage, done, total: None)
     calib = calibration if isinstance(calibration, RigCalibration) else load_rig_calibration(calibration)
@@ -175,6 +180,9 @@ def scan_with_devices(
     if isinstance(sync, str):
         if sync not in SYNC_NAMES:
             raise InputError(f"sync: expected one of {', '.join(SYNC_NAMES)}, got {sync!r}")
+    camera_specs = _camera_list(camera)
+    if len(camera_specs) > len(model.cameras):
+        raise InputError(f"camera: the calibration has {len(model.cameras)} camera(s), got {len(camera_specs)} cameras")
     folder = ScanFolder.stage(out, overwrite=overwrite)  # refuse early, before any capture; in place when complete
     opened: list[Any] = []
     record: dict[str, Any] = {"format": "lightscan-capture", "version": 1}
@@ -183,9 +191,16 @@ def scan_with_devices(
         proj = open_projector(projector) if isinstance(projector, (str, int)) else projector
         if proj is not projector:
             opened.append(proj)
-        cam = open_camera(camera) if isinstance(camera, (str, int)) else camera
-        if cam is not camera:
-            opened.append(cam)
+        cams = []
+        for spec in camera_specs:
+            cam = (
+                open_camera(os.fspath(spec) if isinstance(spec, os.PathLike) else spec)
+                if isinstance(spec, (str, int, os.PathLike))
+                else spec
+            )
+            if cam is not spec:
+                opened.append(cam)
+            cams.append(cam)
         report("open devices", 1, 1)
         if proj.size != model.projector.size:
             raise CalibrationError(
@@ -193,20 +208,27 @@ def scan_with_devices(
             )
         if the_codec.projector_size != proj.size:
             raise InputError(f"codec: made for a {the_codec.projector_size} projector, the display is {proj.size}")
-        model.check_capture_size(0, cam.size.height, cam.size.width)
+        for i, cam in enumerate(cams):
+            model.check_capture_size(i, cam.size.height, cam.size.width)
         if auto_expose:
-            report("exposure", 0, 1)
-            record["exposure"] = auto_exposure(proj, cam).to_dict()
-            report("exposure", 1, 1)
+            report("exposure", 0, len(cams))
+            exposures = []
+            for i, cam in enumerate(cams):
+                exposures.append(auto_exposure(proj, cam).to_dict())
+                report("exposure", i + 1, len(cams))
+            record["exposure"] = exposures[0] if len(cams) == 1 else exposures
         if isinstance(sync, str):
             params = dict(sync_params or {})
             if sync == "software" and "latency_s" not in params:
                 if latency_s is None:
-                    report("latency", 0, 1)
-                    latency = measure_latency(proj, cam)
-                    record["latency"] = latency.to_dict()
-                    latency_s = latency.recommended_wait_s
-                    report("latency", 1, 1)
+                    report("latency", 0, len(cams))
+                    latencies = []
+                    for i, cam in enumerate(cams):
+                        latencies.append(measure_latency(proj, cam))
+                        report("latency", i + 1, len(cams))
+                    dicts = [lat.to_dict() for lat in latencies]
+                    record["latency"] = dicts[0] if len(cams) == 1 else dicts
+                    latency_s = max(lat.recommended_wait_s for lat in latencies)
                 params["latency_s"] = latency_s
             strategy = make_sync(sync, **params)
         else:
@@ -214,30 +236,42 @@ def scan_with_devices(
         frames = the_codec.generate()
         labels = the_codec.frame_labels()
         capture = Sequencer(
-            proj, [cam], sync=strategy, retries=retries, partial_dir=partial_dir, grab_timeout_s=grab_timeout_s
+            proj, cams, sync=strategy, retries=retries, partial_dir=partial_dir, grab_timeout_s=grab_timeout_s
         ).run(frames, labels=labels, progress=lambda done, total: report("capture", done, total))
     finally:
         for device in reversed(opened):
             close = getattr(device, "close", None)
             if callable(close):
                 close()
-    stack = capture.stacks[0]  # grey or RGB as the camera delivered it: the folder keeps it, points get its colour
-    the_codec.check_captures(stack, image_size=cam.size)
+    stacks = list(capture.stacks)  # grey or RGB as each camera delivered it: the folder keeps it, points get its colour
+    for stack, cam in zip(stacks, cams, strict=True):
+        the_codec.check_captures(stack, image_size=cam.size)
     record["capture"] = capture.metadata
     atomic_write_text(
         folder.path_of("capture.json"), json.dumps(record, indent=2, default=_json_default) + "\n", overwrite=True
     )
     source = str(calibration) if not isinstance(calibration, RigCalibration) else (calib.source or "in memory")
-    return reconstruct_stack(
-        stack,
+    names = " and ".join(type(c).__name__ for c in cams)
+    return reconstruct_stacks(
+        stacks,
         calib,
         the_codec,
         folder,
         rig_source=source,
-        notes=f"captured with {type(proj).__name__} and {type(cam).__name__}, sync {capture.metadata.get('sync')}",
+        notes=f"captured with {type(proj).__name__} and {names}, sync {capture.metadata.get('sync')}",
         extra_outputs={"capture": "capture.json"},
         progress=progress,
     )
+
+
+def _camera_list(camera: Any) -> list[Any]:
+    """``camera`` as a list of cameras or specifications (a str or int is one camera)."""
+    if isinstance(camera, (str, int, os.PathLike)) or not isinstance(camera, Sequence):
+        return [camera]
+    cams = list(camera)
+    if not cams:
+        raise InputError("camera: expected a camera or a list of cameras, got an empty list")
+    return cams
 
 
 def _json_default(value: Any) -> Any:

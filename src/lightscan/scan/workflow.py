@@ -446,7 +446,12 @@ def _keep_triangulable(corr: Correspondence, model: RigModel, camera_index: int)
     """``corr`` without a decoded coordinate that camera ``camera_index`` cannot triangulate with."""
     usable = _triangulable_axes(model, camera_index)
     keep = [a for a in corr.axes if a in usable]
-    if not keep or len(keep) == len(corr.axes):
+    if not keep:
+        raise CalibrationError(
+            f"codec: camera {camera_index} is offset from the projector along {' and '.join(usable)} only, the codec "
+            f"decodes {corr.axes!r}; decode both axes (e.g. axes='uv') for cameras above or below the projector"
+        )
+    if len(keep) == len(corr.axes):
         return corr
     return Correspondence(
         corr.u_proj if "u" in keep else None,
