@@ -99,3 +99,12 @@ def test_clear_one_line_errors(tmp_path: Path) -> None:
     empty.mkdir()
     missing = _run("cloud", "mesh", str(empty))
     assert missing.exit_code == 1 and "cloud.ply" in missing.output and "Traceback" not in missing.output
+
+
+def test_a_scan_folder_offers_its_fused_cloud_first(tmp_path: Path) -> None:
+    folder = _scan_folder(tmp_path)
+    plain = read_cloud(folder / "cloud.ply")
+    write_ply(folder / "cloud_fused.ply", plain.points_mm[::2], frame="world")
+    result = _run("cloud", "convert", str(folder), str(tmp_path / "out.ply"))
+    assert result.exit_code == 0, result.output
+    assert read_cloud(tmp_path / "out.ply").count == (plain.count + 1) // 2

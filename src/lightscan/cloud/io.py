@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -1008,18 +1009,61 @@ def _obj_index(token: str, count: int, where: str, lineno: int) -> int:
     return i - 1 if i > 0 else count + i
 
 
+def _obj_fast(text: str, where: str) -> MeshData | None:
+    """Vectorized reading of the common OBJ layout (``v`` with 3 or 6 numbers, triangles with
+    positive indices); ``None`` for anything else, which the general reader handles."""
+    lines = text.splitlines()
+    v_rows = [ln[2:] for ln in lines if ln.startswith("v ")]
+    vn_rows = [ln[3:] for ln in lines if ln.startswith("vn ")]
+    f_rows = [ln[2:] for ln in lines if ln.startswith("f ")]
+    comments = [ln.strip()[1:].strip() for ln in lines if ln.lstrip().startswith("#")]
+    known = len(v_rows) + len(vn_rows) + len(f_rows) + len(comments)
+    if known != sum(1 for ln in lines if ln.strip()) or not v_rows:
+        return None  # other statements (vt, o, g, usemtl ...) or oddly spaced lines
+    try:
+        v = np.array(" ".join(v_rows).split(), dtype=np.float64)
+        joined = " ".join(f_rows)
+        if "-" in joined:
+            return None  # relative indices
+        firsts = re.sub(r"/\S*", "", joined).split()
+        if len(firsts) != 3 * len(f_rows):
+            return None  # polygons
+        idx = np.array(firsts, dtype=np.int64) - 1
+        pairs = np.array(re.findall(r"(\d+)/\d*/(\d+)", joined), dtype=np.int64).reshape(-1, 2)
+        normals_follow = bool(np.all(pairs[:, 0] == pairs[:, 1]))
+        vn = np.array(" ".join(vn_rows).split(), dtype=np.float64) if vn_rows else None
+    except ValueError:
+        return None
+    n = len(v_rows)
+    if v.size not in (3 * n, 6 * n) or (vn is not None and vn.size != 3 * len(vn_rows)):
+        return None
+    v = v.reshape(n, -1)
+    if idx.size and (idx.min() < 0 or idx.max() >= n):
+        raise FileFormatError(f"{where}: face index outside 1..{n}")
+    col = None
+    if v.shape[1] == 6:
+        if v[:, 3:].min() < 0 or v[:, 3:].max() > 1:
+            raise FileFormatError(f"{where}: vertex colours must be in 0..1")
+        col = np.rint(v[:, 3:] * 255.0).astype(np.uint8)
+    nrm = vn.reshape(-1, 3) if vn is not None and len(vn_rows) == n and normals_follow else None
+    return MeshData(v[:, :3].copy(), idx.reshape(-1, 3), col, nrm, tuple(comments), _frame_of(comments))
+
+
 def _read_obj(p: Path) -> MeshData:
     where = f"OBJ file {str(p)!r}"
     vertices: list[list[float]] = []
     colors: list[list[float]] = []
     normals: list[list[float]] = []
-    faces: list[np.ndarray] = []
+    faces: list[int] = []  # flat (F * 3) vertex indices
     normals_follow_vertices = True
     comments: list[str] = []
     try:
         text = p.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise FileFormatError(f"{where}: not UTF-8 text") from None
+    fast = _obj_fast(text, where)
+    if fast is not None:
+        return fast
     for lineno, line in enumerate(text.splitlines(), start=1):
         words = line.split()
         if not words:
@@ -1038,10 +1082,13 @@ def _read_obj(p: Path) -> MeshData:
                 normals.append([float(w) for w in words[1:4]])
             elif key == "f":
                 parts = [w.split("/") for w in words[1:]]
-                idx = np.array([_obj_index(q[0], len(vertices), where, lineno) for q in parts], dtype=np.int64)
+                if len(parts) < 3:
+                    raise FileFormatError(f"{where}: line {lineno}: a face needs at least 3 vertices")
+                idx = [_obj_index(q[0], len(vertices), where, lineno) for q in parts]
                 if any(len(q) == 3 and q[2] and q[2] != q[0] for q in parts):
                     normals_follow_vertices = False
-                faces.append(_fan(idx, f"{where}: line {lineno}"))
+                for k in range(1, len(idx) - 1):  # a fan for polygons
+                    faces += (idx[0], idx[k], idx[k + 1])
         except ValueError:
             raise FileFormatError(f"{where}: line {lineno}: cannot read {line.strip()!r}") from None
     v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
@@ -1056,7 +1103,7 @@ def _read_obj(p: Path) -> MeshData:
     nrm = None
     if normals and len(normals) == len(vertices) and normals_follow_vertices:
         nrm = np.asarray(normals, dtype=np.float64)
-    tri = np.concatenate(faces) if faces else np.empty((0, 3), dtype=np.int64)
+    tri = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     return MeshData(v, tri, col, nrm, tuple(comments), _frame_of(comments))
 
 
