@@ -39,6 +39,11 @@ PARAMS: dict[str, dict] = {
     "xor04": dict(axes="uv"),
     "maxminsw": dict(axes="uv"),
     "ensemble": dict(axes="uv"),
+    "slstudio_2p1": dict(saturation_dn=256),
+    "slstudio_fast_ratio": dict(saturation_dn=256),
+    "slstudio_micro": dict(saturation_dn=256),
+    "slstudio_modulated": dict(saturation_dn=256),
+    "slstudio_descatter": dict(layout="static_carrier", saturation_dn=256),
 }
 #: Binary codes decode to the stripe centre exactly.
 BINARY_CODECS = ("gray", "binary", "xor02", "xor04", "maxminsw", "ensemble")
@@ -55,6 +60,20 @@ FINE_PITCH_PX = 8.0
 #: Two decodes of one stack by the compiled phase path may differ by float64 rounding of the coordinate (the
 #: spatially unwrapped ``phase`` codec: ~1e-14 px); far below any physical error.
 REPEAT_ROUNDING_PX = 1e-9
+
+#: Codecs whose own frames decode within a bound of their own (one axis or both; projector px), from the 8-bit
+#: rounding of their levels (0.5 level on a fringe amplitude of 127.5 levels moves a phase by <= 1/127.5 rad per
+#: unit of the noise factor). 2+1: pitch = width, phase error <= sqrt(2) * 0.5 / 127.5 rad (the flat frame is exact).
+#: Fast ratio: 0.5 level of the 255-level ramp over width - 1 px. Micro: 1/127.5 rad at the 75.02 px pitch.
+#: Modulated: the carrier amplitudes M (modulation 63.75 levels) move by <= 1 level: 2/63.75 rad at width/8 px.
+#: Descatter (static carrier): 1/B rad at width/16 px, B = 127.5 cos(2 pi 47/200) on the last of the 48 rows.
+OWN_BOUND_PX: dict[str, float] = {
+    "slstudio_2p1": SIZE.width / (2 * math.pi) * math.sqrt(2) * 0.5 / 127.5,
+    "slstudio_fast_ratio": 0.5 * (SIZE.width - 1) / 255,
+    "slstudio_micro": 75.02 / (2 * math.pi) / 127.5,
+    "slstudio_modulated": SIZE.width / 8 / (2 * math.pi) * 2 / 63.75,
+    "slstudio_descatter": SIZE.width / 16 / (2 * math.pi) / (127.5 * math.cos(2 * math.pi * 47 / 200)),
+}
 
 FAMILIES = sorted(CODEC_FAMILIES)
 
@@ -110,6 +129,12 @@ def test_generate_decode_is_the_identity(name: str) -> None:
     assert corr.valid.all()
     cols = np.broadcast_to(np.arange(SIZE.width, dtype=np.float64), SIZE.shape)
     rows = np.broadcast_to(np.arange(SIZE.height, dtype=np.float64)[:, None], SIZE.shape)
+    if name in OWN_BOUND_PX:
+        assert corr.u_proj is not None or corr.v_proj is not None
+        for coord, truth in ((corr.u_proj, cols), (corr.v_proj, rows)):
+            if coord is not None:
+                assert np.abs(coord - truth).max() <= OWN_BOUND_PX[name], (name, np.abs(coord - truth).max())
+        return
     assert corr.u_proj is not None and corr.v_proj is not None
     if name in BINARY_CODECS:
         np.testing.assert_array_equal(corr.u_proj, cols)

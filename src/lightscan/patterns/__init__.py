@@ -35,6 +35,13 @@ from lightscan.patterns.registry import (
     slstudio_calibration_params,
     slstudio_gray_params,
 )
+from lightscan.patterns.slstudio_phase import (
+    SLStudio2p1Codec,
+    SLStudioDescatterCodec,
+    SLStudioFastRatioCodec,
+    SLStudioMicroCodec,
+    SLStudioModulatedCodec,
+)
 
 __all__ = [
     "CODEC_FAMILIES",
@@ -66,4 +73,9 @@ __all__ = [
     "rgb_to_grey",
     "slstudio_calibration_params",
     "slstudio_gray_params",
+    "SLStudio2p1Codec",
+    "SLStudioDescatterCodec",
+    "SLStudioFastRatioCodec",
+    "SLStudioMicroCodec",
+    "SLStudioModulatedCodec",
 ]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, fields
+from functools import partial
 from typing import Any
 
 from lightscan._core.errors import InputError
@@ -22,6 +23,7 @@ from lightscan.patterns.phase_shift import (
     PhaseCueParams,
     PhaseShiftCodec,
 )
+from lightscan.patterns.slstudio_phase import SLSTUDIO_CODECS, build_slstudio_codec
 
 __all__ = [
     "CODEC_FAMILIES",
@@ -154,6 +156,10 @@ CODEC_FAMILIES: dict[str, CodecFamily] = {
         EnsembleCodec.from_dict,
         "Gray, XOR-04, XOR-02 and max-min-SW codes; pixels where they disagree are masked",
     ),
+    **{
+        name: CodecFamily(name, partial(build_slstudio_codec, name), cls.from_dict, cls.DESCRIPTION)
+        for name, cls in SLSTUDIO_CODECS.items()
+    },
 }
 
 
