@@ -3,7 +3,7 @@
 Run (from the repository root)::
 
     .venv/bin/python -m benchmarks.bench_photometric
-    .venv/bin/python -m benchmarks.bench_photometric --sizes 800x600 --trials 3 --repeat 5
+    .venv/bin/python -m benchmarks.bench_photometric --sizes 1920x1080 --trials 1 --repeat 30
     .venv/bin/python -m benchmarks.bench_photometric --images docs/images   # also the colour maps
 
 What is measured, in one run, on the virtual LED rig (default field 500 mm wide, LED
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default=",".join(LED_RIG_PRESETS), help="comma-separated presets")
     ap.add_argument("--trials", type=int, default=3)
-    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=20)
     ap.add_argument("--rowwise-repeat", type=int, default=1)
     ap.add_argument("--images", default=None, help="folder for the colour-map pictures of each scene")
     args = ap.parse_args(argv)

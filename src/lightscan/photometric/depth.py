@@ -513,7 +513,7 @@ def _scratch(shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
 def measure_height(
     frame: np.ndarray, calibration: LedCalibration, *, border_px: int = DEFAULT_BORDER_PX
 ) -> HeightResult:
-    """Height map of one frame (the fast path: OpenCV filter + one compiled pass).
+    """Height map of one frame (the fast path: OpenCV filters and compiled row passes).
 
     Parameters
     ----------
