@@ -64,8 +64,7 @@ def test_sphere_mesh_radius_within_half_a_percent(sphere_scan, method: str) -> N
     assert np.mean(np.einsum("ij,ij->i", mesh.normals, to_camera) > 0) > 0.95
     rep = mesh_report(mesh)
     assert rep.largest_component_fraction >= MIN_MAIN_COMPONENT_FRACTION
-    if method == "ball_pivoting":  # its vertices are the points; Poisson's marching cubes may cross itself
-        assert not rep.self_intersecting
+    assert not rep.self_intersecting
 
 
 def _hemisphere(n: int = 40, radius: float = 20.0) -> PointCloudData:

@@ -19,7 +19,9 @@ surface         ``"ball_pivoting"``: balls of ``ball_radii`` x the mean point
 trimming        Poisson only: vertices whose octree density is in the lowest
                 ``density_quantile`` and vertices farther than
                 ``trim_distance_factor`` x the point spacing from every input point
-                are removed (Poisson closes the surface where there is no data)
+                are removed (Poisson closes the surface where there is no data);
+                vertices closer than 0.001 x the spacing are merged (the slivers
+                of marching cubes, which cross their neighbours)
 holes           ``fill_holes_mm``: holes whose boundary fits in a sphere of this
                 radius (mm) are triangulated
 components      ``keep_largest_component``: only the connected component with the
@@ -67,6 +69,8 @@ __all__ = [
 MESH_METHODS = ("poisson", "ball_pivoting")
 _SETTINGS_VERSION = 1
 _REPORT_VERSION = 1
+#: Poisson vertices closer than this many point spacings are merged (sliver triangles).
+_SLIVER_MERGE = 1e-3
 #: Fewest points a surface is built from.
 _MIN_POINTS = 10
 
@@ -353,6 +357,9 @@ def _poisson(pc: Any, spacing: float, settings: MeshSettings) -> Any:
         dist, _ = cKDTree(np.asarray(pc.points)).query(np.asarray(m.vertices), k=1)
         remove |= dist > settings.trim_distance_factor * spacing
     m.remove_vertices_by_mask(remove.tolist())
+    # Marching cubes leaves slivers whose corners nearly coincide with other vertices; they cross
+    # their neighbours. Merging vertices closer than a thousandth of the spacing removes them.
+    m.merge_close_vertices(_SLIVER_MERGE * spacing)
     return m
 
 
