@@ -546,7 +546,7 @@ class SLStudioFastRatioCodec(_SLStudioCodec):
         with np.errstate(divide="ignore", invalid="ignore"):
             r = (f[2] - f[0]) / d
         var = self._params.noise_model(dtype).variance(f)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(divide="ignore", invalid="ignore"):
             sigma = (w - 1) * (1.0 - h) / d * np.sqrt(var[2] + r**2 * var[1] + (1.0 - r) ** 2 * var[0])
         gain = d / (1.0 - h)
         ok &= gain >= self._min_modulation(dtype)
@@ -753,9 +753,11 @@ class SLStudioDescatterCodec(_SLStudioCodec):
 
     ``layout="slstudio"``: ``c_k = delta_k`` (SLStudio's frames). The product is then
     ``cos(a - b) / 4 + cos(a + b - 2 delta_k) / 4`` (``a``, ``b`` the column and row phases) and
-    the 3-step phase is that of ``a + b``: the decoded coordinate is ``u + p v / R``, a
-    shear along the projector rows, as SLStudio reports it (decode SLStudio's captures;
-    measure with the other layout). ``layout="static_carrier"``: ``c_k = 0``: the
+    the frames are a 3-step fringe of phase ``a + b`` with the shifts ``2 delta_k`` (0, 4 pi/3,
+    2 pi/3: the reverse order; read with the shifts ``delta_k`` the frames give ``-(a + b)``).
+    The decoded coordinate is ``u + p v / R``, sheared along the projector rows by up to
+    ``p H / R`` px: it decodes SLStudio's captures, but only ``v = 0`` is a true column;
+    measure with the other layout. ``layout="static_carrier"``: ``c_k = 0``: the
     3-step phase is ``a`` or ``a + pi`` where the carrier is negative, with modulation
     ``B = |cos b| / 2`` of the light; twice the phase is unambiguous and is unwrapped with
     the cue (ratio 32), then halved. Rows near the carrier's zeros have little modulation and
@@ -795,8 +797,10 @@ class SLStudioDescatterCodec(_SLStudioCodec):
     def _decode(self, f: np.ndarray, dtype: np.dtype, ok: np.ndarray) -> Correspondence:
         p: SLStudioDescatterParams = self._params  # type: ignore[assignment]
         pitch = self.projector_size.width / p.n_periods
-        fine = wrapped_phase(f[:3], np.asarray(_THREE))
-        if p.layout == "slstudio":
+        stepped = p.layout == "slstudio"
+        # stepped carrier: the fringe term is cos(a + b - 2 delta_k), i.e. shifts 2 delta_k = 0, 4 pi/3, 2 pi/3
+        fine = wrapped_phase(f[:3], 2.0 * np.asarray(_THREE) if stepped else np.asarray(_THREE))
+        if stepped:
             absolute, agree = self._fine_and_cue(fine.phase, f[3:6], float(p.n_periods), f)
         else:
             doubled, agree = self._fine_and_cue(2.0 * fine.phase, f[3:6], 2.0 * p.n_periods, f)
