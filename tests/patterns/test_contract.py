@@ -44,6 +44,10 @@ PARAMS: dict[str, dict] = {
     "slstudio_micro": dict(saturation_dn=256),
     "slstudio_modulated": dict(saturation_dn=256),
     "slstudio_descatter": dict(layout="static_carrier", saturation_dn=256),
+    "nary": dict(n_levels=4, n_digits=3),
+    "stripe_boundary": dict(n_stripes=16),
+    "ramp": dict(),
+    "rainbow": dict(),
 }
 #: Binary codes decode to the stripe centre exactly.
 BINARY_CODECS = ("gray", "binary", "xor02", "xor04", "maxminsw", "ensemble")
@@ -74,6 +78,22 @@ OWN_BOUND_PX: dict[str, float] = {
     "slstudio_modulated": SIZE.width / 8 / (2 * math.pi) * 2 / 63.75,
     "slstudio_descatter": SIZE.width / 16 / (2 * math.pi) / (127.5 * math.cos(2 * math.pi * 47 / 200)),
 }
+
+#: n-ary (64 stripes on 64 columns) and stripe boundaries (exact edges) decode exactly; the ramp's 255 levels over
+#: width - 1 px round by <= 0.5 level; the rainbow's mid channel (0 -> 255 over 60 of the 300 hue degrees) by 0.5.
+OWN_BOUND_PX.update(
+    {
+        "nary": 0.0,
+        "stripe_boundary": 1e-9,
+        "ramp": 0.5 * (SIZE.width - 1) / 255,
+        "rainbow": 0.5 / 255 * 60 / 300 * (SIZE.width - 1),
+    }
+)
+#: Colour codecs: RGB frames and captures.
+COLOUR_CODECS = ("rainbow",)
+#: Sparse codecs (valid only at some pixels) and the least valid fraction of their own frames: one pixel per
+#: 4 px stripe boundary on 15 of 16 boundaries.
+SPARSE_VALID_FRACTION = {"stripe_boundary": 15 / 64}
 
 FAMILIES = sorted(CODEC_FAMILIES)
 
@@ -126,14 +146,18 @@ def test_generate_decode_is_the_identity(name: str) -> None:
     assert frames.dtype == np.uint8
     assert frames.shape == (codec.n_frames, *SIZE.shape) + (() if codec.frame_channels == 1 else (3,))
     corr = codec.decode(frames)
-    assert corr.valid.all()
+    if name in SPARSE_VALID_FRACTION:
+        assert corr.valid.mean() >= SPARSE_VALID_FRACTION[name]
+    else:
+        assert corr.valid.all()
     cols = np.broadcast_to(np.arange(SIZE.width, dtype=np.float64), SIZE.shape)
     rows = np.broadcast_to(np.arange(SIZE.height, dtype=np.float64)[:, None], SIZE.shape)
     if name in OWN_BOUND_PX:
         assert corr.u_proj is not None or corr.v_proj is not None
         for coord, truth in ((corr.u_proj, cols), (corr.v_proj, rows)):
             if coord is not None:
-                assert np.abs(coord - truth).max() <= OWN_BOUND_PX[name], (name, np.abs(coord - truth).max())
+                err = np.abs(coord - truth)[corr.valid]
+                assert err.max() <= OWN_BOUND_PX[name], (name, err.max())
         return
     assert corr.u_proj is not None and corr.v_proj is not None
     if name in BINARY_CODECS:
@@ -150,6 +174,12 @@ def test_generate_decode_is_the_identity(name: str) -> None:
 def test_rgb_captures_decode_through_the_documented_conversion(name: str) -> None:
     codec = _codec(name)
     frames = codec.generate()
+    if name in COLOUR_CODECS:  # colour codecs decode RGB captures and refuse grey ones
+        assert codec.frame_channels == codec.capture_channels == 3
+        with pytest.raises(ShapeError) as exc:
+            codec.decode(rgb_to_grey(frames))
+        _one_line_naming(exc, "expected 3 channels", "got 1")
+        return
     assert codec.capture_channels == 1
     rgb = np.repeat(frames[..., None], 3, axis=-1)
     np.testing.assert_array_equal(codec.check_captures(rgb), frames)  # grey stored as RGB converts back exactly
@@ -168,7 +198,8 @@ def test_grey_captures_pass_unchanged(name: str) -> None:
     frames = codec.generate()
     assert codec.check_captures(frames) is frames or np.shares_memory(codec.check_captures(frames), frames)
     assert codec.check_captures(frames, image_size=SIZE).shape == frames.shape
-    np.testing.assert_array_equal(codec.check_captures(frames[..., None]), frames)  # one channel: squeezed
+    if name not in COLOUR_CODECS:
+        np.testing.assert_array_equal(codec.check_captures(frames[..., None]), frames)  # one channel: squeezed
     for dtype in (np.uint16, np.int32, np.float32, np.float64):
         assert codec.check_captures(frames.astype(dtype)).dtype == dtype
 
@@ -216,7 +247,7 @@ def test_wrong_frame_count(name: str) -> None:
         _one_line_naming(exc, f"expected {n} frames", f"got {len(bad)}", str(bad.shape))
     with pytest.raises(ShapeError) as exc:
         codec.decode(frames[0])
-    _one_line_naming(exc, f"({n}, H, W)", str(frames[0].shape))
+    _one_line_naming(exc, f"({n}, H, W)" if codec.capture_channels == 1 else f"({n}, H, W, 3)", str(frames[0].shape))
 
 
 @pytest.mark.parametrize("name", FAMILIES)
@@ -247,7 +278,9 @@ def test_wrong_dtype(name: str, dtype) -> None:
 @pytest.mark.parametrize("name", FAMILIES)
 def test_wrong_channel_count(name: str, channels: int) -> None:
     codec = _codec(name)
-    bad = np.repeat(codec.generate()[..., None], channels, axis=-1)
+    frames = codec.generate()
+    grey = frames if codec.frame_channels == 1 else frames[..., 0]
+    bad = np.repeat(grey[..., None], channels, axis=-1)
     with pytest.raises(ShapeError) as exc:
         codec.decode(bad)
     _one_line_naming(exc, "1 (grey) or 3 (RGB) channels", f"got {channels} channels", str(bad.shape))

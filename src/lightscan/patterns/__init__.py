@@ -5,6 +5,7 @@
 
 from lightscan._core.colour import LUMA_WEIGHTS_RGB, rgb_to_grey
 from lightscan.patterns._base import Codec, CodecParams
+from lightscan.patterns.direct import RainbowCodec, RainbowParams, RampCodec, RampParams
 from lightscan.patterns.ensemble import EnsembleCodec, EnsembleParams
 from lightscan.patterns.gray import (
     GrayCodeCodec,
@@ -15,6 +16,7 @@ from lightscan.patterns.gray import (
     gray_encode,
     n_code_bits,
 )
+from lightscan.patterns.nary import NaryCodec, NaryParams
 from lightscan.patterns.phase_shift import (
     FringeParams,
     GrayPhaseCodec,
@@ -42,6 +44,7 @@ from lightscan.patterns.slstudio_phase import (
     SLStudioMicroCodec,
     SLStudioModulatedCodec,
 )
+from lightscan.patterns.stripe_boundary import BoundaryTracker, StripeBoundaryCodec, StripeBoundaryParams
 
 __all__ = [
     "CODEC_FAMILIES",
@@ -78,4 +81,13 @@ __all__ = [
     "SLStudioFastRatioCodec",
     "SLStudioMicroCodec",
     "SLStudioModulatedCodec",
+    "BoundaryTracker",
+    "NaryCodec",
+    "NaryParams",
+    "RainbowCodec",
+    "RainbowParams",
+    "RampCodec",
+    "RampParams",
+    "StripeBoundaryCodec",
+    "StripeBoundaryParams",
 ]

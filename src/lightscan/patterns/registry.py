@@ -14,8 +14,10 @@ from typing import Any
 from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
 from lightscan.patterns._base import Codec
+from lightscan.patterns.direct import RainbowCodec, RampCodec
 from lightscan.patterns.ensemble import EnsembleCodec, EnsembleParams
 from lightscan.patterns.gray import ROBUST_CODES, GrayCodeCodec, GrayCodeParams, RobustGrayCodec, RobustGrayParams
+from lightscan.patterns.nary import NaryCodec
 from lightscan.patterns.phase_shift import (
     GrayPhaseCodec,
     HeterodyneCodec,
@@ -24,6 +26,7 @@ from lightscan.patterns.phase_shift import (
     PhaseShiftCodec,
 )
 from lightscan.patterns.slstudio_phase import SLSTUDIO_CODECS, build_slstudio_codec
+from lightscan.patterns.stripe_boundary import StripeBoundaryCodec
 
 __all__ = [
     "CODEC_FAMILIES",
@@ -159,6 +162,15 @@ CODEC_FAMILIES: dict[str, CodecFamily] = {
     **{
         name: CodecFamily(name, partial(build_slstudio_codec, name), cls.from_dict, cls.DESCRIPTION)
         for name, cls in SLSTUDIO_CODECS.items()
+    },
+    **{
+        cls.NAME: CodecFamily(cls.NAME, _fringe_builder(cls), cls.from_dict, description)
+        for cls, description in (
+            (NaryCodec, "n-ary Gray-ordered grey-level stripes (3 frames of 4 levels: 64 stripes), calibrated levels"),
+            (StripeBoundaryCodec, "Hall-Holt-Rusinkiewicz stripe boundaries (4 frames, 111 stripes), sparse u"),
+            (RampCodec, "intensity-ratio grey ramp with white and black (direct codification, noise sensitive)"),
+            (RainbowCodec, "rainbow hue ramp with white, black and primaries (colour, direct, noise sensitive)"),
+        )
     },
 }
 
