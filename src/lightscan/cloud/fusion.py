@@ -14,8 +14,14 @@ Two fusions:
   1. every point ``p`` of view ``i`` (camera centre ``c``, unit ray ``d``, distance ``t``
      along it, sigma ``s``) gets a surface normal ``n`` from its view's neighbours
      (Open3D, oriented toward the camera);
-  2. in each other view ``j`` the nearest point ``q`` within ``radius_mm`` (a KD-tree) is
-     moved onto ``p``'s ray through the local tangent plane: ``t_j = n.(q - c) / n.d``,
+  2. in each other view ``j`` one partner ``q`` is chosen independently of the points' noise:
+     with the views' :class:`ViewImage`, ``q`` is view ``j``'s point at the pixel ``p``
+     projects to (``p``'s noise moves it along its ray, which camera ``j`` sees as an
+     epipolar line: a fraction of a pixel per millimetre); without, the point within
+     ``radius_mm`` nearest to ``p``'s ray among its 8 nearest (a KD-tree). The nearest to
+     ``p`` itself would favour a ``q`` whose noise put it at ``p``'s depth and correlate the
+     two. ``q`` must lie within ``radius_mm`` of ``p``'s ray, and is moved onto that ray
+     through the local tangent plane: ``t_j = n.(q - c) / n.d``,
      with variance ``s_q**2 (n.d_q)**2 / (n.d)**2`` (``q``'s noise lies along *its* ray);
   3. ``t_j`` joins only if it agrees with ``t`` within ``gate`` combined standard
      deviations and the two normals agree (so a point across an occluding edge, on another
@@ -148,11 +154,15 @@ class ViewImage:
     cam_from_world : Pose
     depth_mm : (H, W) float64
         Depth along the camera axis of its valid points (mm), NaN elsewhere.
+    index_map : (H, W) int64 or None
+        Index of each pixel's point among the view's points, -1 where none. With it, a point
+        of another view finds its partner here at the pixel it projects to.
     """
 
     camera: CameraModel
     cam_from_world: Pose
     depth_mm: np.ndarray
+    index_map: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.camera, CameraModel):
@@ -163,9 +173,13 @@ class ViewImage:
             raise ShapeError(
                 f"ViewImage.depth_mm: expected shape {self.camera.size.shape}, got {np.shape(self.depth_mm)}"
             )
+        if self.index_map is not None and np.shape(self.index_map) != self.camera.size.shape:
+            raise ShapeError(
+                f"ViewImage.index_map: expected shape {self.camera.size.shape}, got {np.shape(self.index_map)}"
+            )
 
-    def depth_at(self, points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(depth of each world point in this camera, this camera's depth at its nearest pixel)`` (mm, NaN outside)."""
+    def _pixels(self, points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(depth in this camera, row, col of the nearest pixel, inside the image)`` of world points."""
         pts_cam = self.cam_from_world.apply(points_mm)
         with np.errstate(invalid="ignore"):
             uv = self.camera.project(pts_cam)
@@ -174,9 +188,21 @@ class ViewImage:
         col = np.rint(np.where(inside, uv[:, 0], -1)).astype(np.int64)
         row = np.rint(np.where(inside, uv[:, 1], -1)).astype(np.int64)
         inside &= (col >= 0) & (col < w) & (row >= 0) & (row < h)
+        return pts_cam[:, 2], np.where(inside, row, 0), np.where(inside, col, 0), inside
+
+    def depth_at(self, points_mm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(depth of each world point in this camera, this camera's depth at its nearest pixel)`` (mm, NaN outside)."""
+        z, row, col, inside = self._pixels(points_mm)
         seen = np.full(points_mm.shape[0], np.nan)
         seen[inside] = self.depth_mm[row[inside], col[inside]]
-        return pts_cam[:, 2], seen
+        return z, seen
+
+    def point_at(self, points_mm: np.ndarray) -> np.ndarray:
+        """Index of this view's point at the pixel each world point projects to, -1 where none (needs ``index_map``)."""
+        if self.index_map is None:
+            return np.full(points_mm.shape[0], -1, np.int64)
+        _, row, col, inside = self._pixels(points_mm)
+        return np.where(inside, self.index_map[row, col], -1).astype(np.int64)
 
 
 @dataclass(frozen=True)
@@ -403,7 +429,9 @@ def view_clouds_from_pointmaps(
                 raise ShapeError(f"sigmas[{i}]: expected shape {pmap.valid.shape}, got {np.shape(sigma_map)}")
             sigma = np.asarray(sigma_map, np.float64)[pmap.valid]
         centre = model.cams_from_world[i].inverse().translation_mm
-        image = ViewImage(model.cameras[i], model.cams_from_world[i], depth_along_camera(pmap, model, i))
+        index_map = np.full(pmap.valid.shape, -1, np.int64)
+        index_map[pmap.valid] = np.arange(pmap.count)
+        image = ViewImage(model.cameras[i], model.cams_from_world[i], depth_along_camera(pmap, model, i), index_map)
         views.append(ViewCloud(pmap.points(), sigma, centre, None if colors is None else colors[i], image))
     return views
 
@@ -441,6 +469,54 @@ class _Merged:
     duplicate: np.ndarray  # merged with a more precise point of another view
 
 
+#: Candidates (nearest in 3-D) among which the partner in another view is the one nearest to the
+#: point's ray.
+N_CANDIDATES = 8
+
+
+def _partner_at_pixel(
+    points: np.ndarray, rays: np.ndarray, other: ViewCloud, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The other view's point at the pixel each point projects to, if it lies within ``radius`` of the point's ray.
+
+    A point's noise moves it along its own ray, whose picture in the other camera is an
+    epipolar line: the pixel it lands on barely depends on that noise (a fraction of a pixel
+    per millimetre), so the partner is chosen independently of both points' noise.
+    """
+    assert other.image is not None
+    idx = other.image.point_at(points)
+    found = idx >= 0
+    safe = np.where(found, idx, 0)
+    offset = other.points_mm[safe] - points
+    along = np.einsum("nj,nj->n", offset, rays)
+    off_ray = np.einsum("nj,nj->n", offset, offset) - along**2
+    return safe, found & (off_ray <= radius**2)
+
+
+def _nearest_to_ray(
+    points: np.ndarray, rays: np.ndarray, others: np.ndarray, tree: Any, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """For each point, the index of the other view's point within ``radius`` nearest to the point's *ray*.
+
+    A point's noise moves it along its own ray, so the distance from a candidate to that ray
+    does not depend on it. Nearest to the point itself would prefer a candidate whose noise
+    happens to put it at the same depth, correlating the two measurements and spoiling their
+    average. Returns ``(indices, found)``.
+    """
+    k = int(min(N_CANDIDATES, others.shape[0]))
+    dist, idx = tree.query(points, k=k, distance_upper_bound=radius)
+    dist, idx = dist.reshape(len(points), k), idx.reshape(len(points), k)
+    valid = np.isfinite(dist)
+    safe = np.where(valid, idx, 0)
+    offset = others[safe] - points[:, None, :]
+    along = np.einsum("nkj,nj->nk", offset, rays)
+    tangential = np.einsum("nkj,nkj->nk", offset, offset) - along**2
+    tangential = np.where(valid, tangential, np.inf)
+    best = np.argmin(tangential, axis=1)
+    rows = np.arange(len(points))
+    return safe[rows, best], valid[rows, best]
+
+
 def _merge_view(
     i: int,
     views: Sequence[ViewCloud],
@@ -465,11 +541,14 @@ def _merge_view(
         tree = trees[j]
         if j == i or tree is None or vi.count == 0:
             continue
-        dist, idx = tree.query(vi.points_mm, distance_upper_bound=radius)
-        hit = np.flatnonzero(np.isfinite(dist) & known & (np.abs(nd_i) > GRAZING_COS))
+        if vj.image is not None and vj.image.index_map is not None:
+            q_all, found = _partner_at_pixel(vi.points_mm, d_i, vj, radius)
+        else:
+            q_all, found = _nearest_to_ray(vi.points_mm, d_i, vj.points_mm, tree, radius)
+        hit = np.flatnonzero(found & known & (np.abs(nd_i) > GRAZING_COS))
         if not hit.size:
             continue
-        q_idx = idx[hit]
+        q_idx = q_all[hit]
         s_q = vj.sigma_mm[q_idx]
         n = n_i[hit]
         nd_q = np.einsum("ij,ij->i", n, rays[j][q_idx])
