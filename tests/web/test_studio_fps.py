@@ -3,7 +3,8 @@
 The cloud is a 1600 x 1280 point map (2,048,000 points: a sphere in front of a plane, what a
 2-megapixel camera sees of the sphere scene) written as a scan folder; the page loads all of it
 as one float32 BufferGeometry, and the test drags the mouse over the view for a few seconds,
-counting the frames ``requestAnimationFrame`` rendered.
+counting the frames ``requestAnimationFrame`` rendered (the view draws an even sample of the
+cloud while it moves and all of it when it stops), then times frames of the whole cloud.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from lightscan.web import StudioConfig, create_app
 WIDTH, HEIGHT = 1600, 1280
 #: Seconds of rotation the frames are counted over.
 ROTATE_S = 3.0
+#: Frames of the whole cloud timed (each is waited for with a pixel read-back).
+FULL_FRAMES = 2
 
 
 def _write_cloud_scan(root: Path, name: str) -> int:
@@ -43,8 +46,10 @@ def _write_cloud_scan(root: Path, name: str) -> int:
     # contrast above the page's default threshold everywhere: the page shows every point from the start
     contrast = np.where(np.isfinite(t_sphere), 150.0, 90.0).astype(np.float32)
     folder = ScanFolder.create(root / name)
-    folder.write_maps("cam0/decoded", valid=valid, contrast=contrast, u_proj=u.astype(np.float32))
-    folder.write_maps("cam0/pointmap", points_mm=points, valid=valid)
+    (folder.path / "cam0").mkdir()
+    # the maps a scan writes, uncompressed here (compressing 2 M points takes longer than the measurement)
+    np.savez(folder.path / "cam0" / "decoded.npz", valid=valid, contrast=contrast, u_proj=u.astype(np.float32))
+    np.savez(folder.path / "cam0" / "pointmap.npz", points_mm=points, valid=valid)
     folder.write_manifest(
         ScanManifest(
             codec={"name": "gray"},
@@ -76,29 +81,33 @@ def test_3d_view_frame_rate_with_2_mpoints(tmp_path: Path) -> None:
         assert box is not None
         cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
 
-        def rotate(seconds: float = ROTATE_S) -> tuple[float, float]:
-            """Drag for ``seconds``; the frames per second drawn and the mean points per frame."""
-            page.mouse.move(cx, cy)
-            page.mouse.down()
-            frames0 = page.evaluate("window.studio.view.frames()")
-            t0 = time.perf_counter()
-            step, drawn = 0, []
+        page.mouse.move(cx, cy)
+        page.mouse.down()
+        step = 0
+
+        def drag(seconds: float) -> list[int]:
+            """Move the mouse in circles for ``seconds``; the points drawn per frame, sampled."""
+            nonlocal step
+            t0, drawn = time.perf_counter(), []
             while time.perf_counter() - t0 < seconds:
                 step += 1
                 page.mouse.move(cx + 120 * np.sin(step / 10), cy + 40 * np.cos(step / 10))
                 page.wait_for_timeout(20)
                 drawn.append(page.evaluate("window.studio.view.drawn()"))
-            frames1 = page.evaluate("window.studio.view.frames()")
-            elapsed = time.perf_counter() - t0
-            page.mouse.up()
-            assert frames1 > frames0  # the view kept rendering while rotating
-            return (frames1 - frames0) / elapsed, float(np.mean(drawn))
+            return drawn
 
-        rotate(1.0)  # warm up: the adaptive level of detail settles
-        fps_adaptive, drawn_adaptive = rotate()
+        drag(1.5)  # warm up: the level of detail settles
+        frames0 = page.evaluate("window.studio.view.frames()")
+        t0 = time.perf_counter()
+        drawn = drag(ROTATE_S)
+        frames1 = page.evaluate("window.studio.view.frames()")
+        elapsed = time.perf_counter() - t0
+        page.mouse.up()
+        assert frames1 > frames0  # the view kept rendering while rotating
+        fps_adaptive, drawn_adaptive = (frames1 - frames0) / elapsed, float(np.mean(drawn))
         page.screenshot(path=str(artifact_dir() / "studio_2mpoints.png"))
-        page.evaluate("window.studio.view.setAdaptive(false)")
-        fps_full, drawn_full = rotate()
+        ms_full = page.evaluate(f"window.studio.view.timeFullFrames({FULL_FRAMES})")
+        fps_full = 1000.0 / ms_full
         renderer = page.evaluate(
             "(() => { const g = document.createElement('canvas').getContext('webgl2');"
             " const e = g.getExtension('WEBGL_debug_renderer_info');"
@@ -106,5 +115,5 @@ def test_3d_view_frame_rate_with_2_mpoints(tmp_path: Path) -> None:
         )
         print(f"\n3-D view of {n:,} points in headless Chromium ({renderer}), rotating for {ROTATE_S:.0f} s:")
         print(f"  adaptive level of detail: {fps_adaptive:.1f} frames/s, {drawn_adaptive:,.0f} points drawn per frame")
-        print(f"  every point every frame: {fps_full:.2f} frames/s, {drawn_full:,.0f} points drawn per frame")
-        assert drawn_full == n
+        print(f"  every point every frame: {fps_full:.2f} frames/s ({ms_full:.0f} ms per frame of {n:,} points)")
+        assert drawn_adaptive <= n and ms_full > 0

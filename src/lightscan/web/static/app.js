@@ -144,7 +144,7 @@ const view = (() => {
       if (moving && LOD.adaptive) {
         if (LOD.lastFrame) { // adapt to the last interval between drawn frames
           const dt = now - LOD.lastFrame;
-          if (dt > 40) LOD.budget = Math.max(LOD.minPoints, Math.floor(Math.min(LOD.budget, n) * Math.max(0.5, 33 / dt)));
+          if (dt > 40) LOD.budget = Math.max(LOD.minPoints, Math.floor(Math.min(LOD.budget, n) * Math.max(0.1, 33 / dt)));
           else if (dt < 25) LOD.budget = Math.min(n, Math.ceil(Math.min(LOD.budget, n) * 1.15));
         }
         cloud.geometry.setDrawRange(0, Math.min(n, LOD.budget));
@@ -165,6 +165,23 @@ const view = (() => {
     frames: () => frames,
     drawn: () => LOD.drawn || 0,
     setAdaptive: (on) => { LOD.adaptive = on; LOD.dirty = true; },
+    // milliseconds per frame of the whole cloud, drawn `count` times and waited for (for measurements)
+    timeFullFrames: (count) => {
+      if (!cloud) return null;
+      const gl = renderer.getContext();
+      const pixel = new Uint8Array(4);
+      cloud.geometry.setDrawRange(0, cloud.geometry.attributes.position.count);
+      gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, pixel); // wait for the frames before
+      const t0 = performance.now();
+      for (let i = 0; i < count; i++) {
+        camera.position.applyAxisAngle(camera.up, 0.02);
+        camera.lookAt(controls.target);
+        renderer.render(scene, camera);
+        gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, pixel);
+      }
+      LOD.dirty = true;
+      return (performance.now() - t0) / count;
+    },
     cameraPosition: () => camera.position.toArray(),
     canvas: renderer.domElement,
   };
