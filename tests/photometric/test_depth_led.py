@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 
 from lightscan._core.errors import InputError, ShapeError
+from lightscan._core.types import ImageSize
 from lightscan.photometric.depth import measure_height, measure_height_numpy
 from lightscan.photometric.evaluate import measured_object_height
 from lightscan.photometric.rowwise import RowwiseParams, rowwise_height
-from lightscan.photometric.virtual import virtual_frame
+from lightscan.photometric.virtual import virtual_calibration, virtual_frame
 from lightscan.sim.led_scenes import BLOCK_HEIGHT_MM, GUTTER_DEPTH_MM, led_scene
 
 #: Table 5.3's smallest mean error (1920x1200: 0.81 cm); the improved algorithm must be 4x better.
@@ -28,6 +29,20 @@ def test_kernel_matches_the_numpy_reference(small_led_rig, small_led_calibration
     ref = measure_height_numpy(frame, small_led_calibration)
     np.testing.assert_array_equal(fast.paint, ref.paint)
     np.testing.assert_array_equal(fast.specular, ref.specular)
+    assert np.abs(fast.height_mm - ref.height_mm).max() < REFERENCE_MM
+
+
+@pytest.mark.parametrize("name", ["block", "paint"])
+def test_kernel_matches_the_reference_on_a_ragged_width(name, small_led_rig, small_led_calibration) -> None:
+    """A width that is no multiple of the kernel's stretches and quarters (203 px) takes the tail paths."""
+    rig = small_led_rig.with_size(ImageSize(203, 150))
+    cal = virtual_calibration(rig, rng=2, curve=small_led_calibration.curve)
+    scene = led_scene(name, rig, rng=21)
+    frame = virtual_frame(rig, scene, rng=21)
+    fast = measure_height(frame, cal)
+    ref = measure_height_numpy(frame, cal)
+    assert fast.paint.any() == (name == "paint")  # the paint case runs the mark-growing path
+    np.testing.assert_array_equal(fast.paint, ref.paint)
     assert np.abs(fast.height_mm - ref.height_mm).max() < REFERENCE_MM
 
 
