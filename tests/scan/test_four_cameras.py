@@ -1,6 +1,6 @@
 """Four cameras around one projector: occlusions filled and the overlap made more precise by weighted fusion.
 
-The scene is a tray of deep square cells (walls 50 mm high, 40 mm apart): every camera looks
+The scene is a tray of deep square cells (walls 60 mm high, 40 mm apart): every camera looks
 into the cells at another angle, so each misses floor and wall that the others see. The
 truth is the surface the projector lights and some camera sees, sampled once per projector
 pixel (:func:`~lightscan.scan.truth.true_visible_surface`); errors are distances to its
@@ -28,7 +28,7 @@ from lightscan.sim.scene import Box, Plane, Scene
 
 RIG_SCALE = 0.25
 N_CAMERAS = 4
-CELL_PITCH_MM, WALL_MM, WALL_HEIGHT_MM, N_CELLS = 40.0, 6.0, 50.0, 4
+CELL_PITCH_MM, WALL_MM, WALL_HEIGHT_MM, N_CELLS = 40.0, 6.0, 60.0, 4
 WORKING_DISTANCE_MM = 500.0
 #: What the issue asks of four cameras: the fused cloud covers at least 25 % more of the true
 #: visible surface than the best camera, and its RMS error in the overlap is at least 1.3x lower.
