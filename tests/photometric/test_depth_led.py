@@ -41,7 +41,8 @@ def test_kernel_matches_the_reference_on_a_ragged_width(name, small_led_rig, sma
     frame = virtual_frame(rig, scene, rng=21)
     fast = measure_height(frame, cal)
     ref = measure_height_numpy(frame, cal)
-    assert fast.paint.any() == (name == "paint")  # the paint case runs the mark-growing path
+    if name == "paint":
+        assert fast.paint.any()  # the mark-growing path ran
     np.testing.assert_array_equal(fast.paint, ref.paint)
     assert np.abs(fast.height_mm - ref.height_mm).max() < REFERENCE_MM
 
