@@ -215,10 +215,11 @@ def scan(
         typer.Option(
             "--cameras",
             min=1,
-            max=2,
-            help="Virtual cameras sharing the projector: 2 adds a camera mirrored on the projector's other side; "
-            "each is decoded and triangulated on its own (cam0/, cam1/) and cloud.ply holds the fused cloud "
-            "in camera 0's frame.",
+            max=4,
+            help="Virtual cameras around the projector: 2 adds a camera mirrored on the projector's other side, "
+            "3 and 4 cameras above and below it (decode both axes for those: --axes uv); "
+            "each is decoded and triangulated on its own (cam0/ ... cam3/), cloud.ply holds every camera's "
+            "points and cloud_fused.ply their uncertainty-weighted fusion, in camera 0's frame.",
         ),
     ] = 1,
     rig_scale: Annotated[
