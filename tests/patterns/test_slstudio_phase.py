@@ -236,3 +236,31 @@ def test_plane_rms_at_the_noise_limit(renderer: Renderer, model, name: str, para
     assert LOWER_FACTOR * limit <= rms <= NOISE_FACTOR * limit
     # no period errors: every valid pixel is within 6 of its own sigma of its true column
     assert np.mean(np.abs(u_err) > 6 * sigma_u) < 1e-4
+
+
+# --- the command line ---------------------------------------------------------------------------------------------------
+
+#: ``lightscan scan --codec slstudio_micro --rig-scale 0.25`` on the plane: the micro codec's sigma_u is ~0.21 px
+#: (measured above at 0.5 scale; its pitches are fixed in projector px) and dz/du doubles to ~4 mm/px at 0.25
+#: scale, so sigma_z ~ 0.85 mm; a period error would cost ~300 mm. The 99th percentile of the error against the
+#: ground truth must stay within 4 sigma_z.
+CLI_SIGMA_Z_MM = 0.85
+CLI_P99_SIGMAS = 4.0
+
+
+def test_lightscan_scan_with_an_slstudio_codec(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from lightscan.cli.main import app
+
+    out = tmp_path / "scan"
+    args = ["scan", "--codec", "slstudio_micro", "--rig-scale", "0.25", "--scene", "plane", "--out", str(out)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    stats = json.loads((out / "manifest.json").read_text())["stats"]
+    print(
+        f"\nlightscan scan --codec slstudio_micro --rig-scale 0.25: valid {stats['valid_fraction']:.4f}, "
+        f"RMS {stats['truth_rms_error_mm']:.3f} mm, p99 {stats['truth_p99_error_mm']:.3f} mm"
+    )
+    assert stats["valid_fraction"] > MIN_COVERAGE
+    assert stats["truth_p99_error_mm"] < CLI_P99_SIGMAS * CLI_SIGMA_Z_MM

@@ -33,7 +33,15 @@ class CodecName(StrEnum):
     phase_cue = "phase_cue"
     heterodyne = "heterodyne"
     gray_phase = "gray_phase"
+    slstudio_2p1 = "slstudio_2p1"
+    slstudio_fast_ratio = "slstudio_fast_ratio"
+    slstudio_micro = "slstudio_micro"
+    slstudio_modulated = "slstudio_modulated"
+    slstudio_descatter = "slstudio_descatter"
 
+
+#: SLStudio's further phase codecs: fixed layouts (their only option is the modulation floor).
+SLSTUDIO_PHASE_CODECS = tuple(c for c in CodecName if c.value.startswith("slstudio_"))
 
 #: Codecs made of sinusoidal fringes (take --steps, --pitch, --frequencies).
 FRINGE_CODECS = (CodecName.phase, CodecName.phase_cue, CodecName.heterodyne, CodecName.gray_phase)
@@ -104,6 +112,11 @@ def _codec_params(
                 f"--layout opencv: expected --codec gray (OpenCV's Gray-code pattern), got {codec.value}"
             )
         params = {"axes": "uv", "inverse": True, "references": "last"}
+    elif codec in SLSTUDIO_PHASE_CODECS:
+        params = {} if min_contrast is None else {"min_modulation": min_contrast}
+        if codec is CodecName.slstudio_descatter:
+            params["layout"] = "static_carrier"  # SLStudio's stepped carrier shears u by the row
+        return params
     elif is_fringe:
         f = fringe or FringeOptions()
         params = {"axes": axes.value, "n_steps": f.steps, "pitch_px": f.pitch}

@@ -191,10 +191,15 @@ class SLStudioMicroParams(_SLStudioParams):
     :data:`MICRO_PITCHES_PX`, all within 70..80 px). ``max_match_distance``: largest accepted
     distance between a pixel's normalized cosine vector and the best projector column's
     (dimensionless; vectors have ``len(pitches_px) + 1`` entries in [-1, 1]).
+    ``min_match_margin``: the best column farther than half a fine period from the best
+    match must be at least this much farther (same units): columns one fine period apart
+    have similar vectors where every phase is near 0 or pi (the single frames carry cosines
+    only), and there noise could pick the wrong period.
     """
 
     pitches_px: tuple[float, ...] = MICRO_PITCHES_PX
     max_match_distance: float = 0.6
+    min_match_margin: float = 0.05
 
     _TUPLE_FIELDS: ClassVar[tuple[str, ...]] = ("pitches_px",)
 
@@ -211,6 +216,7 @@ class SLStudioMicroParams(_SLStudioParams):
         object.__setattr__(
             self, "max_match_distance", _number(self.max_match_distance, "max_match_distance", lo=0.0, lo_open=True)
         )
+        object.__setattr__(self, "min_match_margin", _number(self.min_match_margin, "min_match_margin", lo=0.0))
 
 
 @dataclass(frozen=True)
@@ -572,8 +578,9 @@ class SLStudioMicroCodec(_SLStudioCodec):
     to the nearest projector column (the beat of the close pitches makes it unique across
     the projector); that column unwraps the 3-step phase ``phi_0``. ``A`` and ``phi_0`` come
     from the 3-step frames only, so ``uncertainty_px = p_0 / (2 pi) sqrt(2 / 3) sigma_I / B``.
-    Pixels whose best match is farther than ``max_match_distance`` or whose match and
-    phase disagree by more than ``max_error_periods`` are masked.
+    Pixels whose best match is farther than ``max_match_distance``, whose runner-up a period
+    away is within ``min_match_margin`` of it, or whose match and phase disagree by more
+    than ``max_error_periods`` are masked.
 
     Examples
     --------
@@ -643,17 +650,25 @@ class SLStudioMicroCodec(_SLStudioCodec):
         ref_sq = (ref**2).sum(axis=0)
         match = np.zeros(vec.shape[0], dtype=np.float64)
         dist = np.full(vec.shape[0], np.inf)
+        margin = np.zeros(vec.shape[0])
         finite = np.all(np.isfinite(vec), axis=1)
         vec = np.where(finite[:, None], vec, 0.0)
+        cols = np.arange(ref.shape[1])
         for start in range(0, vec.shape[0], self._CHUNK):
             block = vec[start : start + self._CHUNK]
+            norm = (block**2).sum(axis=1)
             d = ref_sq[None, :] - 2.0 * (block @ ref)
             best = np.argmin(d, axis=1)
+            rows = np.arange(len(best))
+            first = np.sqrt(np.maximum(d[rows, best] + norm, 0.0))
+            # the best column more than half a fine period away: a period error if it comes close
+            d[np.abs(cols[None, :] - best[:, None]) < p0 / 2] = np.inf
+            second = np.sqrt(np.maximum(d.min(axis=1) + norm, 0.0))
             match[start : start + self._CHUNK] = best
-            dist[start : start + self._CHUNK] = np.sqrt(
-                np.maximum(d[np.arange(len(best)), best] + (block**2).sum(axis=1), 0.0)
-            )
+            dist[start : start + self._CHUNK] = first
+            margin[start : start + self._CHUNK] = second - first
         dist = np.where(finite, dist, np.inf).reshape(h, w)
+        margin = margin.reshape(h, w)
         phi0 = wrap_phase(np.arctan2(solved[2], solved[1]))
         absolute, agree = unwrap_with_reference(
             phi0, TWO_PI * match.reshape(h, w) / p0, max_error_periods=self._params.max_error_periods
@@ -661,6 +676,7 @@ class SLStudioMicroCodec(_SLStudioCodec):
         wp = wrapped_phase(f[:3], self._shifts())
         sigma = p0 / TWO_PI * wp.phase_std(self._params.noise_model(dtype).std(wp.background))
         ok &= agree & (b >= self._min_modulation(dtype)) & (dist <= self._params.max_match_distance)
+        ok &= margin >= self._params.min_match_margin
         return self._result(p0 * absolute / TWO_PI, ok, 2.0 * b, sigma)
 
 
