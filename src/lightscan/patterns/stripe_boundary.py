@@ -351,7 +351,8 @@ class BoundaryTracker:
     Each new frame's visible boundaries (transitions of its binarized image along the
     rows) are matched to the tracked boundaries of the same row by position (nearest
     within ``max_shift_px``); a tracked boundary not visible in a frame (both stripes
-    equal there) keeps its position and records the value of the stripes at it. The code
+    equal there) moves by the mean shift of the matched boundaries of its row and records
+    the value of the stripes at its new position. The code
     of a boundary is read from its last 4 frames; tracks invisible for 2 frames in a row
     are dropped (a real boundary never is, by the code's design).
 
@@ -361,7 +362,9 @@ class BoundaryTracker:
     white, black : (H, W) array
         Reference frames (DN).
     max_shift_px : float
-        Largest motion of a boundary between two frames (camera px).
+        Largest motion of a boundary between two frames (camera px); keep it below half the
+        boundary spacing in the camera (a stripe width) so that a boundary unseen in one
+        frame is not taken for its neighbour.
 
     Examples
     --------
@@ -374,7 +377,7 @@ class BoundaryTracker:
     True
     """
 
-    def __init__(self, codec: StripeBoundaryCodec, white: np.ndarray, black: np.ndarray, *, max_shift_px: float = 2.0):
+    def __init__(self, codec: StripeBoundaryCodec, white: np.ndarray, black: np.ndarray, *, max_shift_px: float = 1.0):
         if not isinstance(codec, StripeBoundaryCodec):
             raise InputError(f"codec: expected a StripeBoundaryCodec, got {type(codec).__name__}")
         w = np.asarray(white, dtype=np.float32)
@@ -464,8 +467,15 @@ class BoundaryTracker:
         hit = matched >= 0
         left_bit[hit] = e_left[matched[hit]] & 1
         right_bit[hit] = e_right[matched[hit]] & 1
-        self._xs = np.where(hit, e_xs[np.maximum(matched, 0)], self._xs)
         miss = ~hit
+        if hit.any() and miss.any():  # unseen boundaries move with the seen ones of their row
+            h = self._black.shape[0]
+            shift = e_xs[matched[hit]] - self._xs[hit]
+            total = np.bincount(self._rows[hit], weights=shift, minlength=h)
+            count = np.bincount(self._rows[hit], minlength=h)
+            row_shift = np.where(count > 0, total / np.maximum(count, 1), 0.0)
+            self._xs = np.where(miss, self._xs + row_shift[self._rows], self._xs)
+        self._xs = np.where(hit, e_xs[np.maximum(matched, 0)], self._xs)
         if miss.any():
             cols = np.clip(np.rint(self._xs[miss]).astype(np.int64), 0, on.shape[1] - 1)
             value = on[self._rows[miss], cols].astype(np.int64)
