@@ -21,16 +21,12 @@ from lightscan.cli.main import app
 from lightscan.patterns import CODEC_FAMILIES, codec_from_name
 from lightscan.patterns.registry import slstudio_calibration_params, slstudio_gray_params
 from lightscan.sim import Renderer, make_scene, scaled_rig_model
+from lightscan.sim.colour import CameraColour
+from lightscan.sim.renderer import RenderSettings
 
 SEED = 31337
-#: Parameters of the virtual scans (a 320 x 200 projector; fringe pitch 16 px).
+#: Parameters of the virtual scans (a 320 x 200 projector; fringe pitch 16 px); other families use their defaults.
 PARAMS: dict[str, dict] = {
-    "gray": {},
-    "binary": {},
-    "xor02": {},
-    "xor04": {},
-    "maxminsw": {},
-    "ensemble": {},
     "phase": dict(n_steps=4, pitch_px=16),
     "phase_cue": dict(n_steps=4, n_periods=20),
     "heterodyne": dict(n_steps=4, pitch_px=16),
@@ -43,19 +39,25 @@ def renderer() -> Renderer:
     return Renderer(make_scene("sphere"), scaled_rig_model(0.25))
 
 
+@pytest.fixture(scope="module")
+def colour_renderer() -> Renderer:
+    return Renderer(make_scene("sphere"), scaled_rig_model(0.25), settings=RenderSettings(colour=CameraColour()))
+
+
 def _scan(renderer: Renderer, name: str, **extra) -> tuple:
-    codec = codec_from_name(name, renderer.projector_size, **{**PARAMS[name], **extra})
+    codec = codec_from_name(name, renderer.projector_size, **{**PARAMS.get(name, {}), **extra})
     rng = np.random.default_rng(SEED)
     return codec, np.stack([renderer.render(f, rng) for f in codec.generate()])
 
 
-def test_every_family_is_covered() -> None:
-    assert set(PARAMS) == set(CODEC_FAMILIES)
+def test_parameters_name_registered_families() -> None:
+    assert set(PARAMS) <= set(CODEC_FAMILIES)
 
 
-@pytest.mark.parametrize("name", sorted(PARAMS))
-def test_virtual_scans_pass(renderer: Renderer, name: str) -> None:
-    codec, stack = _scan(renderer, name)
+@pytest.mark.parametrize("name", sorted(CODEC_FAMILIES))
+def test_virtual_scans_of_every_family_pass(renderer: Renderer, colour_renderer: Renderer, name: str) -> None:
+    colour = codec_from_name(name, renderer.projector_size, **PARAMS.get(name, {})).capture_channels == 3
+    codec, stack = _scan(colour_renderer if colour else renderer, name)
     codec.check_sequence(stack)
     assert codec.decode(stack).valid.any()
 
