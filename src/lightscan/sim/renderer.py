@@ -66,6 +66,8 @@ class RenderSettings:
     projector_black_level       --      light of a black projector pixel, fraction of white
     projector_gamma             --      ``(value / 255) ** gamma``; 1.0 = linear patterns
     blur_sigma_px               px      camera defocus (Gaussian sigma); 0 = none
+    projector_blur_sigma_px     px      projector defocus: the projected light image is blurred by a
+                                        Gaussian of this sigma in projector pixels; 0 = sharp
     full_well_electrons         e-      electrons at the maximum DN (sets the shot noise)
     read_noise_dn               DN      read noise standard deviation
     shading                     --      ``"lambert"``: albedo * cos(normal, to projector);
@@ -94,6 +96,7 @@ class RenderSettings:
     projector_black_level: float = 0.01
     projector_gamma: float = 1.0
     blur_sigma_px: float = 0.5
+    projector_blur_sigma_px: float = 0.0
     full_well_electrons: float = 10_000.0
     read_noise_dn: float = 0.5
     shading: Literal["lambert", "flat"] = "lambert"
@@ -122,6 +125,11 @@ class RenderSettings:
         )
         object.__setattr__(
             self, "blur_sigma_px", check_positive(self.blur_sigma_px, "RenderSettings.blur_sigma_px", allow_zero=True)
+        )
+        object.__setattr__(
+            self,
+            "projector_blur_sigma_px",
+            check_positive(self.projector_blur_sigma_px, "RenderSettings.projector_blur_sigma_px", allow_zero=True),
         )
         object.__setattr__(
             self, "full_well_electrons", check_positive(self.full_well_electrons, "RenderSettings.full_well_electrons")
@@ -573,8 +581,18 @@ class Renderer:
         """Relative projector light ``(Hp*Wp,)`` float32 of a pattern (gamma, black level, grey conversion)."""
         p = self._check_pattern(pattern)
         if p.ndim == 2:
-            return self._lut[p.reshape(-1)]
-        return self._lut[p.reshape(-1, 3)] @ _GREY_WEIGHTS_RGB
+            return self._defocus(self._lut[p.reshape(-1)])
+        return self._defocus(self._lut[p.reshape(-1, 3)]) @ _GREY_WEIGHTS_RGB
+
+    def _defocus(self, light: np.ndarray) -> np.ndarray:
+        """Projector defocus of per-projector-pixel light ``(Hp*Wp,)`` or ``(Hp*Wp, 3)`` (Gaussian, edges reflected)."""
+        sigma = self.settings.projector_blur_sigma_px
+        if sigma <= 0:
+            return light
+        hp, wp = self.projector_size.shape
+        image = light.reshape(hp, wp, -1)
+        blurred = cv2.GaussianBlur(image, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+        return np.asarray(blurred, dtype=np.float32).reshape(light.shape)
 
     def _sample(self, light: np.ndarray) -> np.ndarray:
         """Bilinear samples ``(n_lit,)`` or ``(n_lit, 3)`` of per-projector-pixel light at the lit pixels."""
@@ -605,10 +623,10 @@ class Renderer:
         q = self._light_rgb(light_rgb)
         image = self._band_offset.copy()
         if p.ndim == 2:
-            sampled = self._sample(self._lut[p.reshape(-1)])
+            sampled = self._sample(self._defocus(self._lut[p.reshape(-1)]))
             image[self._lit_index] += self._band_gain_sum * sampled[:, None]
         else:
-            sampled = self._sample(self._lut[p.reshape(-1, 3)])
+            sampled = self._sample(self._defocus(self._lut[p.reshape(-1, 3)]))
             contribution = self._band_gain[:, :, 0] * sampled[:, 0:1]
             contribution += self._band_gain[:, :, 1] * sampled[:, 1:2]
             contribution += self._band_gain[:, :, 2] * sampled[:, 2:3]
