@@ -38,10 +38,17 @@ class CodecName(StrEnum):
     slstudio_micro = "slstudio_micro"
     slstudio_modulated = "slstudio_modulated"
     slstudio_descatter = "slstudio_descatter"
+    nary = "nary"
+    stripe_boundary = "stripe_boundary"
+    ramp = "ramp"
+    rainbow = "rainbow"
 
 
 #: SLStudio's further phase codecs: fixed layouts (their only option is the modulation floor).
 SLSTUDIO_PHASE_CODECS = tuple(c for c in CodecName if c.value.startswith("slstudio_"))
+
+#: Codecs with their own fixed layouts (u only; their only option here is --min-contrast).
+OWN_LAYOUT_CODECS = (CodecName.nary, CodecName.stripe_boundary, CodecName.ramp, CodecName.rainbow)
 
 #: Codecs made of sinusoidal fringes (take --steps, --pitch, --frequencies).
 FRINGE_CODECS = (CodecName.phase, CodecName.phase_cue, CodecName.heterodyne, CodecName.gray_phase)
@@ -117,6 +124,8 @@ def _codec_params(
         if codec is CodecName.slstudio_descatter:
             params["layout"] = "static_carrier"  # SLStudio's stepped carrier shears u by the row
         return params
+    elif codec in OWN_LAYOUT_CODECS:
+        return {} if min_contrast is None else {"min_contrast": min_contrast}
     elif is_fringe:
         f = fringe or FringeOptions()
         params = {"axes": axes.value, "n_steps": f.steps, "pitch_px": f.pitch}
