@@ -127,6 +127,10 @@ def test_self_intersection_found_and_agrees_with_open3d() -> None:
     assert rep.n_components == 2 and rep.non_manifold_edges == 0
     assert rep.area_mm2 == pytest.approx(2 * 400.0)
     assert mesh_report(one).boundary_edges == 4 * 20
+    # One triangle far larger than the grid's, through it: still found, in few blocks.
+    big = np.array([[-500.0, 0.05, -500.0], [500.0, 0.05, -500.0], [0.0, 0.05, 500.0]])
+    pierced = MeshData(np.concatenate([flat, big]), np.concatenate([tri, [[u.size, u.size + 1, u.size + 2]]]))
+    assert mesh_report(pierced).self_intersecting
 
 
 def test_settings_and_report_round_trip_and_validation() -> None:

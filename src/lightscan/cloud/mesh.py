@@ -371,28 +371,23 @@ def _ball_pivoting(pc: Any, spacing: float, settings: MeshSettings) -> Any:
 
 
 def _fill_holes(m: Any, hole_mm: float) -> Any:
+    """Triangulate holes up to ``hole_mm`` (Open3D's tensor ``fill_holes``), keeping our own vertices.
+
+    The filter adds triangles between existing vertices only; the vertex positions it hands
+    back are not reliable (they come back altered in Open3D 0.18 - 0.20), so only its
+    triangles are taken, and the mesh is left as it was if they name vertices it lacks.
+    """
     import open3d as o3d
 
-    has_colors = m.has_vertex_colors()
-    n_before = len(m.vertices)
+    n_vertices = len(m.vertices)
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
-        filled = o3d.t.geometry.TriangleMesh.from_legacy(m).fill_holes(hole_size=hole_mm).to_legacy()
-    if (
-        has_colors
-        and len(filled.vertices)
-        and (not filled.has_vertex_colors() or len(filled.vertex_colors) != len(filled.vertices))
-    ):
-        old = np.asarray(m.vertex_colors)
-        new_vertices = np.asarray(filled.vertices)
-        colors = np.empty((len(new_vertices), 3))
-        colors[:n_before] = old[: min(n_before, len(new_vertices))]
-        if len(new_vertices) > n_before:
-            from scipy.spatial import cKDTree
-
-            _, idx = cKDTree(np.asarray(m.vertices)).query(new_vertices[n_before:], k=1)
-            colors[n_before:] = old[idx]
-        filled.vertex_colors = o3d.utility.Vector3dVector(colors)
-    return filled
+        filled = o3d.t.geometry.TriangleMesh.from_legacy(m).fill_holes(hole_size=hole_mm)
+    triangles = filled.triangle.indices.numpy().astype(np.int64)
+    if triangles.size == 0 or triangles.min() < 0 or triangles.max() >= n_vertices:
+        return m
+    m.triangles = o3d.utility.Vector3iVector(triangles.astype(np.int32))
+    m.triangle_normals = o3d.utility.Vector3dVector()  # stale; recomputed with the vertex normals
+    return m
 
 
 def _keep_largest(m: Any) -> Any:
@@ -461,6 +456,8 @@ def mesh_cloud(cloud: PointCloudData, settings: MeshSettings | None = None) -> M
 
 #: Triangles per block of the self-intersection test (Open3D's test is quadratic in a block).
 _TRIANGLES_PER_BLOCK = 1500
+#: On average a triangle may be tested in at most this many blocks.
+_MAX_BLOCKS_PER_TRIANGLE = 8
 
 
 def _is_self_intersecting(mesh: MeshData) -> bool:
@@ -479,15 +476,20 @@ def _is_self_intersecting(mesh: MeshData) -> bool:
     n_blocks = max(1.0, mesh.n_triangles / _TRIANGLES_PER_BLOCK)
     # Blocks of equal edge over a roughly two-dimensional surface: cells ~ span^2 / edge^2.
     area = np.sort(span)[1:].prod()
-    edge = float(np.sqrt(area / n_blocks))
-    shape = np.maximum(np.ceil(span / edge).astype(int), 1)
+    edge = max(float(np.sqrt(area / n_blocks)), float(span.max()) * 1e-6)
     origin = lo.min(axis=0)
-    first = np.clip(np.floor((lo - origin) / edge).astype(int), 0, shape - 1)
-    last = np.clip(np.floor((hi - origin) / edge).astype(int), 0, shape - 1)
+    while True:
+        # A triangle goes to every block its box touches (triangles are small: mostly one). Large
+        # triangles against small blocks would multiply the work: then the blocks grow.
+        shape = np.maximum(np.ceil(span / edge).astype(np.int64), 1)
+        first = np.clip(np.floor((lo - origin) / edge).astype(np.int64), 0, shape - 1)
+        last = np.clip(np.floor((hi - origin) / edge).astype(np.int64), 0, shape - 1)
+        dims = last - first + 1
+        counts = dims.prod(axis=1)
+        if counts.sum() <= _MAX_BLOCKS_PER_TRIANGLE * mesh.n_triangles:
+            break
+        edge *= 2.0
     vertices = o3d.utility.Vector3dVector(mesh.vertices_mm)
-    # A triangle goes to every block its box touches (triangles are small: mostly one).
-    dims = last - first + 1
-    counts = dims.prod(axis=1)
     owner = np.repeat(np.arange(mesh.n_triangles), counts)
     offset = np.arange(owner.size) - np.repeat(np.cumsum(counts) - counts, counts)
     d = dims[owner]
