@@ -210,3 +210,54 @@ def test_rainbow_refuses_grey_captures() -> None:
     codec = RainbowCodec(RainbowParams(ImageSize(32, 8)))
     with pytest.raises(ShapeError, match="3 channels"):
         codec.decode(codec.generate()[..., 0])
+
+
+# --- the command line ------------------------------------------------------------------------------------------------
+
+#: The plane-RMS limits these tests derive on the quarter-scale rig (mm): ramp and rainbow above, the n-ary
+#: quantization limit and the stripe-boundary edge-noise limit in test_nary.py / test_stripe_boundary.py; the
+#: least valid fraction of each (the boundary code is sparse: one pixel per boundary and row).
+CLI_LIMITS_MM = {"ramp": 15.50, "rainbow": 6.55, "nary": 5.95, "stripe_boundary": 0.0305}
+CLI_MIN_VALID = {"ramp": 0.99, "rainbow": 0.99, "nary": 0.99, "stripe_boundary": 0.2}
+
+
+@pytest.mark.parametrize("name", sorted(CLI_LIMITS_MM))
+def test_lightscan_scan_with_the_codec(tmp_path, name: str) -> None:
+    from typer.testing import CliRunner
+
+    from lightscan.cli.main import app
+
+    out = tmp_path / "scan"
+    args = ["scan", "--codec", name, "--rig-scale", str(RIG_SCALE), "--scene", "plane", "--out", str(out)]
+    if name == "rainbow":
+        args.append("--colour")
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    stats = json.loads((out / "manifest.json").read_text())["stats"]
+    print(
+        f"\nlightscan scan --codec {name} --rig-scale {RIG_SCALE}: coverage {stats['coverage_of_lit']:.3f}, "
+        f"RMS {stats['truth_rms_error_mm']:.4f} mm (limit {CLI_LIMITS_MM[name]} mm)"
+    )
+    assert stats["coverage_of_lit"] >= CLI_MIN_VALID[name]
+    assert stats["truth_rms_error_mm"] <= LIMIT_FACTOR * CLI_LIMITS_MM[name]
+
+
+def test_lightscan_scan_rainbow_needs_a_colour_camera(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from lightscan.cli.main import app
+
+    args = [
+        "scan",
+        "--codec",
+        "rainbow",
+        "--rig-scale",
+        str(RIG_SCALE),
+        "--scene",
+        "plane",
+        "--out",
+        str(tmp_path / "s"),
+    ]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 1
+    assert "expected 3 channels" in result.output and "Traceback" not in result.output
