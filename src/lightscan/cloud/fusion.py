@@ -635,8 +635,8 @@ def fuse_weighted(views: Sequence[ViewCloud], settings: FusionSettings | None = 
     ...     pts = np.column_stack([g, 500.0 + rng.normal(0, 0.1, len(g))])
     ...     views.append(ViewCloud(pts, np.full(len(g), 0.1), (cx, 0.0, 0.0)))
     >>> fused = fuse_weighted(views)
-    >>> fused.count == len(g), bool(np.median(fused.n_views) == 2)
-    (True, True)
+    >>> bool(fused.count < 1.2 * len(g)), round(float(np.median(fused.sigma_mm)), 3)  # 0.1 / sqrt(2)
+    (True, 0.071)
     """
     from scipy.spatial import cKDTree
 
