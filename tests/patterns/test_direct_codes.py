@@ -261,3 +261,18 @@ def test_lightscan_scan_rainbow_needs_a_colour_camera(tmp_path) -> None:
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 1
     assert "expected 3 channels" in result.output and "Traceback" not in result.output
+
+
+def test_sequence_checks_of_the_coded_frames() -> None:
+    ramp = RampCodec(RampParams(ImageSize(64, 16)))
+    frames = ramp.generate().astype(np.float64) * 0.5 + 20  # exposure and offset do not matter
+    ramp.check_sequence(frames)
+    frames[0] = 255.0  # brighter than white: not a ramp behind the same references
+    with pytest.raises(SequenceError, match=r"outside the black\.\.white range"):
+        ramp.decode(frames)
+    rainbow = RainbowCodec(RainbowParams(ImageSize(64, 16)))
+    frames = rainbow.generate()
+    rainbow.check_sequence(frames)
+    frames[5] = frames[1]  # white instead of blue: the primaries no longer add up to white
+    with pytest.raises(SequenceError, match="do not add up to white"):
+        rainbow.decode(frames)

@@ -227,3 +227,12 @@ def test_parameters_and_round_trip() -> None:
     frames = codec.generate()
     with pytest.raises(SequenceError, match="darker than"):
         codec.decode(frames[[0, 1, 2, 3, 5, 4]])
+
+
+def test_sequence_check_refuses_a_uniform_code_frame() -> None:
+    codec = StripeBoundaryCodec(StripeBoundaryParams(ImageSize(333, 16)))
+    frames = codec.generate()
+    codec.check_sequence(frames)
+    frames[2] = frames[4]  # white shown instead of code frame 2
+    with pytest.raises(SequenceError, match="nearly uniform"):
+        codec.decode(frames)

@@ -50,9 +50,14 @@ from lightscan._core.types import ImageSize
 from lightscan.decode.binarize import default_min_contrast
 from lightscan.patterns._base import Codec
 from lightscan.patterns._params import params_from_dict, params_to_dict
+from lightscan.patterns._sanity import MAX_PAIR_SUM_DEPARTURE, _frames, _pct, reference_problems
 
 __all__ = ["RainbowCodec", "RainbowParams", "RampCodec", "RampParams", "hue_deg", "rainbow_rgb"]
 
+#: A coded frame lies between black and white (within this fraction of the contrast: noise) ...
+BETWEEN_MARGIN = 0.1
+#: ... at all but this fraction of the lit pixels.
+MAX_OUTSIDE_FRACTION = 0.1
 #: Largest hue span of the rainbow: beyond 360 degrees hues repeat (red at both ends at exactly 360).
 MAX_HUE_DEG = 330.0
 
@@ -76,6 +81,23 @@ def _check_size(size: Any) -> None:
         raise InputError(f"projector_size: expected an ImageSize, got {type(size).__name__}")
     if size.width < 2:
         raise InputError(f"projector_size: expected at least 2 columns for a ramp, got {size}")
+
+
+def _between_problems(
+    sample: np.ndarray, frame: int, white: int, black: int, lit: np.ndarray, labels: tuple[str, ...]
+) -> list[str]:
+    """A coded frame of a direct code must lie between its black and white references."""
+    if not lit.any():
+        return []
+    w, b, x = sample[white, lit], sample[black, lit], sample[frame, lit]
+    margin = BETWEEN_MARGIN * (w - b)
+    outside = float(((x < b - margin) | (x > w + margin)).mean())
+    if outside <= MAX_OUTSIDE_FRACTION:
+        return []
+    return [
+        f"{_frames([frame], labels)} lies outside the black..white range at {_pct(outside)} of the lit pixels "
+        f"(a coded frame of a direct code lies between them; at most {_pct(MAX_OUTSIDE_FRACTION)} expected)"
+    ]
 
 
 def _from_dict(cls: Any, data: Any) -> Any:
@@ -172,6 +194,12 @@ class RampCodec(Codec):
 
     def _layout_summary(self) -> str:
         return "intensity-ratio ramp, u, + white and black"
+
+    def _sequence_problems(self, sample: np.ndarray, dtype: np.dtype) -> list[str]:
+        """White brighter than black; the ramp frame between them."""
+        labels = self.frame_labels()
+        problems, lit = reference_problems(sample, 1, 2, labels, self._sequence_min_contrast(dtype))
+        return problems or _between_problems(sample, 0, 1, 2, lit, labels)
 
     def _sequence_min_contrast(self, dtype: np.dtype) -> float:
         c = self._params.min_contrast
@@ -368,6 +396,24 @@ class RainbowCodec(Codec):
 
     def _layout_summary(self) -> str:
         return f"rainbow hue ramp 0..{self._params.hue_max_deg:g} deg, u, + white, black, red, green, blue"
+
+    def _sequence_problems(self, sample: np.ndarray, dtype: np.dtype) -> list[str]:
+        """On the grey levels: white brighter than black, the rainbow between them, red + green + blue = white + 2 black."""
+        labels = self.frame_labels()
+        problems, lit = reference_problems(sample, 1, 2, labels, self._sequence_min_contrast(dtype))
+        if problems or not lit.any():
+            return problems
+        problems = _between_problems(sample, 0, 1, 2, lit, labels)
+        w, b = sample[1, lit], sample[2, lit]
+        total = sample[3, lit] + sample[4, lit] + sample[5, lit]
+        departure = float((np.abs(total - (w + 2 * b)) / (w - b)).mean())
+        if departure > MAX_PAIR_SUM_DEPARTURE:
+            problems.append(
+                f"{_frames([3, 4, 5], labels)} do not add up to white + 2 black (light of the three primaries adds "
+                f"up to white; {_pct(departure)} of the contrast on average, at most "
+                f"{_pct(MAX_PAIR_SUM_DEPARTURE)} expected)"
+            )
+        return problems
 
     def _sequence_min_contrast(self, dtype: np.dtype) -> float:
         c = self._params.min_contrast

@@ -52,6 +52,7 @@ from lightscan.decode.binarize import default_min_contrast
 from lightscan.decode.stripe_boundary import find_row_boundaries
 from lightscan.patterns._base import Codec
 from lightscan.patterns._params import params_from_dict, params_to_dict
+from lightscan.patterns._sanity import _are, _frames, _pct, reference_problems
 from lightscan.patterns.nary import stripe_edges
 
 __all__ = [
@@ -65,6 +66,9 @@ __all__ = [
     "edge_slope_per_px",
 ]
 
+#: Every code frame is on over about half of the width (49.5 % for 111 stripes); a frame whose lit pixels are (nearly) all on or all off
+#: is not one of them (outside this band of on pixels).
+ON_FRACTION_BAND = (0.1, 0.9)
 #: Code frames of the sequence.
 N_CODE_FRAMES = 4
 _N_CODES = 1 << N_CODE_FRAMES
@@ -231,6 +235,26 @@ class StripeBoundaryCodec(Codec):
     def _sequence_min_contrast(self, dtype: np.dtype) -> float:
         c = self._params.min_contrast
         return default_min_contrast(dtype) if c is None else float(c)
+
+    def _sequence_problems(self, sample: np.ndarray, dtype: np.dtype) -> list[str]:
+        """White brighter than black; every code frame shows both on and off stripes at the lit pixels."""
+        labels = self.frame_labels()
+        problems, lit = reference_problems(
+            sample, self.white_index, self.black_index, labels, self._sequence_min_contrast(dtype)
+        )
+        if problems or not lit.any():
+            return problems
+        w, b = sample[self.white_index, lit], sample[self.black_index, lit]
+        on = ((sample[:N_CODE_FRAMES, lit] - b) > 0.5 * (w - b)).mean(axis=1)
+        lo, hi = ON_FRACTION_BAND
+        bad = [t for t in range(N_CODE_FRAMES) if not lo <= on[t] <= hi]
+        if bad:
+            problems.append(
+                f"{_frames(bad, labels)} {_are(bad)} nearly uniform: on at "
+                + ", ".join(_pct(float(on[t])) for t in bad)
+                + f" of the lit pixels (a code frame is on at {_pct(lo)}..{_pct(hi)})"
+            )
+        return problems
 
     def code_frames(self) -> np.ndarray:
         """``(4, Hp, Wp)`` uint8: the code frames only (what a continuous stream repeats)."""
