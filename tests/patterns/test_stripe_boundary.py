@@ -221,6 +221,10 @@ def test_parameters_and_round_trip() -> None:
         StripeBoundaryParams(ImageSize(200, 8))  # 111 stripes need 222 columns
     with pytest.raises(InputError, match="min_run_px"):
         StripeBoundaryParams(ImageSize(300, 8), min_run_px=0)
+    with pytest.raises(InputError, match="electrons_per_dn"):
+        StripeBoundaryParams(ImageSize(300, 8), electrons_per_dn=0)
+    with pytest.raises(InputError, match="read_noise_dn"):
+        StripeBoundaryParams(ImageSize(300, 8), read_noise_dn=-1)
     codec = StripeBoundaryCodec(StripeBoundaryParams(ImageSize(300, 8), n_stripes=60))
     again = codec_from_dict(json.loads(json.dumps(codec.to_dict())))
     assert again.params == codec.params
@@ -236,3 +240,17 @@ def test_sequence_check_refuses_a_uniform_code_frame() -> None:
     frames[2] = frames[4]  # white shown instead of code frame 2
     with pytest.raises(SequenceError, match="nearly uniform"):
         codec.decode(frames)
+
+
+def test_reported_uncertainty_matches_the_scatter() -> None:
+    """``uncertainty_px`` (the edge-noise model on the captured levels) predicts the decoded u's scatter."""
+    rig = make_virtual_rig("plane", model=scaled_rig_model(RIG_SCALE), rng=SEED + 1)
+    codec = StripeBoundaryCodec(StripeBoundaryParams(rig.model.projector.size))
+    corr = codec.decode(Sequencer(rig.projector, rig.cameras).run(codec.generate()).stacks[0])
+    truth = rig.truth(0)
+    both = corr.valid & truth.lit
+    assert corr.uncertainty_px is not None and np.isfinite(corr.uncertainty_px[both]).all()
+    scatter = float(np.sqrt(np.mean((corr.u_proj - truth.u_proj)[both] ** 2)))
+    reported = float(np.sqrt(np.mean(corr.uncertainty_px[both] ** 2)))
+    print(f"stripe boundary: u scatter {scatter:.4f} px, reported uncertainty {reported:.4f} px")
+    assert 1 / LIMIT_FACTOR <= scatter / reported <= LIMIT_FACTOR

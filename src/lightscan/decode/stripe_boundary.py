@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["find_row_boundaries"]
+__all__ = ["boundary_sigma_px", "find_row_boundaries"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -107,3 +107,76 @@ def find_row_boundaries(norm: np.ndarray, lit: np.ndarray, min_run: int = 2) -> 
     out = np.empty((norm.shape[1] * norm.shape[2] // 2 + 1, 5), dtype=np.float64)
     n = _scan(norm, lit, int(min_run), out)
     return out[:n].copy()
+
+
+def boundary_sigma_px(
+    frames: np.ndarray,
+    white: np.ndarray,
+    black: np.ndarray,
+    found: np.ndarray,
+    electrons_per_dn: float,
+    read_noise_dn: float,
+) -> np.ndarray:
+    """First-order standard deviation (camera px) of each boundary column of :func:`find_row_boundaries`.
+
+    Each frame that changes across the boundary gives ``x_t = x0 + (0.5 - n_a) / (n_b - n_a)``
+    between the pixels ``x0 = floor(x)`` and ``x0 + 1``; the boundary column is their mean.
+    The frames' own noise averages over them, the references' noise is shared; the noise of
+    a pixel at level ``L`` DN is ``L / electrons_per_dn + read_noise_dn**2 + 1/12`` DN^2.
+
+    Parameters
+    ----------
+    frames : (T, H, W) float
+        The code frames (DN).
+    white, black : (H, W) float
+        The references (DN).
+    found : (n, 5) float
+        Transitions from :func:`find_row_boundaries`.
+    electrons_per_dn, read_noise_dn : float
+        The camera's conversion gain (e-/DN) and read noise (DN).
+
+    Returns
+    -------
+    (n,) float64
+        NaN where a crossing pair has no contrast.
+    """
+    rows = found[:, 0].astype(np.int64)
+    xc = found[:, 1]
+    diff = found[:, 2].astype(np.int64) ^ found[:, 3].astype(np.int64)
+    w = frames.shape[2]
+    x0 = np.clip(np.floor(xc).astype(np.int64), 0, w - 2)
+
+    def var(level: np.ndarray) -> np.ndarray:
+        return np.maximum(level, 0.0) / electrons_per_dn + read_noise_dn**2 + 1.0 / 12.0
+
+    ca = white[rows, x0] - black[rows, x0]
+    cb = white[rows, x0 + 1] - black[rows, x0 + 1]
+    m = np.zeros(len(xc))
+    own = np.zeros(len(xc))
+    wa = np.zeros(len(xc))
+    ba = np.zeros(len(xc))
+    wb = np.zeros(len(xc))
+    bb = np.zeros(len(xc))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for t in range(frames.shape[0]):
+            on = ((diff >> t) & 1).astype(bool)
+            ia, ib = frames[t, rows, x0], frames[t, rows, x0 + 1]
+            na, nb = (ia - black[rows, x0]) / ca, (ib - black[rows, x0 + 1]) / cb
+            delta = nb - na
+            f = (0.5 - na) / delta
+            da = np.where(on, -(1.0 - f) / delta, 0.0)
+            db = np.where(on, -f / delta, 0.0)
+            m += on
+            own += da**2 * var(ia) / ca**2 + db**2 * var(ib) / cb**2
+            wa += da * (-na / ca)
+            ba += da * ((na - 1.0) / ca)
+            wb += db * (-nb / cb)
+            bb += db * ((nb - 1.0) / cb)
+        shared = (
+            wa**2 * var(white[rows, x0])
+            + ba**2 * var(black[rows, x0])
+            + wb**2 * var(white[rows, x0 + 1])
+            + bb**2 * var(black[rows, x0 + 1])
+        )
+        sigma = np.sqrt(own + shared) / m
+    return np.where(np.isfinite(sigma), sigma, np.nan)

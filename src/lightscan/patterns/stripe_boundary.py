@@ -49,7 +49,7 @@ from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan.decode.binarize import default_min_contrast
-from lightscan.decode.stripe_boundary import find_row_boundaries
+from lightscan.decode.stripe_boundary import boundary_sigma_px, find_row_boundaries
 from lightscan.patterns._base import Codec
 from lightscan.patterns._params import params_from_dict, params_to_dict
 from lightscan.patterns._sanity import _are, _frames, _pct, reference_problems
@@ -133,6 +133,10 @@ class StripeBoundaryParams:
     max_neighbour_stripes : int
         The slope ``du/dx`` at a boundary comes from detected boundaries at most this many
         stripes away in the same row; boundaries without such a neighbour are dropped.
+    electrons_per_dn : float
+        Camera conversion gain for ``uncertainty_px`` (e-/DN).
+    read_noise_dn : float
+        Camera read noise for ``uncertainty_px`` (DN).
     """
 
     projector_size: ImageSize
@@ -140,6 +144,8 @@ class StripeBoundaryParams:
     min_contrast: float | None = None
     min_run_px: int = 2
     max_neighbour_stripes: int = 2
+    electrons_per_dn: float = 10_000.0 / 255.0
+    read_noise_dn: float = 0.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.projector_size, ImageSize):
@@ -161,6 +167,12 @@ class StripeBoundaryParams:
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise InputError(f"{name}: expected an integer >= 1, got {v!r}")
             object.__setattr__(self, name, int(v))
+        for name, positive in (("electrons_per_dn", True), ("read_noise_dn", False)):
+            v = getattr(self, name)
+            number = not isinstance(v, bool) and isinstance(v, (int, float, np.integer, np.floating))
+            if not number or not np.isfinite(v) or v < 0 or (positive and v == 0):
+                raise InputError(f"{name}: expected a finite number {'> 0' if positive else '>= 0'}, got {v!r}")
+            object.__setattr__(self, name, float(v))
 
     def to_dict(self) -> dict[str, Any]:
         return params_to_dict(self)
@@ -272,16 +284,22 @@ class StripeBoundaryCodec(Codec):
         return frames
 
     def _boundaries_to_correspondence(
-        self, found: np.ndarray, index: np.ndarray, shape: tuple[int, int], contrast: np.ndarray | None
+        self,
+        found: np.ndarray,
+        index: np.ndarray,
+        shape: tuple[int, int],
+        contrast: np.ndarray | None,
+        sigma_x: np.ndarray | None = None,
     ) -> Correspondence:
         """Sparse correspondence from detected boundaries (rows, sub-pixel columns, boundary indices)."""
         _h, w = shape
         u_map = np.full(shape, np.nan)
         keep = index >= 0
         rows, xs, idx = found[keep, 0].astype(np.int64), found[keep, 1], index[keep]
+        sx = np.full(len(xs), np.nan) if sigma_x is None else sigma_x[keep]
         ub = self._boundary_u[idx]
         order = np.lexsort((xs, rows))
-        rows, xs, idx, ub = rows[order], xs[order], idx[order], ub[order]
+        rows, xs, idx, ub, sx = rows[order], xs[order], idx[order], ub[order], sx[order]
         slope = np.full(len(xs), np.nan)
         max_gap = self._params.max_neighbour_stripes
         same_prev = np.zeros(len(xs), dtype=bool)
@@ -299,12 +317,17 @@ class StripeBoundaryCodec(Codec):
         u = ub + (cols - xs) * slope
         u_map[rows[ok], cols[ok]] = u[ok]
         valid = np.isfinite(u_map)
+        uncertainty = None
+        if sigma_x is not None:
+            uncertainty = np.full(shape, np.nan, dtype=np.float32)
+            uncertainty[rows[ok], cols[ok]] = (slope[ok] * sx[ok]).astype(np.float32)
         return Correspondence(
             u_proj=u_map,
             v_proj=None,
             valid=valid,
             projector_size=self._params.projector_size,
             contrast=contrast,
+            uncertainty_px=uncertainty,
         )
 
     def decode(self, captures: np.ndarray, *, check: bool = True) -> Correspondence:
@@ -321,7 +344,9 @@ class StripeBoundaryCodec(Codec):
         -------
         Correspondence
             Sparse: ``valid`` only at the pixel nearest each decoded boundary, ``u_proj``
-            there (px); ``contrast`` (DN) everywhere.
+            there (px) and ``uncertainty_px`` (first-order edge noise of the parameters' camera
+            model, see :func:`~lightscan.decode.stripe_boundary.boundary_sigma_px`);
+            ``contrast`` (DN) everywhere.
 
         Raises
         ------
@@ -342,7 +367,10 @@ class StripeBoundaryCodec(Codec):
         norm = np.where(lit, norm, np.float32(0.0))
         found = find_row_boundaries(norm, lit, self._params.min_run_px)
         index = self.boundary_index(found[:, 2], found[:, 3]) if len(found) else np.zeros(0, dtype=np.int64)
-        return self._boundaries_to_correspondence(found, index, contrast.shape, contrast.astype(np.float32))
+        p = self._params
+        read = p.read_noise_dn if np.issubdtype(stack.dtype, np.integer) else 0.0
+        sigma_x = boundary_sigma_px(data[:N_CODE_FRAMES], white, black, found, p.electrons_per_dn, read)
+        return self._boundaries_to_correspondence(found, index, contrast.shape, contrast.astype(np.float32), sigma_x)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> StripeBoundaryCodec:
