@@ -545,7 +545,9 @@ def scan_virtual(
     cameras sharing the projector, each camera is decoded and triangulated on its own
     (``cam<i>/captures``, ``cam<i>/decoded.npz``, ``cam<i>/pointmap.npz``, world frame) and
     ``cloud.ply`` / ``cloud.xyz`` hold the fused cloud: the valid points of every camera
-    in the rig's world frame (camera 0's frame). The manifest lists every camera with
+    in the rig's world frame (camera 0's frame); ``cloud_fused.ply`` merges the cameras where
+    they overlap by each point's uncertainty, without duplicates, with per-point
+    ``uncertainty_mm`` (:func:`~lightscan.cloud.fusion.fuse_weighted`). The manifest lists every camera with
     its own ground-truth error (``cameras[i]["stats"]``); its ``stats`` describe the
     fused cloud (error, ``points_per_camera``, ``coverage_gain``: the points the other
     cameras add where camera 0 reconstructed nothing, as a fraction of camera 0's points).
