@@ -48,6 +48,7 @@ PARAMS: dict[str, dict] = {
     "stripe_boundary": dict(n_stripes=16),
     "ramp": dict(),
     "rainbow": dict(),
+    "debruijn": dict(stripe_width_px=4),
 }
 #: Binary codes decode to the stripe centre exactly.
 BINARY_CODECS = ("gray", "binary", "xor02", "xor04", "maxminsw", "ensemble")
@@ -89,11 +90,15 @@ OWN_BOUND_PX.update(
         "rainbow": 0.5 / 255 * 60 / 300 * (SIZE.width - 1),
     }
 )
+#: De Bruijn stripes: exact edges.
+OWN_BOUND_PX["debruijn"] = 1e-9
 #: Colour codecs: RGB frames and captures.
-COLOUR_CODECS = ("rainbow",)
+COLOUR_CODECS = ("rainbow", "debruijn")
 #: Sparse codecs (valid only at some pixels) and the least valid fraction of their own frames: one pixel per
 #: 4 px stripe boundary on 15 of 16 boundaries.
 SPARSE_VALID_FRACTION = {"stripe_boundary": 15 / 64}
+#: De Bruijn stripes of 4 px: one pixel per edge, 15 edges per row.
+SPARSE_VALID_FRACTION["debruijn"] = 15 / 64
 
 FAMILIES = sorted(CODEC_FAMILIES)
 

@@ -5,6 +5,7 @@
 
 from lightscan._core.colour import LUMA_WEIGHTS_RGB, rgb_to_grey
 from lightscan.patterns._base import Codec, CodecParams
+from lightscan.patterns.debruijn import DeBruijnCodec, DeBruijnParams
 from lightscan.patterns.direct import RainbowCodec, RainbowParams, RampCodec, RampParams
 from lightscan.patterns.ensemble import EnsembleCodec, EnsembleParams
 from lightscan.patterns.gray import (
@@ -47,6 +48,8 @@ from lightscan.patterns.slstudio_phase import (
 from lightscan.patterns.stripe_boundary import BoundaryTracker, StripeBoundaryCodec, StripeBoundaryParams
 
 __all__ = [
+    "DeBruijnCodec",
+    "DeBruijnParams",
     "CODEC_FAMILIES",
     "LUMA_WEIGHTS_RGB",
     "Codec",

@@ -14,6 +14,7 @@ from typing import Any
 from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
 from lightscan.patterns._base import Codec
+from lightscan.patterns.debruijn import DeBruijnCodec
 from lightscan.patterns.direct import RainbowCodec, RampCodec
 from lightscan.patterns.ensemble import EnsembleCodec, EnsembleParams
 from lightscan.patterns.gray import ROBUST_CODES, GrayCodeCodec, GrayCodeParams, RobustGrayCodec, RobustGrayParams
@@ -170,6 +171,7 @@ CODEC_FAMILIES: dict[str, CodecFamily] = {
             (StripeBoundaryCodec, "Hall-Holt-Rusinkiewicz stripe boundaries (4 frames, 111 stripes), sparse u"),
             (RampCodec, "intensity-ratio grey ramp with white and black (direct codification, noise sensitive)"),
             (RainbowCodec, "rainbow hue ramp with white, black and primaries (colour, direct, noise sensitive)"),
+            (DeBruijnCodec, "De Bruijn colour stripes (one shot, 5 colours window 3: 125 stripes), sparse u at edges"),
         )
     },
 }
