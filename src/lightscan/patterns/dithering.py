@@ -34,6 +34,7 @@ from lightscan.patterns._base import Codec
 __all__ = [
     "BINARIZE_METHODS",
     "DITHER_METHODS",
+    "SQUARE_THRESHOLD",
     "BinaryDefocusCodec",
     "bayer_matrix",
     "binarize",
@@ -44,6 +45,10 @@ __all__ = [
 DITHER_METHODS = ("ordered", "error_diffusion")
 #: Spatial binarization methods of binary defocusing.
 BINARIZE_METHODS = ("square", "bayer", "floyd_steinberg")
+#: ``"square"`` binarization: on from this level up. A fringe's mean is 127.5; its zero crossings round to 127 or
+#: 128 depending on the last bit of the cosine, so both count as on: the square wave stays symmetric about each
+#: crest (a one-sided rule would move it by half a pixel at even pitches, 0.2 rad at 16 px).
+SQUARE_THRESHOLD = 127
 
 
 def _check_frames(frames: Any, name: str = "frames") -> np.ndarray:
@@ -164,8 +169,8 @@ def binarize(frames: Any, *, method: str = "square", bayer_order: int = 3) -> np
     ----------
     frames : (T, Hp, Wp) or (Hp, Wp) uint8
     method : {"square", "bayer", "floyd_steinberg"}
-        ``"square"``: on where the level is >= 128 (a sinusoid becomes a square wave of
-        the same phase); ``"bayer"``: ordered dither with the ``2**bayer_order`` Bayer
+        ``"square"``: on where the level is >= :data:`SQUARE_THRESHOLD` (a sinusoid
+        becomes a square wave of the same phase); ``"bayer"``: ordered dither with the ``2**bayer_order`` Bayer
         matrix; ``"floyd_steinberg"``: error diffusion.
     bayer_order : int
         Size exponent of the Bayer matrix (3: 8x8).
@@ -181,7 +186,7 @@ def binarize(frames: Any, *, method: str = "square", bayer_order: int = 3) -> np
 
     Examples
     --------
-    >>> binarize(np.array([[0, 100, 128, 255]], np.uint8)).tolist()
+    >>> binarize(np.array([[0, 100, 127, 255]], np.uint8)).tolist()
     [[0, 0, 255, 255]]
     """
     f = _check_frames(frames)
@@ -191,7 +196,7 @@ def binarize(frames: Any, *, method: str = "square", bayer_order: int = 3) -> np
     out = np.empty_like(stack)
     for t, frame in enumerate(stack):
         if method == "square":
-            out[t] = np.where(frame >= 128, 255, 0)
+            out[t] = np.where(frame >= SQUARE_THRESHOLD, 255, 0)
         elif method == "bayer":
             m = bayer_matrix(bayer_order)
             h, w = frame.shape
