@@ -42,13 +42,14 @@ class CodecName(StrEnum):
     stripe_boundary = "stripe_boundary"
     ramp = "ramp"
     rainbow = "rainbow"
+    debruijn = "debruijn"
 
 
 #: SLStudio's further phase codecs: fixed layouts (their only option is the modulation floor).
 SLSTUDIO_PHASE_CODECS = tuple(c for c in CodecName if c.value.startswith("slstudio_"))
 
 #: Codecs with their own fixed layouts (u only; their only option here is --min-contrast).
-OWN_LAYOUT_CODECS = (CodecName.nary, CodecName.stripe_boundary, CodecName.ramp, CodecName.rainbow)
+OWN_LAYOUT_CODECS = (CodecName.nary, CodecName.stripe_boundary, CodecName.ramp, CodecName.rainbow, CodecName.debruijn)
 
 #: Codecs made of sinusoidal fringes (take --steps, --pitch, --frequencies).
 FRINGE_CODECS = (CodecName.phase, CodecName.phase_cue, CodecName.heterodyne, CodecName.gray_phase)
