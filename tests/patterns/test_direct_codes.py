@@ -122,17 +122,18 @@ def test_rainbow_plane_rms_is_at_its_noise_limit() -> None:
     assert 1 / LIMIT_FACTOR <= figures["ratio"] <= LIMIT_FACTOR
 
 
-def test_ramp_uncertainty_matches_its_scatter() -> None:
-    """The codec's own ``uncertainty_px`` (Poisson model of the captured levels) predicts its scatter."""
-    rig = _rig(colour=False)
-    codec = codec_from_name("ramp", rig.model.projector.size)
+@pytest.mark.parametrize("name", ["ramp", "rainbow"])
+def test_reported_uncertainty_matches_the_scatter(name: str) -> None:
+    """The codec's own ``uncertainty_px`` (first-order noise of the captured levels) predicts its scatter."""
+    rig = _rig(colour=name == "rainbow")
+    codec = codec_from_name(name, rig.model.projector.size)
     stack = Sequencer(rig.projector, rig.cameras).run(codec.generate()).stacks[0]
     corr = codec.decode(stack)
     truth = rig.truth(0)
     both = corr.valid & truth.lit
     scatter = float(np.sqrt(np.mean((corr.u_proj - truth.u_proj)[both] ** 2)))
     predicted = float(np.sqrt(np.mean(corr.uncertainty_px[both] ** 2)))
-    print(f"ramp: scatter {scatter:.3f} px, reported uncertainty {predicted:.3f} px")
+    print(f"{name}: u scatter {scatter:.3f} px, reported uncertainty {predicted:.3f} px")
     assert 1 / LIMIT_FACTOR <= scatter / predicted <= LIMIT_FACTOR
 
 
@@ -186,6 +187,7 @@ def test_layouts() -> None:
         (RampParams, dict(projector_size=ImageSize(8, 4), read_noise_dn=-1), "read_noise_dn"),
         (RainbowParams, dict(projector_size=ImageSize(8, 4), hue_max_deg=360), "hue_max_deg"),
         (RainbowParams, dict(projector_size=ImageSize(8, 4), min_saturation=1.0), "min_saturation"),
+        (RainbowParams, dict(projector_size=ImageSize(8, 4), electrons_per_dn=-2), "electrons_per_dn"),
         (RainbowParams, dict(projector_size=(8, 4)), "projector_size"),
     ],
 )

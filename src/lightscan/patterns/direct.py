@@ -83,6 +83,16 @@ def _check_size(size: Any) -> None:
         raise InputError(f"projector_size: expected at least 2 columns for a ramp, got {size}")
 
 
+def _check_noise_model(params: Any) -> None:
+    """Validate and normalize ``electrons_per_dn`` (> 0) and ``read_noise_dn`` (>= 0) of a params dataclass."""
+    gain = _check_number(params.electrons_per_dn, "electrons_per_dn", lo=0, allow_none=False)
+    object.__setattr__(params, "electrons_per_dn", gain)
+    rn = _check_number(params.read_noise_dn, "read_noise_dn", allow_none=False)
+    if rn is None or rn < 0:
+        raise InputError(f"read_noise_dn: expected a number >= 0, got {params.read_noise_dn!r}")
+    object.__setattr__(params, "read_noise_dn", rn)
+
+
 def _between_problems(
     sample: np.ndarray, frame: int, white: int, black: int, lit: np.ndarray, labels: tuple[str, ...]
 ) -> list[str]:
@@ -134,13 +144,7 @@ class RampParams:
     def __post_init__(self) -> None:
         _check_size(self.projector_size)
         _check_number(self.min_contrast, "min_contrast")
-        object.__setattr__(
-            self, "electrons_per_dn", _check_number(self.electrons_per_dn, "electrons_per_dn", lo=0, allow_none=False)
-        )
-        rn = _check_number(self.read_noise_dn, "read_noise_dn", allow_none=False)
-        if rn is None or rn < 0:
-            raise InputError(f"read_noise_dn: expected a number >= 0, got {self.read_noise_dn!r}")
-        object.__setattr__(self, "read_noise_dn", rn)
+        _check_noise_model(self)
 
     def to_dict(self) -> dict[str, Any]:
         return params_to_dict(self)
@@ -322,15 +326,22 @@ class RainbowParams:
     min_saturation : float
         Pixels whose recovered drive has ``max - min`` below this fraction of the full
         drive are masked (no usable hue).
+    electrons_per_dn : float
+        Camera conversion gain for the shot-noise part of ``uncertainty_px`` (e-/DN).
+    read_noise_dn : float
+        Camera read noise for ``uncertainty_px`` (DN).
     """
 
     projector_size: ImageSize
     hue_max_deg: float = 300.0
     min_contrast: float | None = None
     min_saturation: float = 0.5
+    electrons_per_dn: float = 10_000.0 / 255.0
+    read_noise_dn: float = 0.5
 
     def __post_init__(self) -> None:
         _check_size(self.projector_size)
+        _check_noise_model(self)
         hue = _check_number(self.hue_max_deg, "hue_max_deg", lo=0, allow_none=False)
         if hue is None or hue > MAX_HUE_DEG:
             raise InputError(f"hue_max_deg: expected a number in (0, {MAX_HUE_DEG}], got {self.hue_max_deg!r}")
@@ -482,13 +493,44 @@ class RainbowCodec(Codec):
         span = p.projector_size.width - 1
         u = np.clip(hue / p.hue_max_deg, 0.0, 1.0) * span
         valid &= np.isfinite(u)
+        read = p.read_noise_dn if np.issubdtype(stack.dtype, np.integer) else 0.0
+        sigma = self._sigma_u(data, safe, drive, read)
         return Correspondence(
             u_proj=np.where(valid, u, np.nan),
             v_proj=None,
             valid=valid,
             projector_size=p.projector_size,
             contrast=contrast.astype(np.float32),
+            uncertainty_px=np.where(valid, sigma, np.nan).astype(np.float32),
         )
+
+    def _sigma_u(self, data: np.ndarray, response: np.ndarray, drive: np.ndarray, read_noise_dn: float) -> np.ndarray:
+        """First-order sigma of u (px) from the camera noise of every frame used (see the class docstring).
+
+        ``p = M^-1 (I - B)`` with ``M``'s columns ``P_k - B``: ``dp = M^-1 e``, ``e = dI - sum_k p_k dP_k
+        + (sum_k p_k - 1) dB``, independent per channel; the hue's gradient ``g`` in the sextant of ``p``
+        (``hue = 60 (k +- (mid - min) / (max - min))``) gives ``var(hue) = sum_c (M^-T g)_c**2 var(e_c)``.
+        """
+        p = self._params
+
+        def var(level: np.ndarray) -> np.ndarray:
+            return _noise_var(level, p.electrons_per_dn, read_noise_dn)
+
+        order = np.argsort(drive, axis=-1)
+        lo, mid, hi = (np.take_along_axis(drive, order[..., i : i + 1], axis=-1)[..., 0] for i in range(3))
+        span = np.maximum(hi - lo, 1e-12)
+        # the hue grows with the middle channel when it is the one after the top one (R -> G -> B -> R)
+        sign = np.where((order[..., 1] - order[..., 2]) % 3 == 1, 1.0, -1.0)
+        g = np.zeros_like(drive)
+        n = mid - lo
+        for slot, grad in ((2, -n / span**2), (1, 1.0 / span), (0, (n - span) / span**2)):
+            np.put_along_axis(g, order[..., slot : slot + 1], (60.0 * sign * grad)[..., None], axis=-1)
+        q = np.linalg.solve(np.swapaxes(response, -1, -2), g[..., None])[..., 0]  # M^-T g
+        var_e = var(data[0]) + (drive.sum(axis=-1) - 1.0)[..., None] ** 2 * var(data[2])
+        for k in range(3):
+            var_e = var_e + drive[..., k : k + 1] ** 2 * var(data[3 + k])
+        sigma_hue = np.sqrt((q**2 * var_e).sum(axis=-1))
+        return (p.projector_size.width - 1) / p.hue_max_deg * sigma_hue
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RainbowCodec:
