@@ -63,7 +63,7 @@ def test_frames_folder_still_needs_a_calibration(multi_scan, tmp_path: Path) -> 
 
 
 def test_camera_count_is_checked(tmp_path: Path) -> None:
-    result = _run("scan", "--cameras", "3", "--rig-scale", RIG_SCALE, "--out", str(tmp_path / "a"))
+    result = _run("scan", "--cameras", "5", "--rig-scale", RIG_SCALE, "--out", str(tmp_path / "a"))
     assert result.exit_code == 2
     assert "--cameras" in result.output
     result = _run("scan", "--cameras", "2", "--projector", "preview", "--camera", "0", "--out", str(tmp_path / "b"))
