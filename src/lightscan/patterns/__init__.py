@@ -7,6 +7,7 @@ from lightscan._core.colour import LUMA_WEIGHTS_RGB, rgb_to_grey
 from lightscan.patterns._base import Codec, CodecParams
 from lightscan.patterns.debruijn import DeBruijnCodec, DeBruijnParams
 from lightscan.patterns.direct import RainbowCodec, RainbowParams, RampCodec, RampParams
+from lightscan.patterns.dithering import BinaryDefocusCodec, binarize, temporal_dither
 from lightscan.patterns.ensemble import EnsembleCodec, EnsembleParams
 from lightscan.patterns.gray import (
     GrayCodeCodec,
@@ -84,6 +85,9 @@ __all__ = [
     "SLStudioFastRatioCodec",
     "SLStudioMicroCodec",
     "SLStudioModulatedCodec",
+    "BinaryDefocusCodec",
+    "binarize",
+    "temporal_dither",
     "BoundaryTracker",
     "NaryCodec",
     "NaryParams",
