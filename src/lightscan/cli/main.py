@@ -18,6 +18,7 @@ from lightscan.cli import (
     bench_cmd,
     calibrate_cmd,
     cloud_cmd,
+    compare_cmd,
     correct_cmd,
     devices_cmd,
     measure_cmd,
@@ -26,7 +27,7 @@ from lightscan.cli import (
     scan_cmd,
     studio_cmd,
 )
-from lightscan.cli._common import console, err_console
+from lightscan.cli._common import CommandGroup, console, err_console
 
 app = typer.Typer(
     name="lightscan",
@@ -34,6 +35,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=CommandGroup,
 )
 scan_cmd.register(app)
 calibrate_cmd.register(app)
@@ -47,6 +49,7 @@ photometric_cmd.register(app)
 correct_cmd.register(app)
 batch_cmd.register(app)
 studio_cmd.register(app)
+compare_cmd.register(app)
 
 
 @app.command()
