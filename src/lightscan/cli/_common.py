@@ -10,10 +10,20 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 from rich.table import Table
+from typer.core import TyperGroup
 
 from lightscan._core.errors import LightscanError
 
-__all__ = ["LightscanError", "console", "err_console", "fail", "parse_size", "progress", "summary_table"]
+__all__ = [
+    "CommandGroup",
+    "LightscanError",
+    "console",
+    "err_console",
+    "fail",
+    "parse_size",
+    "progress",
+    "summary_table",
+]
 
 console = Console(stderr=False)
 err_console = Console(stderr=True)
@@ -37,6 +47,17 @@ def progress() -> Iterator[Callable[[str, int, int], None]]:
             bar.update(tasks[stage], completed=done, total=total)
 
         yield report
+
+
+class CommandGroup(TyperGroup):
+    """The command group of ``lightscan``: an operating-system error a command did not
+    handle (a name too long, no permission, a full disk) is one red line and exit code 1."""
+
+    def invoke(self, ctx: Any) -> Any:
+        try:
+            return super().invoke(ctx)
+        except OSError as exc:
+            fail(exc)
 
 
 def fail(exc: BaseException) -> NoReturn:
