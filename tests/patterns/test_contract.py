@@ -49,6 +49,7 @@ PARAMS: dict[str, dict] = {
     "ramp": dict(),
     "rainbow": dict(),
     "debruijn": dict(stripe_width_px=4),
+    "line_sweep": dict(lines_per_frame=4),
 }
 #: Binary codes decode to the stripe centre exactly.
 BINARY_CODECS = ("gray", "binary", "xor02", "xor04", "maxminsw", "ensemble")
@@ -92,6 +93,8 @@ OWN_BOUND_PX.update(
 )
 #: De Bruijn stripes: exact edges.
 OWN_BOUND_PX["debruijn"] = 1e-9
+#: The swept line: 1 px lines decode to the column exactly (float64 rounding of the Gray-code unwrap).
+OWN_BOUND_PX["line_sweep"] = 1e-9
 #: Colour codecs: RGB frames and captures.
 COLOUR_CODECS = ("rainbow", "debruijn")
 #: Sparse codecs (valid only at some pixels) and the least valid fraction of their own frames: one pixel per

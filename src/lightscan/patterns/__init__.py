@@ -18,6 +18,7 @@ from lightscan.patterns.gray import (
     gray_encode,
     n_code_bits,
 )
+from lightscan.patterns.line_sweep import LineSweepCodec, LineSweepParams
 from lightscan.patterns.nary import NaryCodec, NaryParams
 from lightscan.patterns.phase_shift import (
     FringeParams,
@@ -89,6 +90,8 @@ __all__ = [
     "binarize",
     "temporal_dither",
     "BoundaryTracker",
+    "LineSweepCodec",
+    "LineSweepParams",
     "NaryCodec",
     "NaryParams",
     "RainbowCodec",

@@ -18,6 +18,7 @@ from lightscan.patterns.debruijn import DeBruijnCodec
 from lightscan.patterns.direct import RainbowCodec, RampCodec
 from lightscan.patterns.ensemble import EnsembleCodec, EnsembleParams
 from lightscan.patterns.gray import ROBUST_CODES, GrayCodeCodec, GrayCodeParams, RobustGrayCodec, RobustGrayParams
+from lightscan.patterns.line_sweep import LineSweepCodec
 from lightscan.patterns.nary import NaryCodec
 from lightscan.patterns.phase_shift import (
     GrayPhaseCodec,
@@ -172,6 +173,7 @@ CODEC_FAMILIES: dict[str, CodecFamily] = {
             (RampCodec, "intensity-ratio grey ramp with white and black (direct codification, noise sensitive)"),
             (RainbowCodec, "rainbow hue ramp with white, black and primaries (colour, direct, noise sensitive)"),
             (DeBruijnCodec, "De Bruijn colour stripes (one shot, 5 colours window 3: 125 stripes), sparse u at edges"),
+            (LineSweepCodec, "a projected line swept across the columns (laser-line scanner), peak frame -> u"),
         )
     },
 }
