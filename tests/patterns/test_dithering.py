@@ -53,6 +53,8 @@ K_VALUES = (2, 4, 8, 16, 32, 64)
 #: Window of the local mean that error diffusion preserves better than rounding (px, along the fringe).
 LOCAL_MEAN_PX = 5
 DEFOCUS_PX = (0.0, 1.0, 2.0, 3.0, 4.0)
+#: The projector's sampled Gaussian (a discrete kernel, reflected at the edges) matches the continuous one within this.
+DEFOCUS_REL_TOL = 0.02
 #: Defocus (projector px) from which the square wave decodes as well as the sinusoid: the 3rd harmonic's ratio to
 #: the fundamental drops by exp(-2 pi**2 sigma**2 (9 - 1) / p**2) = 0.021 at sigma = 2 px = p / 8.
 SQUARE_MATCHES_FROM_PX = (2.0, 3.0, 4.0)
@@ -242,3 +244,20 @@ def test_phase_rms_vs_projector_defocus(model) -> None:
     # the blur does not remove, Floyd-Steinberg's smaller than Bayer's
     for s in DEFOCUS_PX[1:]:
         assert table[("floyd_steinberg", s)][0] < table[("bayer", s)][0], s
+
+
+def test_projector_defocus_attenuates_a_fringe_as_a_gaussian(model) -> None:
+    """The renderer's projector defocus: a fringe of pitch p keeps exp(-2 pi**2 sigma**2 / p**2) of its modulation."""
+    codec = codec_from_name("phase", model.projector.size, n_steps=N_STEPS, pitch_px=PITCH_PX)
+    frames = codec.generate()
+    modulation = {}
+    for sigma_p in (0.0, 3.0):
+        settings = RenderSettings(blur_sigma_px=0.0, noise=False, projector_blur_sigma_px=sigma_p)
+        r = Renderer(make_scene("plane", working_distance_mm=500.0), model, 0, settings)
+        wp = codec.wrapped(np.array([r.expected(f) for f in frames]), "u")
+        modulation[sigma_p] = float(np.median(wp.modulation[r.truth.lit]))
+    ratio = modulation[3.0] / modulation[0.0]
+    predicted = math.exp(-2 * math.pi**2 * 3.0**2 / PITCH_PX**2)
+    print(f"\nprojector defocus 3 px on a 16 px fringe: modulation x{ratio:.4f}, Gaussian {predicted:.4f}")
+    # the camera's bilinear sampling of the projector pixels adds its own (small, sigma-independent) loss
+    assert ratio == pytest.approx(predicted, rel=DEFOCUS_REL_TOL)

@@ -5,7 +5,8 @@ ray to the projector, the exact projector coordinates of every surface point, a 
 factor); each :meth:`Renderer.render` then only samples the pattern and applies the
 photometric chain:
 
-1. projector gamma and black level per projector pixel (a 256-entry table),
+1. projector gamma and black level per projector pixel (a 256-entry table), then the
+   projector's defocus if ``projector_blur_sigma_px`` > 0 (Gaussian on the projected light),
 2. exact bilinear sampling at the true projector coordinates (pixel centres at integers),
 3. shading (Lambert or flat) and exposure, plus ambient room light on every surface,
    plus the light of any coloured light source that is on (:mod:`lightscan.sim.lights`),
