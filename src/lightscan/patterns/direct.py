@@ -93,6 +93,19 @@ def _check_noise_model(params: Any) -> None:
     object.__setattr__(params, "read_noise_dn", rn)
 
 
+def _adjugate_det3(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Adjugate ``(..., 3, 3)`` and determinant ``(...)`` of stacked 3x3 matrices (``inverse = adj / det``)."""
+    a = m
+    adj = np.empty_like(a)
+    for i in range(3):
+        for j in range(3):
+            r0, r1 = (j + 1) % 3, (j + 2) % 3  # cofactor of (j, i), cyclic indices carry the sign
+            c0, c1 = (i + 1) % 3, (i + 2) % 3
+            adj[..., i, j] = a[..., r0, c0] * a[..., r1, c1] - a[..., r0, c1] * a[..., r1, c0]
+    det = (a[..., 0, :] * adj[..., :, 0]).sum(axis=-1)
+    return adj, det
+
+
 def _between_problems(
     sample: np.ndarray, frame: int, white: int, black: int, lit: np.ndarray, labels: tuple[str, ...]
 ) -> list[str]:
@@ -477,13 +490,13 @@ class RainbowCodec(Codec):
         # per-pixel response: column k = camera RGB of primary k minus black
         response = np.stack([data[3 + k] - black for k in range(3)], axis=-1)  # (H, W, 3 channels, 3 primaries)
         response = np.where(finite[..., None, None], response, 0.0)
-        det = np.linalg.det(response)
+        adjugate, det = _adjugate_det3(response)
         scale = np.maximum(contrast, 1e-12) ** 3
         invertible = np.abs(det) > 1e-3 * scale
         valid &= invertible
-        safe = np.where(valid[..., None, None], response, np.eye(3))
+        inverse = adjugate / np.where(invertible, det, 1.0)[..., None, None]
         signal = np.where(finite[..., None], data[0] - black, 0.0)
-        drive = np.linalg.solve(safe, signal[..., None])[..., 0]
+        drive = np.einsum("...ij,...j->...i", inverse, signal)
         saturation = drive.max(axis=-1) - drive.min(axis=-1)
         valid &= saturation >= p.min_saturation
         hue = hue_deg(drive)
@@ -494,7 +507,7 @@ class RainbowCodec(Codec):
         u = np.clip(hue / p.hue_max_deg, 0.0, 1.0) * span
         valid &= np.isfinite(u)
         read = p.read_noise_dn if np.issubdtype(stack.dtype, np.integer) else 0.0
-        sigma = self._sigma_u(data, safe, drive, read)
+        sigma = self._sigma_u(data, inverse, drive, read)
         return Correspondence(
             u_proj=np.where(valid, u, np.nan),
             v_proj=None,
@@ -504,7 +517,7 @@ class RainbowCodec(Codec):
             uncertainty_px=np.where(valid, sigma, np.nan).astype(np.float32),
         )
 
-    def _sigma_u(self, data: np.ndarray, response: np.ndarray, drive: np.ndarray, read_noise_dn: float) -> np.ndarray:
+    def _sigma_u(self, data: np.ndarray, inverse: np.ndarray, drive: np.ndarray, read_noise_dn: float) -> np.ndarray:
         """First-order sigma of u (px) from the camera noise of every frame used (see the class docstring).
 
         ``p = M^-1 (I - B)`` with ``M``'s columns ``P_k - B``: ``dp = M^-1 e``, ``e = dI - sum_k p_k dP_k
@@ -525,7 +538,7 @@ class RainbowCodec(Codec):
         n = mid - lo
         for slot, grad in ((2, -n / span**2), (1, 1.0 / span), (0, (n - span) / span**2)):
             np.put_along_axis(g, order[..., slot : slot + 1], (60.0 * sign * grad)[..., None], axis=-1)
-        q = np.linalg.solve(np.swapaxes(response, -1, -2), g[..., None])[..., 0]  # M^-T g
+        q = np.einsum("...ji,...j->...i", inverse, g)  # M^-T g
         var_e = var(data[0]) + (drive.sum(axis=-1) - 1.0)[..., None] ** 2 * var(data[2])
         for k in range(3):
             var_e = var_e + drive[..., k : k + 1] ** 2 * var(data[3 + k])
