@@ -98,5 +98,5 @@ def test_virtual_two_cameras(app, tmp_path: Path) -> None:
     doc = json.loads((out / "rig.json").read_text())
     assert len(doc["rig"]["cameras"]) == 2
     assert "Errors against the true rig" in (out / "report.md").read_text()
-    res = _run(app, ["calibrate", "virtual", "--cameras", "3"])
+    res = _run(app, ["calibrate", "virtual", "--cameras", "5"])
     assert res.exit_code != 0 and "Traceback" not in res.output

@@ -448,7 +448,13 @@ def virtual_cmd(
     report_format: FormatOpt = ReportFormat.markdown,
     overwrite: OverwriteOpt = False,
     cameras: Annotated[
-        int, typer.Option(min=1, max=2, help="Cameras of the virtual rig (2: the second mirrors the first).")
+        int,
+        typer.Option(
+            min=1,
+            max=4,
+            help="Cameras of the virtual rig (2: the second mirrors the first about the projector; "
+            "3 and 4: cameras above and below the projector).",
+        ),
     ] = 1,
     board: Annotated[
         VirtualBoard, typer.Option(help="Board type (rendered under the codes).")
