@@ -28,6 +28,8 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("inputs")
     scan_virtual(root / "gray", scene="plane", rig_scale=RIG_SCALE)
     scan_virtual(root / "phase", scene="plane", codec="phase", codec_params={"n_steps": 5}, rig_scale=RIG_SCALE)
+    # As many fringe frames as the Gray scan has frames: the frame count alone cannot tell them apart.
+    scan_virtual(root / "phase20", scene="plane", codec="phase", codec_params={"n_steps": 20}, rig_scale=RIG_SCALE)
     small, large = scaled_rig_model(RIG_SCALE), scaled_rig_model(2 * RIG_SCALE)
     other = RigModel.single(large.cameras[0], small.projector, small.proj_from_cam(0))
     save_rig_calibration(root / "other_camera_rig.json", RigCalibration(other, source="a rig with a larger camera"))
@@ -44,6 +46,19 @@ def _cases(root: Path, out: Path) -> dict[str, tuple[list[str], tuple[str, ...]]
         "wrong layout": (["reconstruct", caps, "-c", rig, "--layout", "slstudio", "--out", str(out)], ("frames",)),
         "phase captures as gray": (
             ["reconstruct", str(root / "phase" / "cam0" / "captures"), "-c", rig, "--codec", "gray", "--out", str(out)],
+            ("frames", "gray"),
+        ),
+        "fringe captures with the Gray frame count as gray": (
+            [
+                "reconstruct",
+                str(root / "phase20" / "cam0" / "captures"),
+                "-c",
+                rig,
+                "--codec",
+                "gray",
+                "--out",
+                str(out),
+            ],
             ("frames", "gray"),
         ),
         "rig of another camera size": (
