@@ -507,8 +507,9 @@ class SLStudioFastRatioCodec(_SLStudioCodec):
     ===== =========== ==========================================
 
     Decoding: ``r = (I2 - I0) / (I1 - I0)`` and, with ``h = 128 / 255`` the light of the
-    half frame, ``u = (W - 1) (h + r (1 - h))`` (SLStudio takes ``h = 1/2`` and scales by
-    ``W``, a stretch of about 1/W and an offset of about W / 510 px). The ratio cancels albedo, shading and ambient light. With
+    half frame, ``u = (W - 1) (h + r (1 - h))``. (SLStudio takes ``h = 1/2`` and scales by
+    ``W``: its coordinate is off by about ``-W / 254`` px at column 0 to +1 px at the last
+    column, -7.2 to +1 px for a 1824 px wide projector.) The ratio cancels albedo, shading and ambient light. With
     ``G = (I1 - I0) / (1 - h)`` (``contrast``: white minus black) and noise ``sigma_k`` per frame,
     ``uncertainty_px = (W - 1) / G * sqrt(sigma_2**2 + r**2 sigma_1**2 + (1 - r)**2 sigma_0**2)``.
     The ramp's own 8-bit levels limit it further to ``(W - 1) / 255 / sqrt(12)`` px RMS.
@@ -736,7 +737,7 @@ class SLStudioModulatedCodec(_SLStudioCodec):
 
     def _sequence_problems(self, sample: np.ndarray, dtype: Any) -> list[str]:
         groups = [((3 * x, 3 * x + 1, 3 * x + 2), _THREE) for x in range(3)] + [((9, 10, 11), _THREE)]
-        # the dark fringe phases have no carrier: judge the carrier groups together
+        # the first carrier group (modulated wherever its fringe is not dark: the median sees it) and the cue
         return fringe_problems(sample, groups[:1] + groups[3:], self.LABELS, default_min_contrast(dtype))
 
     def _decode(self, f: np.ndarray, dtype: np.dtype, ok: np.ndarray) -> Correspondence:
