@@ -144,6 +144,7 @@ def test_sequence_check_refuses_swapped_grey_levels() -> None:
         (dict(n_digits=0), "n_digits"),
         (dict(n_levels=4, n_digits=4), "exceed the projector width"),
         (dict(min_contrast=float("nan")), "min_contrast"),
+        (dict(max_jump_stripes=0), "max_jump_stripes"),
     ],
 )
 def test_bad_parameters_name_themselves(kwargs: dict, match: str) -> None:
@@ -157,3 +158,21 @@ def test_round_trip() -> None:
     assert again.params == codec.params and again.n_frames == 4 + 2 + 1
     with pytest.raises(InputError, match="name"):
         NaryCodec.from_dict({**codec.to_dict(), "name": "gray"})
+
+
+#: On the sphere (depth edges against the back plane, shadows) pixels decoded to a non-neighbouring stripe: blur
+#: mixes two surfaces at the occluding edge; the jump mask drops most of them.
+MAX_WRONG_ON_SPHERE = 1e-3
+
+
+def test_depth_edges_on_the_sphere() -> None:
+    rig = make_virtual_rig("sphere", model=scaled_rig_model(RIG_SCALE), rng=SEED)
+    codec = codec_from_name("nary", rig.model.projector.size)
+    corr = codec.decode(_stack(rig, codec))
+    truth = rig.truth(0)
+    both = corr.valid & truth.lit
+    width = rig.model.projector.size.width / codec.n_stripes
+    wrong = float((np.abs(corr.u_proj - truth.u_proj)[both] > WRONG_STRIPE_WIDTHS * width).mean())
+    print(f"nary on the sphere: valid {both.mean():.3f}, wrong stripes {wrong:.5f}")
+    assert both.sum() > 0.9 * truth.lit.sum()
+    assert wrong <= MAX_WRONG_ON_SPHERE

@@ -43,6 +43,7 @@ from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
 from lightscan.decode.binarize import default_min_contrast
+from lightscan.decode.filters import jump_mask
 from lightscan.patterns._base import Codec
 from lightscan.patterns._params import params_from_dict, params_to_dict
 from lightscan.patterns._sanity import _frames, _pct, reference_problems
@@ -99,12 +100,18 @@ class NaryParams:
         Digit frames, K >= 1; ``N**K`` stripes, at most the projector width.
     min_contrast : float or None
         Smallest accepted ``white - black`` (DN); ``None``: 4 % of the dtype's full scale.
+    max_jump_stripes : float or None
+        Pixels next to a jump of the decoded u larger than this many stripe widths (between
+        4-neighbours) are masked: at depth edges the lens blur mixes two surfaces and a pixel
+        may read digits of both (see :func:`lightscan.decode.filters.jump_mask`). Default 4;
+        ``None`` disables.
     """
 
     projector_size: ImageSize
     n_levels: int = 4
     n_digits: int = 3
     min_contrast: float | None = None
+    max_jump_stripes: float | None = 4.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.projector_size, ImageSize):
@@ -123,6 +130,11 @@ class NaryParams:
             c = self.min_contrast
             if isinstance(c, bool) or not isinstance(c, (int, float, np.integer, np.floating)) or not np.isfinite(c):
                 raise InputError(f"min_contrast: expected a finite number (DN) or None, got {c!r}")
+        j = self.max_jump_stripes
+        if j is not None and (
+            isinstance(j, bool) or not isinstance(j, (int, float, np.integer, np.floating)) or not 0 < j < np.inf
+        ):
+            raise InputError(f"max_jump_stripes: expected a number > 0 or None, got {j!r}")
 
     def to_dict(self) -> dict[str, Any]:
         return params_to_dict(self)
@@ -257,8 +269,8 @@ class NaryCodec(Codec):
         -------
         Correspondence
             ``u_proj`` the stripe centre (px), ``valid`` where ``white - black`` reaches
-            the minimum contrast, ``contrast`` (DN) and ``uncertainty_px`` the stripe's
-            quantization ``width / sqrt(12)``.
+            the minimum contrast and u does not jump by more than ``max_jump_stripes``,
+            ``contrast`` (DN) and ``uncertainty_px`` the stripe's quantization ``width / sqrt(12)``.
 
         Raises
         ------
@@ -288,6 +300,10 @@ class NaryCodec(Codec):
             value += digit * self._weights[k]
         stripe = self._stripe_of_value[value]
         u = np.where(valid, self._centres[stripe], np.nan)
+        if p.max_jump_stripes is not None:
+            width = p.projector_size.width / self.n_stripes
+            valid &= ~jump_mask(u, valid, p.max_jump_stripes * width)
+            u = np.where(valid, u, np.nan)
         sigma = np.where(valid, self._sigma[stripe], np.float32(np.nan)).astype(np.float32)
         return Correspondence(
             u_proj=u,
