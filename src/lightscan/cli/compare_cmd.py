@@ -37,7 +37,7 @@ def compare(
     ] = 0.5,
     speeds: Annotated[
         str, typer.Option("--speeds", help="Speeds of the motion sweep, mm per frame, comma separated.")
-    ] = "0,0.1,0.25,0.5,1",
+    ] = "0,0.25,0.5,1,2,4",
     seed: Annotated[int, typer.Option("--seed", help="Seed of the camera noise.")] = 0,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Write into a non-empty OUT folder.")] = False,
 ) -> None:

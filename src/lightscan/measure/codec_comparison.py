@@ -17,14 +17,21 @@ plane_flatness_mm         spread of the points about their best-fit plane (99th 
 plane_coverage            decoded fraction of the lit plane pixels
 edge_rms_mm               RMS error within ``EDGE_BAND_PX`` of the depth edges of the step block
 edge_outliers             fraction of those points more than ``OUTLIER_MM`` off the surface
+edge_good_ratio           fraction of the edge band's lit pixels reconstructed within
+                          ``OUTLIER_MM``, over the same fraction away from the edges (1: the
+                          edges cost nothing; lower: points missing or wrong at the edges)
 coloured_rms_mm/_coverage the colour-patch sphere scene
 dark_rms_mm/_coverage     a plane of albedo ``DARK_ALBEDO``
 noisy_rms_mm              the plane with read noise ``NOISY_READ_NOISE_DN``
 gi_rms_mm/_coverage       a concave corner with two bounces of interreflection (grey cameras)
-moving_rms_mm/_coverage   a sphere moving sideways at ``speed_mm_per_frame``, against the
-                          truth at the sequence's middle frame
+moving_rms_mm/_coverage   a sphere (r = 40 mm, back plane 60 mm behind) moving sideways (+x) at
+                          ``speed_mm_per_frame``, passing the view's centre at the sequence's
+                          middle frame ``(T - 1) // 2``, against the truth of that frame
 moving_good               fraction of the sphere's lit pixels reconstructed within
                           ``OUTLIER_MM`` of that truth
+break_speed_mm_per_frame  the slowest speed of the sweep at which ``moving_good`` falls below
+                          ``BROKEN_GOOD_RATIO`` times its value at speed 0 (``inf``: not
+                          within the sweep; needs speed 0 in the sweep)
 ========================= ==================================================================
 
 Decodes skip the codecs' sequence checks (``check=False``): the table measures the decode
@@ -97,7 +104,7 @@ NOISY_READ_NOISE_DN = 6.0
 #: Speed of the moving sphere in the table (mm per frame: 30 mm/s at 60 frames/s).
 DEFAULT_SPEED_MM_PER_FRAME = 0.5
 #: Speeds of the motion sweep (mm per frame).
-DEFAULT_SPEEDS_MM_PER_FRAME: tuple[float, ...] = (0.0, 0.1, 0.25, 0.5, 1.0)
+DEFAULT_SPEEDS_MM_PER_FRAME: tuple[float, ...] = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0)
 #: A codec is broken on the moving sphere when its fraction of good points (within ``OUTLIER_MM``)
 #: falls below this fraction of what it reconstructs of the sphere standing still.
 BROKEN_GOOD_RATIO = 0.5
@@ -182,6 +189,7 @@ class CodecResult:
     plane_coverage: float = math.nan
     edge_rms_mm: float = math.nan
     edge_outliers: float = math.nan
+    edge_good_ratio: float = math.nan
     coloured_rms_mm: float = math.nan
     coloured_coverage: float = math.nan
     dark_rms_mm: float = math.nan
@@ -192,6 +200,7 @@ class CodecResult:
     moving_rms_mm: float = math.nan
     moving_coverage: float = math.nan
     moving_good: float = math.nan
+    break_speed_mm_per_frame: float = math.nan
     speed_rms_mm: tuple[float, ...] = ()
     speed_coverage: tuple[float, ...] = ()
     speed_good: tuple[float, ...] = ()
@@ -215,6 +224,8 @@ class CodecResult:
         for key, value in out.items():
             if isinstance(value, float) and math.isnan(value):
                 out[key] = None
+            elif isinstance(value, float) and math.isinf(value):
+                out[key] = "inf"
             elif isinstance(value, tuple):
                 out[key] = [None if isinstance(x, float) and math.isnan(x) else x for x in value]
         return out
@@ -222,7 +233,9 @@ class CodecResult:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> CodecResult:
         """Inverse of :meth:`to_dict`."""
-        values: dict[str, Any] = {k: (math.nan if v is None else v) for k, v in data.items()}
+        values: dict[str, Any] = {
+            k: (math.nan if v is None else math.inf if v == "inf" else v) for k, v in data.items()
+        }
         for key in ("speed_rms_mm", "speed_coverage", "speed_good"):
             values[key] = tuple(math.nan if x is None else float(x) for x in data.get(key, ()))
         values["failures"] = tuple(data.get("failures", ()))
@@ -240,6 +253,7 @@ TABLE_COLUMNS: tuple[str, ...] = (
     "plane_coverage",
     "edge_rms_mm",
     "edge_outliers",
+    "edge_good_ratio",
     "coloured_rms_mm",
     "coloured_coverage",
     "dark_rms_mm",
@@ -250,6 +264,7 @@ TABLE_COLUMNS: tuple[str, ...] = (
     "moving_rms_mm",
     "moving_coverage",
     "moving_good",
+    "break_speed_mm_per_frame",
 )
 
 
@@ -419,16 +434,15 @@ def evaluate_claims(table: ComparisonTable) -> tuple[ClaimVerdict, ...]:
     1. *Time multiplexing is the most accurate*: the best plane RMS of the time-multiplexed
        codecs is below the best of every other category present.
     2. *Spatial codification is one shot but has trouble at discontinuities and on coloured
-       surfaces*: every spatial codec is one-shot; their median edge outlier fraction is above
+       surfaces*: every spatial codec is one-shot; their median ``edge_good_ratio`` is below
        the time codecs' median; their median coloured-scene RMS relative to their plane RMS is
        above the time codecs' median ratio.
     3. *Direct codification is the least accurate and sensitive to noise*: the median plane RMS
        of the direct codecs is above the median of every other category present; their median
        ``noisy_rms_mm / plane_rms_mm`` is above every other category's median.
     4. *On a moving object the one-shot codecs reconstruct where the multi-frame codecs break*:
-       no one-shot codec is broken on the moving sphere and more than half of the multi-frame
-       codecs are; broken: the fraction of good points at the table's speed is below
-       :data:`BROKEN_GOOD_RATIO` times the fraction with the sphere standing still (speed 0 of the sweep).
+       the median break speed of the multi-frame codecs (``break_speed_mm_per_frame``) lies
+       within the sweep and every one-shot codec's break speed is above it.
 
     A claim whose categories have no codec in the table is ``untested``.
 
@@ -473,20 +487,20 @@ def evaluate_claims(table: ComparisonTable) -> tuple[ClaimVerdict, ...]:
         numbers = {
             "spatial_all_one_shot": all(r.one_shot for r in spatial),
             "spatial_frames": [r.frames for r in spatial],
-            "median_edge_outliers_spatial": _median([r.edge_outliers for r in spatial]),
-            "median_edge_outliers_time": _median([r.edge_outliers for r in cats["time"]]),
+            "median_edge_good_ratio_spatial": _median([r.edge_good_ratio for r in spatial]),
+            "median_edge_good_ratio_time": _median([r.edge_good_ratio for r in cats["time"]]),
             "median_coloured_over_plane_rms_spatial": colour_ratio(spatial),
             "median_coloured_over_plane_rms_time": colour_ratio(cats["time"]),
         }
         conds = {
             "one shot": bool(numbers["spatial_all_one_shot"]),
-            "edges": numbers["median_edge_outliers_spatial"] > numbers["median_edge_outliers_time"],
+            "edges": numbers["median_edge_good_ratio_spatial"] < numbers["median_edge_good_ratio_time"],
             "colour": numbers["median_coloured_over_plane_rms_spatial"]
             > numbers["median_coloured_over_plane_rms_time"],
         }
         text = (
-            f"one shot: {conds['one shot']} (frames {numbers['spatial_frames']}); edge outliers "
-            f"{numbers['median_edge_outliers_spatial']:.3g} vs time {numbers['median_edge_outliers_time']:.3g}; "
+            f"one shot: {conds['one shot']} (frames {numbers['spatial_frames']}); good points at edges / away "
+            f"{numbers['median_edge_good_ratio_spatial']:.3g} vs time {numbers['median_edge_good_ratio_time']:.3g}; "
             f"coloured/plane RMS {numbers['median_coloured_over_plane_rms_spatial']:.3g} vs time "
             f"{numbers['median_coloured_over_plane_rms_time']:.3g}"
         )
@@ -524,13 +538,7 @@ def evaluate_claims(table: ComparisonTable) -> tuple[ClaimVerdict, ...]:
     one = [r for r in table.rows if r.one_shot]
     multi = [r for r in table.rows if not r.one_shot]
 
-    speeds = table.speeds_mm_per_frame
-
-    def broken(r: CodecResult) -> bool:
-        still = r.speed_good[speeds.index(0.0)] if 0.0 in speeds else math.nan
-        return not (np.isfinite(still) and r.moving_good >= BROKEN_GOOD_RATIO * still)
-
-    if not one or not multi or 0.0 not in speeds:
+    if not one or not multi or 0.0 not in table.speeds_mm_per_frame:
         out.append(
             ClaimVerdict(
                 claim,
@@ -540,21 +548,23 @@ def evaluate_claims(table: ComparisonTable) -> tuple[ClaimVerdict, ...]:
             )
         )
     else:
+        measured = [r.break_speed_mm_per_frame for r in multi if not math.isnan(r.break_speed_mm_per_frame)]
+        multi_break = float(np.median(measured)) if measured else math.nan
         numbers = {
-            "speed_mm_per_frame": table.speed_mm_per_frame,
-            "one_shot_broken": [r.codec for r in one if broken(r)],
-            "multi_frame_broken_fraction": sum(broken(r) for r in multi) / len(multi),
-            "median_moving_good_one_shot": _median([r.moving_good for r in one]),
-            "median_moving_good_multi_frame": _median([r.moving_good for r in multi]),
+            "speeds_mm_per_frame": list(table.speeds_mm_per_frame),
+            "break_speed_one_shot": {r.codec: r.break_speed_mm_per_frame for r in one},
+            "median_break_speed_multi_frame": multi_break,
+            "multi_frame_broken_within_sweep": sum(math.isfinite(r.break_speed_mm_per_frame) for r in multi),
+            "multi_frame_codecs": len(multi),
         }
         conds = {
-            "one-shot hold": not numbers["one_shot_broken"],
-            "multi break": numbers["multi_frame_broken_fraction"] > 0.5,
+            "multi break": math.isfinite(multi_break),
+            "one-shot hold": all(r.break_speed_mm_per_frame > multi_break for r in one),
         }
         text = (
-            f"at {table.speed_mm_per_frame:g} mm/frame: one-shot broken {numbers['one_shot_broken']}, "
-            f"multi-frame broken {numbers['multi_frame_broken_fraction']:.0%}; median good fraction one-shot "
-            f"{numbers['median_moving_good_one_shot']:.3g} vs multi-frame {numbers['median_moving_good_multi_frame']:.3g}"
+            f"break speed (mm/frame; inf: holds over the sweep up to {max(table.speeds_mm_per_frame):g}): one-shot "
+            + ", ".join(f"{r.codec} {r.break_speed_mm_per_frame:g}" for r in one)
+            + f"; multi-frame median {multi_break:g} ({numbers['multi_frame_broken_within_sweep']} of {len(multi)} break)"
         )
         out.append(ClaimVerdict(claim, _verdict(conds), numbers, text))
     return tuple(out)
@@ -695,8 +705,16 @@ def _measure_codec(
     def steps() -> None:
         r = scenes.renderer("steps", colour)
         pts, valid = _decode_points(codec, _scan(codec, r, frames, rng), model)
-        err, _ = _errors(pts, valid, r.truth, _edge_mask(r.truth, scenes.band_px))
-        values.update(edge_rms_mm=_rms(err), edge_outliers=float(np.mean(err > OUTLIER_MM)) if err.size else math.nan)
+        band = _edge_mask(r.truth, scenes.band_px)
+        err, _ = _errors(pts, valid, r.truth, band)
+        inner, _ = _errors(pts, valid, r.truth, ~band & r.truth.hit)
+        edge_good = np.sum(err <= OUTLIER_MM) / max(int((band & r.truth.lit).sum()), 1)
+        inner_good = np.sum(inner <= OUTLIER_MM) / max(int((~band & r.truth.lit).sum()), 1)
+        values.update(
+            edge_rms_mm=_rms(err),
+            edge_outliers=float(np.mean(err > OUTLIER_MM)) if err.size else math.nan,
+            edge_good_ratio=float(edge_good / inner_good) if inner_good > 0 else math.nan,
+        )
 
     def simple(label: str, prefix: str, with_coverage: bool = True) -> Callable[[], None]:
         def fn() -> None:
@@ -713,18 +731,24 @@ def _measure_codec(
         simple("gi", "gi")()
 
     def moving() -> None:
-        mid = (codec.n_frames - 1) / 2.0
+        mid = (codec.n_frames - 1) // 2  # the sphere passes the view's centre at this frame
         rms, cov, good = [], [], []
         for v in (*speeds, speed):
-            stack = np.stack([scenes.moving_renderer(v * k, colour).render(f, rng) for k, f in enumerate(frames)])
+            stack = np.stack(
+                [scenes.moving_renderer(v * (k - mid), colour).render(f, rng) for k, f in enumerate(frames)]
+            )
             pts, valid = _decode_points(codec, stack, model)
-            truth = scenes.moving_renderer(v * mid, colour).truth
+            truth = scenes.moving_renderer(0.0, colour).truth
             err, c = _errors(pts, valid, truth, truth.object_index == 0)
             rms.append(_rms(err))
             cov.append(c)
             region = int((truth.lit & (truth.object_index == 0)).sum())
             good.append(float(np.sum(err <= OUTLIER_MM) / max(region, 1)))
+        sweep = list(speeds)
+        still = good[sweep.index(0.0)] if 0.0 in sweep else math.nan
+        broken = [v for v, g in zip(sweep, good[:-1], strict=True) if v > 0 and g < BROKEN_GOOD_RATIO * still]
         values.update(
+            break_speed_mm_per_frame=(min(broken) if broken else math.inf) if np.isfinite(still) else math.nan,
             moving_rms_mm=rms[-1],
             moving_coverage=cov[-1],
             moving_good=good[-1],
