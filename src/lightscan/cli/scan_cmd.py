@@ -170,7 +170,11 @@ CodecOpt = Annotated[
             "phase (fewest frames: --steps per axis; spatially unwrapped, relative, fails at depth edges), "
             "phase_cue (2 x --steps; one-period cue, coarse to fine, noise-limited pitch ratio), "
             "heterodyne (--steps x --frequencies, e.g. 4 x 3 = 12; beat hierarchy, robust to blur and edges), "
-            "gray_phase (--steps + ~log2(2 width / pitch) binary frames; Gray-code periods with a complementary bit)."
+            "gray_phase (--steps + ~log2(2 width / pitch) binary frames; Gray-code periods with a complementary bit). "
+            "Columns only: nary (3 frames of 4 grey levels, 64 stripes, + white, black and 2 grey references), "
+            "stripe_boundary (4 frames, 111 stripes, + white and black; sparse: decoded at the stripe boundaries, "
+            "sub-pixel), ramp (grey ramp + white + black; noise sensitive), rainbow (hue ramp + white, black and the "
+            "3 primaries; needs --colour; noise sensitive)."
         )
     ),
 ]
