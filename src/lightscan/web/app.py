@@ -54,6 +54,7 @@ from lightscan._core.errors import (
     MissingFileError,
     OutputExistsError,
 )
+from lightscan._core.files import is_staging_name
 from lightscan.web.config import StudioConfig
 from lightscan.web.jobs import JobBoard, JobBusyError, Report
 from lightscan.web.maps import MAP_KINDS, ScanMaps, load_scan_maps, map_png, mask_png, points_payload
@@ -208,7 +209,12 @@ class _Studio:
             return out
         for child in self.root.iterdir():
             manifest = child / "manifest.json"
-            if not child.is_dir() or not manifest.is_file() or child.name.startswith(("_", ".")):
+            if (
+                not child.is_dir()
+                or not manifest.is_file()
+                or child.name.startswith(("_", "."))
+                or is_staging_name(child.name)
+            ):
                 continue
             try:
                 data = json.loads(manifest.read_text())
