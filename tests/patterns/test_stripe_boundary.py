@@ -45,8 +45,11 @@ LIMIT_FACTOR = 1.5
 #: projector's width (256 of 371 mm at 500 mm), 76 of the 110 boundaries per row of 320 pixels: 0.24.
 MIN_VALID_FRACTION = 0.2
 WORKING_DISTANCE_MM = 500.0
-#: Moving plane: it recedes this much per frame (mm): about 0.25 projector px (0.36 camera px) of boundary motion.
-SPEED_MM_PER_FRAME = 1.0
+#: Moving plane: it recedes this much per frame (mm): about 0.75 projector px (1.1 camera px) of boundary motion,
+#: 4.4 camera px over a code cycle, more than a stripe (4.2 camera px).
+SPEED_MM_PER_FRAME = 3.0
+#: The tracker's matching radius (camera px): above a frame's motion, below half the boundary spacing.
+MAX_SHIFT_PX = 2.0
 #: Frames of the stream (two full code cycles).
 N_STREAM = 8
 #: A decoded boundary farther than this from the truth (projector px) took another boundary's code.
@@ -179,11 +182,11 @@ def _depth_rms(corr: Correspondence, rig) -> tuple[float, float]:
     return float(np.sqrt(np.mean(err**2))) if both.any() else float("inf"), float(both.mean())
 
 
-def test_tracker_follows_a_moving_plane_better_than_the_static_decode() -> None:
+def test_tracker_follows_a_moving_plane_where_the_static_decode_breaks() -> None:
     model = scaled_rig_model(RIG_SCALE)
     codec = StripeBoundaryCodec(StripeBoundaryParams(model.projector.size))
     rigs, captures, (white, black) = _moving_stream(codec)
-    tracker = BoundaryTracker(codec, white, black)
+    tracker = BoundaryTracker(codec, white, black, max_shift_px=MAX_SHIFT_PX)
     for frame in captures:
         corr = tracker.push(frame)
     last = rigs[-1]
@@ -196,7 +199,8 @@ def test_tracker_follows_a_moving_plane_better_than_the_static_decode() -> None:
         f"the pixels; static 4-frame decode RMS {static_rms:.3f} mm on {static_valid:.3f}"
     )
     assert tracked_valid >= MIN_VALID_FRACTION
-    assert tracked_rms < static_rms / 3
+    assert static_valid < tracked_valid / 2  # most boundaries' 4-frame codes are torn apart by the motion
+    assert tracked_rms < static_rms / 10
 
 
 def test_tracker_before_a_full_cycle_and_bad_frames() -> None:
