@@ -50,6 +50,7 @@ PARAMS: dict[str, dict] = {
     "rainbow": dict(),
     "debruijn": dict(stripe_width_px=4),
     "line_sweep": dict(lines_per_frame=4),
+    "speckle": dict(),
 }
 #: Binary codes decode to the stripe centre exactly.
 BINARY_CODECS = ("gray", "binary", "xor02", "xor04", "maxminsw", "ensemble")
@@ -95,6 +96,9 @@ OWN_BOUND_PX.update(
 OWN_BOUND_PX["debruijn"] = 1e-9
 #: The swept line: 1 px lines decode to the column exactly (float64 rounding of the Gray-code unwrap).
 OWN_BOUND_PX["line_sweep"] = 1e-9
+#: Speckle against its self-reference: the best integer match is exact (ZNCC 1) and the parabola vertex stays
+#: within half a pixel of it; blocks must lie wholly inside the image: 11 px blocks leave 64 - 10 of 64 columns.
+OWN_BOUND_PX["speckle"] = 0.5
 #: Colour codecs: RGB frames and captures.
 COLOUR_CODECS = ("rainbow", "debruijn")
 #: Sparse codecs (valid only at some pixels) and the least valid fraction of their own frames: one pixel per
@@ -102,6 +106,7 @@ COLOUR_CODECS = ("rainbow", "debruijn")
 SPARSE_VALID_FRACTION = {"stripe_boundary": 15 / 64}
 #: De Bruijn stripes of 4 px: one pixel per edge, 15 edges per row.
 SPARSE_VALID_FRACTION["debruijn"] = 15 / 64
+SPARSE_VALID_FRACTION["speckle"] = (SIZE.width - 10) / SIZE.width
 
 FAMILIES = sorted(CODEC_FAMILIES)
 

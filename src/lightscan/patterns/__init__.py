@@ -47,6 +47,7 @@ from lightscan.patterns.slstudio_phase import (
     SLStudioMicroCodec,
     SLStudioModulatedCodec,
 )
+from lightscan.patterns.speckle import SpeckleCodec, SpeckleParams, SpeckleReference
 from lightscan.patterns.stripe_boundary import BoundaryTracker, StripeBoundaryCodec, StripeBoundaryParams
 
 __all__ = [
@@ -98,6 +99,9 @@ __all__ = [
     "RainbowParams",
     "RampCodec",
     "RampParams",
+    "SpeckleCodec",
+    "SpeckleParams",
+    "SpeckleReference",
     "StripeBoundaryCodec",
     "StripeBoundaryParams",
 ]

@@ -28,6 +28,7 @@ from lightscan.patterns.phase_shift import (
     PhaseShiftCodec,
 )
 from lightscan.patterns.slstudio_phase import SLSTUDIO_CODECS, build_slstudio_codec
+from lightscan.patterns.speckle import SpeckleCodec, build_speckle_codec
 from lightscan.patterns.stripe_boundary import StripeBoundaryCodec
 
 __all__ = [
@@ -176,6 +177,12 @@ CODEC_FAMILIES: dict[str, CodecFamily] = {
             (LineSweepCodec, "a projected line swept across the columns (laser-line scanner), peak frame -> u"),
         )
     },
+    "speckle": CodecFamily(
+        "speckle",
+        build_speckle_codec,
+        SpeckleCodec.from_dict,
+        "random speckle (one shot, Kinect-style), block matching along rows against a reference capture",
+    ),
 }
 
 
