@@ -639,15 +639,6 @@ class _Scenes:
         self.scenes["noisy"] = self.scenes["plane"]
         self._renderers: dict[tuple[str, bool], Any] = {}
         self.moving = make_scene("sphere", working_distance_mm=self.d)
-        self._moving: dict[tuple[float, bool], Renderer] = {}
-
-    def moving_renderer(self, displacement_mm: float, colour: bool) -> Renderer:
-        """The renderer of the moving-sphere scene with the sphere moved ``displacement_mm`` along +x (cached)."""
-        key = (round(float(displacement_mm), 6), colour)
-        if key not in self._moving:
-            scene = SceneMotion.per_frame({0: (key[0], 0.0, 0.0)}).scene_at(self.moving, 1)
-            self._moving[key] = Renderer(scene, self.model, 0, _settings(colour))
-        return self._moving[key]
 
     def renderer(self, name: str, colour: bool) -> Any:
         key = (name, colour)
@@ -671,13 +662,10 @@ def _scan(codec: Codec, renderer: Any, frames: np.ndarray, rng: np.random.Genera
 def _measure_codec(
     name: str,
     codec: Codec,
-    category: str,
     scenes: _Scenes,
-    speed: float,
-    speeds: Sequence[float],
     rng: np.random.Generator,
     tick: Callable[[str], None],
-) -> CodecResult:
+) -> tuple[dict[str, Any], list[str]]:
     model = scenes.model
     colour = codec.capture_channels == 3 or codec.frame_channels == 3
     frames = codec.generate()
@@ -730,24 +718,73 @@ def _measure_codec(
             raise InputError("the global-light renderer models grey cameras only")
         simple("gi", "gi")()
 
-    def moving() -> None:
-        mid = (codec.n_frames - 1) // 2  # the sphere passes the view's centre at this frame
-        rms, cov, good = [], [], []
-        for v in (*speeds, speed):
-            stack = np.stack(
-                [scenes.moving_renderer(v * (k - mid), colour).render(f, rng) for k, f in enumerate(frames)]
-            )
-            pts, valid = _decode_points(codec, stack, model)
-            truth = scenes.moving_renderer(0.0, colour).truth
-            err, c = _errors(pts, valid, truth, truth.object_index == 0)
-            rms.append(_rms(err))
-            cov.append(c)
-            region = int((truth.lit & (truth.object_index == 0)).sum())
-            good.append(float(np.sum(err <= OUTLIER_MM) / max(region, 1)))
+    run("plane", plane)
+    run("steps", steps)
+    run("coloured", simple("coloured", "coloured"))
+    run("dark", simple("dark", "dark"))
+    run("noisy", simple("noisy", "noisy", with_coverage=False))
+    run("gi", gi)
+    return values, failures
+
+
+def _moving_values(
+    scenes: _Scenes,
+    entries: Sequence[tuple[str, Codec, np.random.Generator]],
+    speed: float,
+    speeds: Sequence[float],
+    tick: Callable[[str], None],
+) -> dict[str, tuple[dict[str, Any], list[str]]]:
+    """The ``moving_*`` and ``speed_*`` values of every codec, one speed at a time.
+
+    Frame ``k`` of a codec of ``T`` frames sees the sphere moved ``v (k - (T - 1) // 2)`` along
+    +x; the renderer of each displacement is built once per speed and shared by every codec.
+    """
+    model = scenes.model
+    truth = Renderer(scenes.moving, model, 0, _settings(False)).truth
+    region = truth.object_index == 0
+    n_region = max(int((truth.lit & region).sum()), 1)
+    out: dict[str, tuple[dict[str, Any], list[str]]] = {name: ({}, []) for name, _, _ in entries}
+    series: dict[str, tuple[list[float], list[float], list[float]]] = {name: ([], [], []) for name, _, _ in entries}
+    kinds = {name: codec.capture_channels == 3 or codec.frame_channels == 3 for name, codec, _ in entries}
+    frames = {name: codec.generate() for name, codec, _ in entries}
+    for v in (*speeds, speed):
+        needs: dict[int, list[tuple[str, int]]] = {}
+        for name, codec, _ in entries:
+            mid = (codec.n_frames - 1) // 2  # the sphere passes the view's centre at this frame
+            for k in range(codec.n_frames):
+                needs.setdefault(k - mid, []).append((name, k))
+        stacks: dict[str, list[np.ndarray]] = {name: [] for name, _, _ in entries}
+        gens = {name: gen for name, _, gen in entries}
+        cache: dict[tuple[float, bool], Renderer] = {}
+        for j in sorted(needs):
+            for name, k in needs[j]:
+                key = (round(v * j, 6), kinds[name])
+                if key not in cache:
+                    if len(cache) > 1:
+                        cache.clear()  # keep the memory small: displacements are visited in order
+                    scene = SceneMotion.per_frame({0: (key[0], 0.0, 0.0)}).scene_at(scenes.moving, 1)
+                    cache[key] = Renderer(scene, model, 0, _settings(key[1]))
+                stacks[name].append(cache[key].render(frames[name][k], gens[name]))
+        for name, codec, _ in entries:
+            rms, cov, good = series[name]
+            try:
+                pts, valid = _decode_points(codec, np.stack(stacks[name]), model)
+                err, c = _errors(pts, valid, truth, region)
+                rms.append(_rms(err))
+                cov.append(c)
+                good.append(float(np.sum(err <= OUTLIER_MM) / n_region))
+            except Exception as exc:  # recorded, as for the static scenes
+                out[name][1].append(f"moving at {v:g} mm/frame: {type(exc).__name__}: {exc}")
+                rms.append(math.nan)
+                cov.append(math.nan)
+                good.append(math.nan)
+            tick(name)
+    for name, _, _ in entries:
+        rms, cov, good = series[name]
         sweep = list(speeds)
         still = good[sweep.index(0.0)] if 0.0 in sweep else math.nan
-        broken = [v for v, g in zip(sweep, good[:-1], strict=True) if v > 0 and g < BROKEN_GOOD_RATIO * still]
-        values.update(
+        broken = [s for s, g in zip(sweep, good[:-1], strict=True) if s > 0 and g < BROKEN_GOOD_RATIO * still]
+        out[name][0].update(
             break_speed_mm_per_frame=(min(broken) if broken else math.inf) if np.isfinite(still) else math.nan,
             moving_rms_mm=rms[-1],
             moving_coverage=cov[-1],
@@ -756,26 +793,7 @@ def _measure_codec(
             speed_coverage=tuple(cov[:-1]),
             speed_good=tuple(good[:-1]),
         )
-
-    run("plane", plane)
-    run("steps", steps)
-    run("coloured", simple("coloured", "coloured"))
-    run("dark", simple("dark", "dark"))
-    run("noisy", simple("noisy", "noisy", with_coverage=False))
-    run("gi", gi)
-    run("moving", moving)
-    if "speed_rms_mm" not in values:
-        nan = (math.nan,) * len(speeds)
-        values.update(speed_rms_mm=nan, speed_coverage=nan, speed_good=nan)
-    return CodecResult(
-        codec=name,
-        category=category,
-        frames=codec.n_frames,
-        one_shot=codec.n_frames == 1,
-        colour=colour,
-        failures=tuple(failures),
-        **values,
-    )
+    return out
 
 
 def compare_codecs(
@@ -826,23 +844,61 @@ def compare_codecs(
         raise InputError(f"rng: expected an integer seed, got {rng!r}")
     model = scaled_rig_model(scale)
     scenes = _Scenes(model, scale)
-    total = len(names) * len(SCENARIOS)
+    static = [sc for sc in SCENARIOS if sc != "moving"]
+    total = len(names) * (len(static) + len(speeds) + 1)
     done = 0
-    gens = as_rng(int(rng)).spawn(len(names))
-    rows = []
-    for name, gen in zip(names, gens, strict=True):
+
+    def tick(name: str) -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(name, done, total)
+
+    built: list[tuple[str, Codec, np.random.Generator]] = []
+    measured: dict[str, tuple[dict[str, Any], list[str]]] = {}
+    rows: dict[str, CodecResult] = {}
+    for name, gen in zip(names, as_rng(int(rng)).spawn(len(names)), strict=True):
         setting = FAMILY_SETTINGS.get(name)
-        codec = CODEC_FAMILIES[name].build(model.projector.size, **(dict(setting.params) if setting else {}))
-        category = family_setting(name, codec).category
+        try:
+            codec = CODEC_FAMILIES[name].build(model.projector.size, **(dict(setting.params) if setting else {}))
+        except Exception as exc:  # a family that cannot be built for this rig gets an empty row with the reason
+            nan = (math.nan,) * len(speeds)
+            failure = f"build: {type(exc).__name__}: {exc}"
+            rows[name] = CodecResult(
+                name,
+                family_setting(name).category,
+                0,
+                False,
+                False,
+                speed_rms_mm=nan,
+                speed_coverage=nan,
+                speed_good=nan,
+                failures=(failure,),
+            )
+            for _ in range(len(static) + len(speeds) + 1):
+                tick(name)
+            continue
+        built.append((name, codec, gen))
 
-        def tick(label: str, name: str = name) -> None:
-            nonlocal done
-            done += 1
-            if progress is not None:
-                progress(name, done, total)
+        def tick_scene(label: str, name: str = name) -> None:
+            tick(name)
 
-        rows.append(_measure_codec(name, codec, category, scenes, speed, speeds, gen, tick))
-    return ComparisonTable(tuple(rows), scale, speed, speeds, int(rng))
+        measured[name] = _measure_codec(name, codec, scenes, gen, tick_scene)
+    moving = _moving_values(scenes, built, speed, speeds, tick)
+    for name, codec, _ in built:
+        values, failures = measured[name]
+        values.update(moving[name][0])
+        rows[name] = CodecResult(
+            codec=name,
+            category=family_setting(name, codec).category,
+            frames=codec.n_frames,
+            one_shot=codec.n_frames == 1,
+            colour=codec.capture_channels == 3 or codec.frame_channels == 3,
+            failures=tuple(failures + moving[name][1]),
+            **values,
+        )
+    rows_in_order = tuple(rows[n] for n in names)
+    return ComparisonTable(rows_in_order, scale, speed, speeds, int(rng))
 
 
 # -- figure ---------------------------------------------------------------------------------------------------------------
