@@ -186,7 +186,7 @@ def fit_plane(points_mm: np.ndarray) -> PlaneFit:
     Returns
     -------
     PlaneFit
-        The plane (normal oriented towards ``-z``'s opposite: ``normal[2] >= 0``), the RMS and
+        The plane (normal with ``normal[2] >= 0``), the RMS and
         largest orthogonal residual.
 
     Raises
