@@ -67,3 +67,68 @@ def test_live_reports_frames(cal_dir: Path, tmp_path: Path) -> None:
     assert data["frames_in"] == 12
     assert data["frames_measured"] + data["frames_dropped"] == 12
     assert "platform speed" in result.output
+
+
+class _VirtualCamera:
+    """A camera double for ``live --camera``: virtual LED frames, one every ``period`` s."""
+
+    def __init__(self, frames: list[np.ndarray], period: float) -> None:
+        from lightscan._core.types import ImageSize
+
+        self.frames = frames
+        self.period = period
+        self.size = ImageSize(frames[0].shape[1], frames[0].shape[0])
+        self.refused = ("auto_exposure",)
+        self.grabs = 0
+        self.closed = False
+
+    def grab(self) -> np.ndarray:
+        import time
+
+        time.sleep(self.period)
+        self.grabs += 1
+        return self.frames[self.grabs % len(self.frames)]
+
+    def close(self) -> None:
+        self.closed = True
+
+
+#: The double's frame period (s).
+CAMERA_PERIOD_S = 0.03
+
+
+def test_live_camera_in_real_time(cal_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from lightscan.photometric.virtual import virtual_frame
+    from lightscan.scan import hardware
+    from lightscan.sim.led_rig import LedRig
+
+    rig = LedRig.from_dict(json.loads((cal_dir / "led_rig.json").read_text()))
+    cam = _VirtualCamera([virtual_frame(rig, "block", rng=k) for k in range(2)], CAMERA_PERIOD_S)
+    opened: list[str] = []
+
+    def fake_open(spec: str, **options: object) -> _VirtualCamera:
+        opened.append(spec)
+        return cam
+
+    monkeypatch.setattr(hardware, "open_camera", fake_open)
+    rep = tmp_path / "cam.json"
+    result = _run("photometric", "live", str(cal_dir), "--camera", "0", "--frames", "8", "--report", str(rep))
+    assert result.exit_code == 0, result.output
+    assert opened == ["0"] and cam.closed
+    assert "auto exposure" in result.output  # the driver refused it: said so
+    data = json.loads(rep.read_text())
+    assert data["frames_in"] == 8 and data["interrupted"] is False
+    assert data["frames_measured"] >= 1
+    assert data["frames_measured"] + data["frames_dropped"] == 8
+    again = _run("photometric", "live", str(cal_dir), "--camera", "0", "--frames", "2", "--report", str(rep))
+    assert again.exit_code == 1 and "exists" in again.output and opened == ["0"]  # refused before opening
+
+
+def test_live_camera_errors(cal_dir: Path) -> None:
+    missing = _run("photometric", "live", str(cal_dir), "--camera", "7", "--frames", "2")
+    assert missing.exit_code == 1 and "Traceback" not in missing.output
+    assert "camera" in missing.output and len(missing.output.strip().splitlines()) == 1
+    both = _run("photometric", "live", str(cal_dir), "--camera", "0", "--video", "x.mp4")
+    assert both.exit_code == 1 and "--camera" in both.output
+    seconds = _run("photometric", "live", str(cal_dir), "--seconds", "1")
+    assert seconds.exit_code == 1 and "seconds" in seconds.output

@@ -156,14 +156,51 @@ def measure_cmd(
     console.print(table)
 
 
+def _open_live_camera(spec: str, width: int, height: int):
+    """A real camera for ``live``: an index, /dev/videoN, genicam:N or a device name from ``lightscan devices``."""
+    import cv2
+
+    from lightscan._core.types import ImageSize
+    from lightscan.rig.cameras import list_cameras
+    from lightscan.scan import hardware
+
+    text = spec.strip()
+    if text and not text.isdigit() and not text.startswith(("genicam:", "/dev/")):
+        named = [c for c in list_cameras() if c.name.strip().lower() == text.lower()]
+        if named:
+            text = named[0].id
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # the red line says it; no backend chatter
+    try:
+        if text.startswith("genicam:"):
+            return hardware.open_camera(text)
+        return hardware.open_camera(text, grey=False, size=ImageSize(width, height))
+    finally:
+        cv2.utils.logging.setLogLevel(level)
+
+
 @photometric_app.command("live")
 def live_cmd(
     calibration: Annotated[Path, typer.Argument(help="Folder written by 'lightscan photometric calibrate'.")],
-    video: Annotated[
-        Path | None, typer.Option(help="A video file to play as the camera (default: the virtual rig).")
+    camera: Annotated[
+        str | None,
+        typer.Option(
+            help="A real camera, measured in real time: an index (0), /dev/videoN, genicam:N or its name "
+            "(see 'lightscan devices'). Default: the virtual rig."
+        ),
     ] = None,
-    frames: Annotated[int, typer.Option(help="Frames to stream.")] = 90,
-    source_fps: Annotated[float, typer.Option(help="The camera's frame rate (1/s).")] = 30.0,
+    video: Annotated[
+        Path | None, typer.Option(help="A video file to play as the camera on the camera's clock.")
+    ] = None,
+    frames: Annotated[
+        int | None,
+        typer.Option(help="Frames to stream (virtual rig and video: default 90; a camera: until Ctrl-C)."),
+    ] = None,
+    seconds: Annotated[float | None, typer.Option(help="With --camera: stop after this many seconds.")] = None,
+    source_fps: Annotated[
+        float | None,
+        typer.Option(help="The camera's frame rate (1/s); default 30, or measured from a real camera's frames."),
+    ] = None,
     frame_length_m: Annotated[
         float, typer.Option(help="Field length along the travel (m) for the platform speed.")
     ] = 1.0,
@@ -173,47 +210,78 @@ def live_cmd(
     report: Annotated[Path | None, typer.Option(help="Write the stream report as JSON here.")] = None,
     overwrite: Annotated[bool, typer.Option(help="Replace an existing report.")] = False,
 ) -> None:
-    """Measure a stream frame by frame on the camera's clock: FPS readout, dropped frames, platform speed."""
+    """Measure a stream frame by frame: FPS readout, dropped frames, platform speed (Ctrl-C stops a camera)."""
     import itertools
 
     from rich.progress import BarColumn, Progress, TextColumn
 
-    from lightscan._core.errors import InputError
+    from lightscan._core.errors import InputError, OutputExistsError
     from lightscan._core.files import atomic_write_text
-    from lightscan.photometric.video import run_stream, video_frames
+    from lightscan.photometric.video import run_live, run_stream, video_frames
     from lightscan.photometric.virtual import virtual_frame
 
+    cam = None
     try:
-        if frames < 1:
+        if frames is not None and frames < 1:
             raise InputError(f"frames: expected at least 1, got {frames}")
+        if camera is not None and video is not None:
+            raise InputError("camera, video: expected one source, got both --camera and --video")
+        if seconds is not None and camera is None:
+            raise InputError("seconds: expected together with --camera (a virtual or video stream counts --frames)")
+        if report is not None and report.exists() and not overwrite:
+            raise OutputExistsError(f"report: {str(report)!r} exists (pass --overwrite to replace it)")
         rig, cal = _load(calibration)
-        if video is not None:
-            stream = video_frames(str(video), limit=frames)
+        height, width = cal.shape
+        if camera is not None:
+            cam = _open_live_camera(camera, width, height)
+            if (cam.size.width, cam.size.height) != (width, height):
+                raise InputError(
+                    f"camera: expected the calibration's size {width}x{height}, the camera delivers "
+                    f"{cam.size.width}x{cam.size.height}"
+                )
+            if "auto_exposure" in getattr(cam, "refused", ()):
+                console.print(
+                    "[yellow]warning: the camera refused to switch auto exposure off; heights drift when it "
+                    "re-adjusts[/yellow]"
+                )
             total = frames
         else:
-            names = [s.strip() for s in scenes.split(",") if s.strip()]
-            if not names:
-                raise InputError(f"scenes: expected at least one scene name, got {scenes!r}")
-            pool = [virtual_frame(rig, n, rng=k) for k, n in enumerate(names)]
-            stream = itertools.islice(itertools.cycle(pool), frames)
-            total = frames
+            total = frames if frames is not None else 90
+            if video is not None:
+                stream = video_frames(str(video), limit=total)
+            else:
+                names = [s.strip() for s in scenes.split(",") if s.strip()]
+                if not names:
+                    raise InputError(f"scenes: expected at least one scene name, got {scenes!r}")
+                pool = [virtual_frame(rig, n, rng=k) for k, n in enumerate(names)]
+                stream = itertools.islice(itertools.cycle(pool), total)
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TextColumn("{task.fields[fps]}"), console=console) as bar:  # fmt: skip
-            task = bar.add_task("live", total=total, fps="")
+            task = bar.add_task("live" if cam is None else "live (Ctrl-C stops)", total=total, fps="")
 
             def readout(i: int, _result: object, fps: float) -> None:
                 bar.update(task, completed=i + 1, fps=f"{fps:6.1f} FPS")
 
-            rep = run_stream(stream, cal, source_fps=source_fps, frame_length_m=frame_length_m, on_result=readout)
+            if cam is not None:
+                rep = run_live(cam, cal, frames=frames, seconds=seconds, source_fps=source_fps,
+                               frame_length_m=frame_length_m, on_result=readout)  # fmt: skip
+            else:
+                rep = run_stream(stream, cal, source_fps=30.0 if source_fps is None else source_fps,
+                                 frame_length_m=frame_length_m, on_result=readout)  # fmt: skip
             bar.update(task, completed=rep.frames_in)
         if report is not None:
             atomic_write_text(report, json.dumps(rep.to_dict(), indent=2), overwrite=overwrite)
     except LightscanError as exc:
         fail(exc)
+    finally:
+        if cam is not None and hasattr(cam, "close"):
+            cam.close()
     table = Table(title="photometric live", show_header=False, title_justify="left")
+    if rep.interrupted:
+        table.add_row("stopped", "by Ctrl-C")
     table.add_row("frames in / measured / dropped", f"{rep.frames_in} / {rep.frames_measured} / {rep.frames_dropped}")
     table.add_row("measuring", f"{rep.measure_fps:.1f} FPS")
-    table.add_row("output", f"{rep.output_fps:.1f} FPS of a {rep.source_fps:g} FPS camera")
+    table.add_row("output", f"{rep.output_fps:.1f} FPS of a {rep.source_fps:.3g} FPS camera")
     table.add_row("mean latency", f"{rep.mean_latency_ms:.1f} ms")
     table.add_row(
         "platform speed",
