@@ -119,15 +119,39 @@ class FamilySetting:
     category : {"time", "spatial", "direct"}
     params : dict
         Keyword parameters for ``codec_from_name`` besides the projector size.
+    prepare : callable ``(rig_model, rig_scale) -> dict``, optional
+        Further keyword parameters that depend on the rig (e.g. a reference capture).
     """
 
     category: str
     params: Mapping[str, Any] = field(default_factory=dict)
+    prepare: Callable[[RigModel, float], dict[str, Any]] | None = None
 
     def __post_init__(self) -> None:
         if self.category not in CATEGORIES:
             raise InputError(f"FamilySetting.category: expected one of {CATEGORIES}, got {self.category!r}")
         object.__setattr__(self, "params", dict(self.params))
+
+
+#: Distance of the speckle codec's reference plane (mm): behind the working distance, so that no
+#: test surface coincides with it (the scenes span about 460..560 mm).
+SPECKLE_REFERENCE_MM = 530.0
+#: The speckle search range (camera px) on the quarter-scale rig, scaled with the rig: the scenes'
+#: disparities against the reference plane are about -10..+27 px there (f b (1/z - 1/Z0)).
+SPECKLE_DISPARITY_PX = 32
+
+
+def _speckle_reference(model: RigModel, scale: float) -> dict[str, Any]:
+    """A reference-plane capture of the speckle pattern on the virtual rig (grey camera, fixed noise seed)."""
+    from lightscan.geometry.light_plane import Plane as GeometryPlane
+    from lightscan.patterns.speckle import SpeckleReference
+
+    span = max(4, round(SPECKLE_DISPARITY_PX * scale / 0.25))
+    codec = CODEC_FAMILIES["speckle"].build(model.projector.size)
+    plane = Plane(np.array([0.0, 0.0, SPECKLE_REFERENCE_MM]), np.array([0.0, 0.0, -1.0]), albedo=0.9)
+    image = Renderer(Scene((plane,)), model, 0, _settings(False)).render(codec.generate()[0], 12345)
+    reference = SpeckleReference.from_plane(image, model, GeometryPlane((0.0, 0.0, 1.0), SPECKLE_REFERENCE_MM))
+    return {"reference": reference, "min_disparity_px": -span, "max_disparity_px": span}
 
 
 _TIME = FamilySetting("time")
@@ -163,7 +187,7 @@ FAMILY_SETTINGS: dict[str, FamilySetting] = {
     "debruijn": FamilySetting("spatial"),
     "marray": FamilySetting("spatial"),
     "m_array": FamilySetting("spatial"),
-    "speckle": FamilySetting("spatial"),
+    "speckle": FamilySetting("spatial", prepare=_speckle_reference),
 }
 
 
@@ -860,7 +884,10 @@ def compare_codecs(
     for name, gen in zip(names, as_rng(int(rng)).spawn(len(names)), strict=True):
         setting = FAMILY_SETTINGS.get(name)
         try:
-            codec = CODEC_FAMILIES[name].build(model.projector.size, **(dict(setting.params) if setting else {}))
+            kwargs = dict(setting.params) if setting else {}
+            if setting is not None and setting.prepare is not None:
+                kwargs.update(setting.prepare(model, scale))
+            codec = CODEC_FAMILIES[name].build(model.projector.size, **kwargs)
         except Exception as exc:  # a family that cannot be built for this rig gets an empty row with the reason
             nan = (math.nan,) * len(speeds)
             failure = f"build: {type(exc).__name__}: {exc}"
