@@ -49,6 +49,7 @@ PARAMS: dict[str, dict] = {
     "ramp": dict(),
     "rainbow": dict(),
     "debruijn": dict(stripe_width_px=4),
+    "marray": dict(),
     "line_sweep": dict(lines_per_frame=4),
     "speckle": dict(),
 }
@@ -94,18 +95,22 @@ OWN_BOUND_PX.update(
 )
 #: De Bruijn stripes: exact edges.
 OWN_BOUND_PX["debruijn"] = 1e-9
+#: M-array dots: exact centroids.
+OWN_BOUND_PX["marray"] = 1e-9
 #: The swept line: 1 px lines decode to the column exactly (float64 rounding of the Gray-code unwrap).
 OWN_BOUND_PX["line_sweep"] = 1e-9
 #: Speckle against its self-reference: the best integer match is exact (ZNCC 1) and the parabola vertex stays
 #: within half a pixel of it; blocks must lie wholly inside the image: 11 px blocks leave 64 - 10 of 64 columns.
 OWN_BOUND_PX["speckle"] = 0.5
 #: Colour codecs: RGB frames and captures.
-COLOUR_CODECS = ("rainbow", "debruijn")
+COLOUR_CODECS = ("rainbow", "debruijn", "marray")
 #: Sparse codecs (valid only at some pixels) and the least valid fraction of their own frames: one pixel per
 #: 4 px stripe boundary on 15 of 16 boundaries.
 SPARSE_VALID_FRACTION = {"stripe_boundary": 15 / 64}
 #: De Bruijn stripes of 4 px: one pixel per edge, 15 edges per row.
 SPARSE_VALID_FRACTION["debruijn"] = 15 / 64
+#: M-array: one pixel per dot, 8x6 dots of an 8 px pitch on 64x48 pixels.
+SPARSE_VALID_FRACTION["marray"] = 1 / 64
 SPARSE_VALID_FRACTION["speckle"] = (SIZE.width - 10) / SIZE.width
 
 FAMILIES = sorted(CODEC_FAMILIES)

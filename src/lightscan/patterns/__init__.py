@@ -19,6 +19,7 @@ from lightscan.patterns.gray import (
     n_code_bits,
 )
 from lightscan.patterns.line_sweep import LineSweepCodec, LineSweepParams
+from lightscan.patterns.marray import MArrayCodec, MArrayParams
 from lightscan.patterns.nary import NaryCodec, NaryParams
 from lightscan.patterns.phase_shift import (
     FringeParams,
@@ -53,6 +54,8 @@ from lightscan.patterns.stripe_boundary import BoundaryTracker, StripeBoundaryCo
 __all__ = [
     "DeBruijnCodec",
     "DeBruijnParams",
+    "MArrayCodec",
+    "MArrayParams",
     "CODEC_FAMILIES",
     "LUMA_WEIGHTS_RGB",
     "Codec",

@@ -19,6 +19,7 @@ from lightscan.patterns.direct import RainbowCodec, RampCodec
 from lightscan.patterns.ensemble import EnsembleCodec, EnsembleParams
 from lightscan.patterns.gray import ROBUST_CODES, GrayCodeCodec, GrayCodeParams, RobustGrayCodec, RobustGrayParams
 from lightscan.patterns.line_sweep import LineSweepCodec
+from lightscan.patterns.marray import MArrayCodec
 from lightscan.patterns.nary import NaryCodec
 from lightscan.patterns.phase_shift import (
     GrayPhaseCodec,
@@ -174,6 +175,7 @@ CODEC_FAMILIES: dict[str, CodecFamily] = {
             (RampCodec, "intensity-ratio grey ramp with white and black (direct codification, noise sensitive)"),
             (RainbowCodec, "rainbow hue ramp with white, black and primaries (colour, direct, noise sensitive)"),
             (DeBruijnCodec, "De Bruijn colour stripes (one shot, 5 colours window 3: 125 stripes), sparse u at edges"),
+            (MArrayCodec, "M-array of coloured dots (one shot, 4x4 windows 3 dots apart), sparse u and v at dots"),
             (LineSweepCodec, "a projected line swept across the columns (laser-line scanner), peak frame -> u"),
         )
     },

@@ -1,0 +1,516 @@
+"""M-arrays of coloured dots: one colour frame, decoded at the dot centres on both axes (one shot).
+
+The projector shows a grid of dots, one per ``dot_spacing_px`` cell, each in one of ``k``
+colours (red, green, blue, then white, yellow, cyan, magenta). The colours form a
+pseudo-random array in which every ``w x w`` window of dots differs from every other in
+at least ``d`` dots (Morano et al.; :func:`~lightscan.decode.marray.generate_marray`), so
+a window read with up to ``(d - 1) // 2`` wrong colours is still located. ``k = 2`` is a
+binary array (red and green dots).
+
+Decoding:
+
+1. colour response: the captured RGB is mapped through the inverse of the calibrated
+   camera colour response (``colour_response``);
+2. dots: pixels whose strongest channel is above 30 % of the way from that channel's local
+   black to its white (running minimum over ``blob_window_px``, maximum over three times
+   that) form blobs; each blob's centroid is weighted by that normalized signal (sub-pixel), its colour is the palette colour
+   nearest in chromaticity (cosine of the blob's mean colour-corrected RGB, divided by the
+   white frame's if there is one: that removes the surface's colour);
+3. windows: every dot's right and lower neighbours (the nearest dots within 30 degrees
+   of the camera's row and column directions, at most 1.6 dot spacings away) chain into
+   ``w x w`` windows; each is decoded to the nearest array window within the correction
+   radius (:func:`~lightscan.decode.marray.decode_window`), and votes for the cells of its
+   dots; a dot takes the cell with the most votes (ties: not decoded).
+
+The camera must see the projector upright and unmirrored (camera rows along projector
+rows, both increasing the same way), as in a side-by-side rig. ``u_proj`` and ``v_proj``
+are valid at one pixel per decoded dot: the pixel nearest to its centroid, the dot's
+projector centre carried there with the local Jacobian of (u, v) from its neighbours.
+
+Examples
+--------
+>>> codec = MArrayCodec(MArrayParams(ImageSize(64, 48)))
+>>> corr = codec.decode(codec.generate())
+>>> int(corr.valid.sum()), bool(np.nanmax(np.abs(corr.u_proj - np.arange(64))) < 1e-9)
+(48, True)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from lightscan._core.correspondence import Correspondence
+from lightscan._core.errors import InputError
+from lightscan._core.types import ImageSize
+from lightscan.decode.binarize import default_min_contrast
+from lightscan.decode.marray import decode_window, generate_marray, window_table
+from lightscan.patterns._base import Codec
+from lightscan.patterns._params import params_from_dict, params_to_dict
+
+__all__ = ["DOT_PALETTE", "MArrayCodec", "MArrayParams", "Dots"]
+
+#: Dot colours (bit 0 red, 1 green, 2 blue) in order of use: the primaries first (robust on coloured surfaces).
+DOT_PALETTE = (1, 2, 4, 7, 3, 6, 5)
+#: Blobs are the pixels whose normalized signal exceeds this level; centroid weights are the signal above it (on the
+#: virtual rig's blurred dots, 0.3 gives the least centroid bias: 0.01 camera px RMS against 0.03 at 0.5).
+BLOB_LEVEL = 0.3
+#: Fraction of pixels in the sequence check that may look wrong before a frame is refused.
+BAD_FRACTION = 0.1
+#: Neighbour search: at most this many dot spacings (in the camera, from the median nearest-neighbour distance) away,
+#: and within this angle of the row / column direction (tan of 30 degrees).
+NEIGHBOUR_REACH = 1.6
+NEIGHBOUR_TAN = float(np.tan(np.radians(30.0)))
+#: The local white of a channel is its maximum over this many times ``blob_window_px`` (and WIDE_FACTOR times where
+#: the channel has no dot inside that).
+WHITE_FACTOR = 2
+WIDE_FACTOR = 4
+
+
+def _int(value: Any, name: str, lo: int, hi: int | None = None) -> int:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, np.integer))
+        or value < lo
+        or (hi is not None and value > hi)
+    ):
+        bound = f"in {lo}..{hi}" if hi is not None else f">= {lo}"
+        raise InputError(f"{name}: expected an integer {bound}, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class MArrayParams:
+    """Parameters of the coloured-dot M-array.
+
+    Attributes
+    ----------
+    projector_size : ImageSize
+        Projector image size in pixels (at least ``window`` dots on each axis).
+    n_colours : int
+        Dot colours ``k`` (2..7, from :data:`DOT_PALETTE`).
+    window : int
+        Window side ``w`` (dots).
+    min_distance : int
+        Least number of dots in which any two windows differ (1: unique; 3: one wrong
+        colour per window corrected).
+    dot_spacing_px : int
+        Dot pitch on both axes (projector px, >= 4).
+    dot_radius_px : float
+        Dot radius (projector px), below half the spacing.
+    variant : int
+        Which pseudo-random array (every integer gives another).
+    white_frame : bool
+        Also project an all-white frame and divide dot colours by it (two frames).
+    colour_response : 3x3 tuple
+        Camera channel (row) response to each projector primary (column), as calibrated.
+    blob_window_px : int
+        Camera pixels of the running minimum / maximum giving the local black and white
+        (about two dot spacings in the camera).
+    min_contrast : float or None
+        Smallest local white - black (grey DN) of a dot; ``None``: 4 % of full scale.
+    min_area_px : int
+        Smallest blob (camera px).
+    """
+
+    projector_size: ImageSize
+    n_colours: int = 3
+    window: int = 4
+    min_distance: int = 3
+    dot_spacing_px: int = 8
+    dot_radius_px: float = 2.0
+    variant: int = 0
+    white_frame: bool = False
+    colour_response: tuple[tuple[float, float, float], ...] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    blob_window_px: int = 21
+    min_contrast: float | None = None
+    min_area_px: int = 3
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.projector_size, ImageSize):
+            raise InputError(f"projector_size: expected an ImageSize, got {type(self.projector_size).__name__}")
+        _int(self.n_colours, "n_colours", 2, len(DOT_PALETTE))
+        w = _int(self.window, "window", 2, 6)
+        _int(self.min_distance, "min_distance", 1, w * w)
+        s = _int(self.dot_spacing_px, "dot_spacing_px", 4)
+        _int(self.variant, "variant", 0)
+        r = self.dot_radius_px
+        if isinstance(r, bool) or not isinstance(r, (int, float, np.integer, np.floating)) or not 0.5 <= r < s / 2:
+            raise InputError(f"dot_radius_px: expected a number in [0.5, {s / 2}), got {r!r}")
+        object.__setattr__(self, "dot_radius_px", float(r))
+        rows, cols = self.projector_size.height // s, self.projector_size.width // s
+        if rows < w or cols < w:
+            raise InputError(
+                f"dot_spacing_px: expected at least {w} dots per axis on {self.projector_size}, got {cols}x{rows} "
+                f"at {s} px"
+            )
+        if not isinstance(self.white_frame, (bool, np.bool_)):
+            raise InputError(f"white_frame: expected True or False, got {self.white_frame!r}")
+        object.__setattr__(self, "white_frame", bool(self.white_frame))
+        try:
+            m = np.asarray(self.colour_response, dtype=np.float64)
+        except (TypeError, ValueError):
+            m = np.zeros(0)
+        if m.shape != (3, 3) or not np.all(np.isfinite(m)) or abs(np.linalg.det(m)) < 1e-9:
+            raise InputError(f"colour_response: expected an invertible 3x3 matrix, got {self.colour_response!r}")
+        object.__setattr__(self, "colour_response", tuple(tuple(float(x) for x in row) for row in m))
+        _int(self.blob_window_px, "blob_window_px", 3)
+        _int(self.min_area_px, "min_area_px", 1)
+        if self.min_contrast is not None and (
+            isinstance(self.min_contrast, bool)
+            or not isinstance(self.min_contrast, (int, float, np.integer, np.floating))
+            or not self.min_contrast > 0
+        ):
+            raise InputError(f"min_contrast: expected a number > 0 or None, got {self.min_contrast!r}")
+
+    @property
+    def grid_shape(self) -> tuple[int, int]:
+        """Dots ``(rows, cols)``."""
+        s = self.dot_spacing_px
+        return self.projector_size.height // s, self.projector_size.width // s
+
+    def to_dict(self) -> dict[str, Any]:
+        data = params_to_dict(self)
+        data["colour_response"] = [list(row) for row in self.colour_response]
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> MArrayParams:
+        """Inverse of :meth:`to_dict`.
+
+        Raises
+        ------
+        InputError
+            Unknown keys, a missing projector size or invalid values.
+        """
+        if isinstance(data, dict) and isinstance(data.get("colour_response"), list):
+            data = {**data, "colour_response": tuple(tuple(row) for row in data["colour_response"])}
+        return params_from_dict(cls, data)
+
+
+@dataclass(frozen=True)
+class Dots:
+    """Dots found in a capture: centroids ``xy`` (n, 2) camera px, ``colour`` (n,) palette index, ``rgb`` (n, 3)."""
+
+    xy: np.ndarray
+    colour: np.ndarray
+    rgb: np.ndarray
+
+
+class MArrayCodec(Codec):
+    """Coloured-dot M-array, one shot, u and v (see the module docstring)."""
+
+    NAME = "marray"
+    PARAMS = MArrayParams
+
+    def __init__(self, params: MArrayParams) -> None:
+        if not isinstance(params, MArrayParams):
+            raise InputError(f"params: expected MArrayParams, got {type(params).__name__}")
+        self._params = params
+        rows, cols = params.grid_shape
+        self._grid = generate_marray(rows, cols, params.n_colours, params.window, params.min_distance, params.variant)
+        self._table = window_table(self._grid, params.window)
+
+    @property
+    def name(self) -> str:
+        return self.NAME
+
+    @property
+    def params(self) -> MArrayParams:
+        return self._params
+
+    @property
+    def frame_channels(self) -> int:
+        return 3
+
+    @property
+    def capture_channels(self) -> int:
+        return 3
+
+    @property
+    def grid(self) -> np.ndarray:
+        """The array of dot colours (palette indices), ``(rows, cols)``."""
+        return self._grid.copy()
+
+    def dot_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        """Projector ``(u, v)`` of the dot centres (px), each ``(rows, cols)``."""
+        s = self._params.dot_spacing_px
+        rows, cols = self._params.grid_shape
+        u = np.arange(cols) * s + (s - 1) / 2.0
+        v = np.arange(rows) * s + (s - 1) / 2.0
+        return np.broadcast_to(u, (rows, cols)).copy(), np.broadcast_to(v[:, None], (rows, cols)).copy()
+
+    def frame_labels(self) -> tuple[str, ...]:
+        return ("uv m-array", "white") if self._params.white_frame else ("uv m-array",)
+
+    @property
+    def white_index(self) -> int | None:
+        return 1 if self._params.white_frame else None
+
+    @property
+    def black_index(self) -> None:
+        return None
+
+    def _layout_summary(self) -> str:
+        p = self._params
+        white = ", + white" if p.white_frame else ""
+        return (
+            f"M-array of {p.n_colours} dot colours, {p.window}x{p.window} windows {p.min_distance} apart, "
+            f"{p.dot_spacing_px} px, uv{white}"
+        )
+
+    def _min_contrast(self, dtype: np.dtype) -> float:
+        c = self._params.min_contrast
+        return default_min_contrast(dtype) if c is None else float(c)
+
+    def generate(self) -> np.ndarray:
+        """``(T, Hp, Wp, 3)`` uint8 RGB: the dots (and the white frame if asked)."""
+        p = self._params
+        h, w = p.projector_size.shape
+        s = p.dot_spacing_px
+        rows, cols = p.grid_shape
+        yy, xx = np.mgrid[0:s, 0:s]
+        c = (s - 1) / 2.0
+        disc = (xx - c) ** 2 + (yy - c) ** 2 <= p.dot_radius_px**2
+        masks = np.asarray(DOT_PALETTE, dtype=np.int64)[self._grid]  # (rows, cols)
+        rgb = ((masks[..., None] >> np.arange(3)) & 1).astype(np.uint8) * 255  # (rows, cols, 3)
+        cells = np.where(disc[None, :, None, :, None], rgb[:, None, :, None, :], 0)  # (rows, s, cols, s, 3)
+        frames = np.zeros((self.n_frames, h, w, 3), dtype=np.uint8)
+        frames[0, : rows * s, : cols * s] = cells.reshape(rows * s, cols * s, 3)
+        if p.white_frame:
+            frames[1] = 255
+        return frames
+
+    def _sequence_problems(self, sample: np.ndarray, dtype: np.dtype) -> list[str]:
+        """With the white frame: the dots are not brighter than white. Without it there is no reference: no rule."""
+        if not self._params.white_frame:
+            return []
+        dots, white = sample[0].astype(np.float64), sample[1].astype(np.float64)
+        floor = self._min_contrast(dtype)
+        lit = white > floor
+        if not lit.any():
+            return []
+        brighter = float(np.mean(dots[lit] > white[lit] + floor))
+        if brighter > BAD_FRACTION:
+            return [
+                f"frame 0 ('uv m-array') is brighter than frame 1 ('white') at {100 * brighter:.0f} % of the lit "
+                f"pixels (at most {100 * BAD_FRACTION:.0f} % expected)"
+            ]
+        return []
+
+    def dot_signal(self, stack: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+        """The dot frame's colour-corrected signal, per-channel normalization (local black 0, white 1) and local
+        white - black (each ``(H, W, 3)``), the colour-corrected white frame (or ``None``) and the finite pixels
+        ``(H, W)``, of a stack as :meth:`check_captures` returns it."""
+        p = self._params
+        data = stack.astype(np.float64)
+        finite = np.asarray(np.isfinite(data).all(axis=(0, 3)))
+        inv = np.linalg.inv(np.asarray(p.colour_response))
+        x = np.where(finite[..., None], data[0], 0.0) @ inv.T
+        # per channel: local black (running minimum) and white (the white frame, or the running maximum over
+        # WHITE_FACTOR times the window, so that it holds a dot of every colour; WIDE_FACTOR times where it does not)
+        floor = self._min_contrast(stack.dtype)
+        lo = ndimage.minimum_filter1d(ndimage.minimum_filter1d(x, p.blob_window_px, axis=0), p.blob_window_px, axis=1)
+        white = None
+        if p.white_frame:
+            white = np.where(finite[..., None], data[1], 0.0) @ inv.T
+            hi = white
+        else:
+            big = WHITE_FACTOR * p.blob_window_px
+            hi = ndimage.maximum_filter1d(ndimage.maximum_filter1d(x, big, axis=0), big, axis=1)
+            weak = hi - lo < floor
+            if weak.any():
+                wide = WIDE_FACTOR * p.blob_window_px
+                hi = np.where(
+                    weak, ndimage.maximum_filter1d(ndimage.maximum_filter1d(x, wide, axis=0), wide, axis=1), hi
+                )
+        span = hi - lo
+        strong = span >= floor
+        norm = np.where(strong, (x - lo) / np.where(strong, span, 1.0), 0.0)
+        return x, norm, span, white, finite
+
+    def find_dots(self, stack: np.ndarray) -> Dots:
+        """Dot centroids and colours of a capture stack as :meth:`check_captures` returns it."""
+        p = self._params
+        x, norm, _, white, finite = self.dot_signal(stack)
+        signal = norm.max(axis=-1)
+        mask = finite & (signal > BLOB_LEVEL)
+        labels, n = ndimage.label(mask)
+        if n == 0:
+            return Dots(np.zeros((0, 2)), np.zeros(0, dtype=np.int64), np.zeros((0, 3)))
+        index = np.arange(1, n + 1)
+        area = ndimage.sum_labels(np.ones_like(signal), labels, index)
+        weight = np.where(mask, signal - BLOB_LEVEL, 0.0)  # zero at the threshold: no jump as pixels enter the blob
+        total = ndimage.sum_labels(weight, labels, index)
+        yy, xx = np.indices(signal.shape)
+        cx = ndimage.sum_labels(weight * xx, labels, index) / total
+        cy = ndimage.sum_labels(weight * yy, labels, index) / total
+        colour_sum = np.stack([ndimage.sum_labels(x[..., c], labels, index) for c in range(3)], axis=-1)
+        if white is not None:
+            white_sum = np.stack([ndimage.sum_labels(white[..., c], labels, index) for c in range(3)], axis=-1)
+            colour_sum = colour_sum / np.where(white_sum > 0, white_sum, np.inf)
+        # blobs cut by the image border have a shifted centroid
+        x_lo, x_hi = ndimage.minimum(xx, labels, index), ndimage.maximum(xx, labels, index)
+        y_lo, y_hi = ndimage.minimum(yy, labels, index), ndimage.maximum(yy, labels, index)
+        h, w = signal.shape
+        inside = (
+            (np.asarray(x_lo) > 0) & (np.asarray(y_lo) > 0) & (np.asarray(x_hi) < w - 1) & (np.asarray(y_hi) < h - 1)
+        )
+        keep = (area >= p.min_area_px) & (total > 0) & inside
+        palette = ((np.asarray(DOT_PALETTE[: p.n_colours])[:, None] >> np.arange(3)) & 1).astype(np.float64)
+        palette /= np.linalg.norm(palette, axis=1, keepdims=True)
+        length = np.linalg.norm(colour_sum, axis=1, keepdims=True)
+        cosine = (colour_sum / np.where(length > 0, length, 1.0)) @ palette.T
+        colour = np.argmax(cosine, axis=1)
+        return Dots(np.stack([cx, cy], axis=-1)[keep], colour[keep].astype(np.int64), colour_sum[keep])
+
+    def _assign_cells(self, dots: Dots) -> np.ndarray:
+        """``(n, 2)`` array cell ``(row, col)`` of each dot, ``-1`` where undecided."""
+        p = self._params
+        n = len(dots.xy)
+        cells = np.full((n, 2), -1, dtype=np.int64)
+        w = p.window
+        if n < w * w:
+            return cells
+        tree = cKDTree(dots.xy)
+        dist, nearest = tree.query(dots.xy, k=min(9, n))
+        spacing = float(np.median(dist[:, 1]))
+        right = np.full(n, -1, dtype=np.int64)
+        down = np.full(n, -1, dtype=np.int64)
+        for i in range(n):
+            best_r, best_d = np.inf, np.inf
+            for dd, j in zip(dist[i, 1:], nearest[i, 1:], strict=True):
+                if not dd <= NEIGHBOUR_REACH * spacing:
+                    continue
+                dx, dy = dots.xy[j] - dots.xy[i]
+                if dx > 0 and abs(dy) <= NEIGHBOUR_TAN * dx and dd < best_r:
+                    best_r, right[i] = dd, j
+                if dy > 0 and abs(dx) <= NEIGHBOUR_TAN * dy and dd < best_d:
+                    best_d, down[i] = dd, j
+        radius = (p.min_distance - 1) // 2
+        votes: dict[tuple[int, int, int], int] = {}
+        members = np.empty((w, w), dtype=np.int64)
+        for top in range(n):
+            start = top
+            ok = True
+            for a in range(w):
+                cur = start
+                for b in range(w):
+                    members[a, b] = cur
+                    if b < w - 1:
+                        cur = right[cur]
+                        if cur < 0:
+                            ok = False
+                            break
+                if not ok:
+                    break
+                if a < w - 1:
+                    start = down[start]
+                    if start < 0:
+                        ok = False
+                        break
+            if not ok:
+                continue
+            # the grid must close: the lower neighbour of each dot is the dot below it in the window
+            if any(down[members[a, b]] != members[a + 1, b] for a in range(w - 1) for b in range(w)):
+                continue
+            hit = decode_window(dots.colour[members.reshape(-1)], self._table, p.n_colours, radius)
+            if hit is None:
+                continue
+            r0, c0, _ = hit
+            for a in range(w):
+                for b in range(w):
+                    key = (int(members[a, b]), r0 + a, c0 + b)
+                    votes[key] = votes.get(key, 0) + 1
+        best: dict[int, tuple[int, int, int, bool]] = {}
+        for (dot, r, c), count in votes.items():
+            prev = best.get(dot)
+            if prev is None or count > prev[0]:
+                best[dot] = (count, r, c, False)
+            elif count == prev[0]:
+                best[dot] = (count, prev[1], prev[2], True)
+        for dot, (_, r, c, tie) in best.items():
+            if not tie:
+                cells[dot] = (r, c)
+        return cells
+
+    def decode(self, captures: np.ndarray, *, check: bool = True) -> Correspondence:
+        """Decode one colour capture at the dot centres (u and v).
+
+        Parameters
+        ----------
+        captures : (T, H, W, 3) array
+            The dot frame (and the white frame with ``white_frame=True``), RGB, DN.
+        check : bool
+            Run :meth:`check_sequence` first.
+
+        Returns
+        -------
+        Correspondence
+            ``u_proj`` and ``v_proj`` (px) at one pixel per decoded dot, ``valid`` there.
+
+        Raises
+        ------
+        ShapeError, InputError
+            For captures :meth:`check_captures` refuses (grey captures included).
+        SequenceError
+            With ``check=True`` and the white frame, when the dots are brighter than white.
+        """
+        stack = self.check_captures(captures)
+        if check:
+            self._check_stack(stack)
+        p = self._params
+        h, w = stack.shape[1:3]
+        dots = self.find_dots(stack)
+        cells = self._assign_cells(dots)
+        u_map = np.full((h, w), np.nan)
+        v_map = np.full((h, w), np.nan)
+        good = np.flatnonzero(cells[:, 0] >= 0)
+        if len(good):
+            uc, vc = self.dot_centres()
+            r, c = cells[good, 0], cells[good, 1]
+            uv = np.stack([uc[r, c], vc[r, c]], axis=-1)
+            xy = dots.xy[good]
+            lookup = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(r, c, strict=True))}
+            for k in range(len(good)):
+                # local Jacobian d(u, v)/d(x, y) from the decoded grid neighbours (least squares)
+                d_uv, d_xy = [], []
+                for dr, dc in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+                    other = lookup.get((int(r[k]) + dr, int(c[k]) + dc))
+                    if other is not None:
+                        d_uv.append(uv[other] - uv[k])
+                        d_xy.append(xy[other] - xy[k])
+                if len(d_xy) < 2:
+                    continue
+                a_xy, a_uv = np.asarray(d_xy), np.asarray(d_uv)
+                if np.linalg.matrix_rank(a_xy) < 2:
+                    continue
+                jac = np.linalg.lstsq(a_xy, a_uv, rcond=None)[0]  # (2, 2): rows x, y; columns u, v
+                col, row = int(np.rint(xy[k, 0])), int(np.rint(xy[k, 1]))
+                if not (0 <= col < w and 0 <= row < h):
+                    continue
+                shift = np.array([col, row]) - xy[k]
+                u_map[row, col], v_map[row, col] = uv[k] + shift @ jac
+        valid = np.isfinite(u_map) & np.isfinite(v_map)
+        return Correspondence(u_proj=u_map, v_proj=v_map, valid=valid, projector_size=p.projector_size)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> MArrayCodec:
+        """Inverse of :meth:`to_dict` (the ``"name"`` key is optional).
+
+        Raises
+        ------
+        InputError
+            For another codec's name, unknown keys or invalid values.
+        """
+        if not isinstance(data, dict):
+            raise InputError(f"data: expected a mapping, got {type(data).__name__}")
+        values = dict(data)
+        name = values.pop("name", cls.NAME)
+        if name != cls.NAME:
+            raise InputError(f"name: expected {cls.NAME!r}, got {name!r}")
+        return cls(MArrayParams.from_dict(values))
