@@ -168,3 +168,33 @@ def test_layout_round_trip_and_checks() -> None:
             SpeckleParams(ImageSize(64, 48), **kwargs)
     with pytest.raises(InputError, match="unknown parameters"):
         codec_from_name("speckle", ImageSize(64, 48), block=3)
+
+
+def _plane_rms_mm(codec, rig, model) -> tuple[float, float]:
+    stack = Sequencer(rig.projector, rig.cameras).run(codec.generate()).stacks[0]
+    view = captures_to_maps(codec, stack, model)
+    truth = rig.truth(0)
+    both = view.pointmap.valid & truth.lit
+    err = np.linalg.norm(view.pointmap.points_mm[both] - truth.points_mm[both], axis=-1)
+    return float(np.sqrt(np.mean(err**2))), float(both.sum() / truth.lit.sum())
+
+
+def test_predicted_reference_works_as_a_captured_one(setup) -> None:
+    """Without a reference capture, the calibration predicts the reference image (no blur, no shading)."""
+    model, _, rig, codec, reference = setup
+    predicted = SpeckleReference.from_rig(codec.generate()[0], model, Plane((0.0, 0.0, 1.0), Z0_MM))
+    rms_pred, valid_pred = _plane_rms_mm(SpeckleCodec(codec.params, predicted), rig, model)
+    rms_capt, valid_capt = _plane_rms_mm(SpeckleCodec(codec.params, reference), rig, model)
+    print(
+        f"speckle: predicted reference {rms_pred:.4f} mm RMS ({valid_pred:.3f} valid), "
+        f"captured reference {rms_capt:.4f} mm ({valid_capt:.3f})"
+    )
+    assert 1 / LIMIT_FACTOR <= rms_pred / rms_capt <= LIMIT_FACTOR
+    assert valid_pred >= valid_capt - 0.01
+
+
+def test_self_reference_on_a_camera_of_another_size_says_what_to_give(setup) -> None:
+    model, _, rig, codec, _ = setup
+    stack = Sequencer(rig.projector, rig.cameras).run(codec.generate()).stacks[0]
+    with pytest.raises(ShapeError, match="from_plane"):
+        codec.decode(stack)

@@ -249,6 +249,57 @@ class SpeckleReference:
         distance = abs(plane.offset_mm) if abs(plane.normal[2]) > 0.999 else None
         return cls(img, np.where(inside, u, np.nan), distance)
 
+    @classmethod
+    def from_rig(
+        cls, pattern: np.ndarray, rig: RigModel, plane: Plane, camera_index: int = 0, *, blur_sigma_px: float = 0.0
+    ) -> SpeckleReference:
+        """A predicted reference: the projector's pattern as the calibrated camera would see it on ``plane``.
+
+        Each camera pixel's ray meets the plane; the pattern is sampled (bilinear) at the
+        projector pixel of that point. No capture is needed, only the calibration; the
+        prediction lacks the real optics' blur and the surface's shading, which the ZNCC
+        match tolerates (``blur_sigma_px`` blurs it like the camera, if known).
+
+        Parameters
+        ----------
+        pattern : (Hp, Wp) array
+            The projected frame (``codec.generate()[0]``).
+        rig : RigModel
+        plane : Plane
+            In the camera's frame (mm).
+        camera_index : int
+        blur_sigma_px : float
+            Gaussian blur of the prediction (camera px; 0 = none).
+
+        Raises
+        ------
+        ShapeError
+            For a pattern not of the projector's size.
+        InputError
+            For a bad rig, plane or blur.
+        """
+        if not isinstance(rig, RigModel):
+            raise InputError(f"rig: expected a RigModel, got {type(rig).__name__}")
+        if not isinstance(plane, Plane):
+            raise InputError(f"plane: expected a Plane, got {type(plane).__name__}")
+        pat = np.asarray(pattern, dtype=np.float32)
+        if pat.shape != rig.projector.size.shape:
+            raise ShapeError(f"pattern: expected the projector's shape {rig.projector.size.shape}, got {pat.shape}")
+        sigma = _num(blur_sigma_px, "blur_sigma_px", 0.0)
+        camera = rig.cameras[camera_index]
+        points = ray_plane_points(camera.pixel_rays(), plane)
+        uv = rig.projector.project(rig.proj_from_cam(camera_index).apply(points.reshape(-1, 3)))
+        h, w = camera.size.shape
+        map_u = np.nan_to_num(uv[:, 0].reshape(h, w), nan=-1e6).astype(np.float32)
+        map_v = np.nan_to_num(uv[:, 1].reshape(h, w), nan=-1e6).astype(np.float32)
+        image = cv2.remap(pat, map_u, map_v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+        if sigma > 0:
+            image = cv2.GaussianBlur(image, (0, 0), sigma)
+        u = uv[:, 0].reshape(h, w)
+        inside = (u >= -0.5) & (u <= rig.projector.size.width - 0.5)
+        distance = abs(plane.offset_mm) if abs(plane.normal[2]) > 0.999 else None
+        return cls(image, np.where(inside, u, np.nan), distance)
+
 
 def reference_plane_depth(
     disparity_px: Any, reference_distance_mm: float, focal_px: float, baseline_mm: float
@@ -450,9 +501,15 @@ class SpeckleCodec(Codec):
         ref = reference if reference is not None else self.reference
         image = stack[0]
         if ref.image.shape[0] != image.shape[0]:
+            hint = (
+                " (the self-reference is the projector's own pattern and fits captures of the projector's size only; "
+                "give a reference-plane capture, SpeckleReference.from_plane, or a prediction, SpeckleReference.from_rig)"
+                if ref is not reference and self._reference is None
+                else ""
+            )
             raise ShapeError(
                 f"reference: expected {image.shape[0]} rows (the capture's), got {ref.image.shape[0]} "
-                f"(shape {ref.image.shape})"
+                f"(shape {ref.image.shape}){hint}"
             )
         p = self._params
         disparity, score, block_std, at_edge = match_rows(
