@@ -194,7 +194,7 @@ def test_predicted_reference_works_as_a_captured_one(setup) -> None:
 
 
 def test_self_reference_on_a_camera_of_another_size_says_what_to_give(setup) -> None:
-    model, _, rig, codec, _ = setup
+    _, _, rig, codec, _ = setup
     stack = Sequencer(rig.projector, rig.cameras).run(codec.generate()).stacks[0]
     with pytest.raises(ShapeError, match="from_plane"):
         codec.decode(stack)

@@ -28,15 +28,18 @@ of ``to_dict``:
 
 Validity: the block wholly inside the capture and the reference (a margin of
 ``block_size_px // 2`` columns at the left and right is never matched), ZNCC of the best
-match >= ``min_score``, the best match not at the end of the search range, and texture in the block (its standard deviation >= ``min_block_std_dn``).
+match >= ``min_score``, the best match not at the end of the search range, and texture
+in the block (its standard deviation >= ``min_block_std_dn``).
 ``contrast`` is the block's standard deviation (DN); ``uncertainty_px`` is not estimated.
 
 Examples
 --------
 >>> codec = SpeckleCodec(SpeckleParams(ImageSize(64, 48)))
 >>> corr = codec.decode(codec.generate())
->>> bool(corr.valid.all()), bool(abs(corr.u_proj[20, 30] - 30) < 0.5)
-(True, True)
+>>> float(corr.valid.mean())  # 5 columns each side: the 11 px blocks reach past the image
+0.84375
+>>> bool(abs(corr.u_proj[20, 30] - 30) < 0.5)
+True
 """
 
 from __future__ import annotations
