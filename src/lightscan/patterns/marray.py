@@ -377,65 +377,61 @@ class MArrayCodec(Codec):
         if n < w * w:
             return cells
         tree = cKDTree(dots.xy)
-        dist, nearest = tree.query(dots.xy, k=min(9, n))
+        k = min(9, n)
+        dist, nearest = tree.query(dots.xy, k=k)
         spacing = float(np.median(dist[:, 1]))
-        right = np.full(n, -1, dtype=np.int64)
-        down = np.full(n, -1, dtype=np.int64)
-        for i in range(n):
-            best_r, best_d = np.inf, np.inf
-            for dd, j in zip(dist[i, 1:], nearest[i, 1:], strict=True):
-                if not dd <= NEIGHBOUR_REACH * spacing:
-                    continue
-                dx, dy = dots.xy[j] - dots.xy[i]
-                if dx > 0 and abs(dy) <= NEIGHBOUR_TAN * dx and dd < best_r:
-                    best_r, right[i] = dd, j
-                if dy > 0 and abs(dx) <= NEIGHBOUR_TAN * dy and dd < best_d:
-                    best_d, down[i] = dd, j
+        d = dots.xy[nearest[:, 1:]] - dots.xy[:, None, :]  # (n, k-1, 2)
+        near = dist[:, 1:] <= NEIGHBOUR_REACH * spacing
+        dx, dy = d[..., 0], d[..., 1]
+        neighbours = []
+        for cond in ((dx > 0) & (np.abs(dy) <= NEIGHBOUR_TAN * dx), (dy > 0) & (np.abs(dx) <= NEIGHBOUR_TAN * dy)):
+            score = np.where(cond & near, dist[:, 1:], np.inf)
+            pick = np.argmin(score, axis=1)
+            found = np.isfinite(score[np.arange(n), pick])
+            neighbours.append(np.append(np.where(found, nearest[np.arange(n), 1 + pick], -1), -1))  # [-1] -> -1
+        right, down = neighbours
+        # windows: members[t, a, b] = the dot a rows down and b columns right of dot t (-1: none)
+        members = np.full((n, w, w), -1, dtype=np.int64)
+        members[:, 0, 0] = np.arange(n)
+        for a in range(w):
+            if a > 0:
+                members[:, a, 0] = down[members[:, a - 1, 0]]
+            for b in range(1, w):
+                members[:, a, b] = right[members[:, a, b - 1]]
+        complete = (members >= 0).all(axis=(1, 2))
+        # the grid must close: the lower neighbour of each dot is the dot below it in the window
+        complete &= (down[members[:, :-1, :]] == members[:, 1:, :]).all(axis=(1, 2))
         radius = (p.min_distance - 1) // 2
-        votes: dict[tuple[int, int, int], int] = {}
-        members = np.empty((w, w), dtype=np.int64)
-        for top in range(n):
-            start = top
-            ok = True
-            for a in range(w):
-                cur = start
-                for b in range(w):
-                    members[a, b] = cur
-                    if b < w - 1:
-                        cur = right[cur]
-                        if cur < 0:
-                            ok = False
-                            break
-                if not ok:
-                    break
-                if a < w - 1:
-                    start = down[start]
-                    if start < 0:
-                        ok = False
-                        break
-            if not ok:
-                continue
-            # the grid must close: the lower neighbour of each dot is the dot below it in the window
-            if any(down[members[a, b]] != members[a + 1, b] for a in range(w - 1) for b in range(w)):
-                continue
-            hit = decode_window(dots.colour[members.reshape(-1)], self._table, p.n_colours, radius)
+        vote_dot, vote_r, vote_c = [], [], []
+        offsets_r, offsets_c = np.divmod(np.arange(w * w), w)
+        for t in np.flatnonzero(complete):
+            flat = members[t].reshape(-1)
+            hit = decode_window(dots.colour[flat], self._table, p.n_colours, radius)
             if hit is None:
                 continue
-            r0, c0, _ = hit
-            for a in range(w):
-                for b in range(w):
-                    key = (int(members[a, b]), r0 + a, c0 + b)
-                    votes[key] = votes.get(key, 0) + 1
-        best: dict[int, tuple[int, int, int, bool]] = {}
-        for (dot, r, c), count in votes.items():
-            prev = best.get(dot)
-            if prev is None or count > prev[0]:
-                best[dot] = (count, r, c, False)
-            elif count == prev[0]:
-                best[dot] = (count, prev[1], prev[2], True)
-        for dot, (_, r, c, tie) in best.items():
-            if not tie:
-                cells[dot] = (r, c)
+            vote_dot.append(flat)
+            vote_r.append(hit[0] + offsets_r)
+            vote_c.append(hit[1] + offsets_c)
+        if not vote_dot:
+            return cells
+        rows, cols = p.grid_shape
+        key = np.concatenate(vote_dot) * (rows * cols) + np.concatenate(vote_r) * cols + np.concatenate(vote_c)
+        keys, counts = np.unique(key, return_counts=True)
+        dot_of = keys // (rows * cols)
+        # per dot: the cell with the most votes, unless another cell has as many
+        order = np.lexsort((-counts, dot_of))
+        keys, counts, dot_of = keys[order], counts[order], dot_of[order]
+        first = np.ones(len(keys), dtype=bool)
+        first[1:] = dot_of[1:] != dot_of[:-1]
+        second_same = np.zeros(len(keys), dtype=bool)
+        second_same[:-1] = (dot_of[1:] == dot_of[:-1]) & (counts[1:] == counts[:-1])
+        win = first & ~second_same
+        cell = keys[win] % (rows * cols)
+        cells[dot_of[win]] = np.stack([cell // cols, cell % cols], axis=-1)
+        # a cell claimed by two dots is ambiguous: neither keeps it
+        flat_cell = np.where(cells[:, 0] >= 0, cells[:, 0] * cols + cells[:, 1], -1)
+        claimed = np.bincount(flat_cell[flat_cell >= 0], minlength=rows * cols)
+        cells[(flat_cell >= 0) & (claimed[np.maximum(flat_cell, 0)] > 1)] = -1
         return cells
 
     def decode(self, captures: np.ndarray, *, check: bool = True) -> Correspondence:
@@ -472,29 +468,34 @@ class MArrayCodec(Codec):
         good = np.flatnonzero(cells[:, 0] >= 0)
         if len(good):
             uc, vc = self.dot_centres()
+            rows, cols = p.grid_shape
             r, c = cells[good, 0], cells[good, 1]
             uv = np.stack([uc[r, c], vc[r, c]], axis=-1)
             xy = dots.xy[good]
-            lookup = {(int(a), int(b)): k for k, (a, b) in enumerate(zip(r, c, strict=True))}
-            for k in range(len(good)):
-                # local Jacobian d(u, v)/d(x, y) from the decoded grid neighbours (least squares)
-                d_uv, d_xy = [], []
-                for dr, dc in ((0, 1), (0, -1), (1, 0), (-1, 0)):
-                    other = lookup.get((int(r[k]) + dr, int(c[k]) + dc))
-                    if other is not None:
-                        d_uv.append(uv[other] - uv[k])
-                        d_xy.append(xy[other] - xy[k])
-                if len(d_xy) < 2:
-                    continue
-                a_xy, a_uv = np.asarray(d_xy), np.asarray(d_uv)
-                if np.linalg.matrix_rank(a_xy) < 2:
-                    continue
-                jac = np.linalg.lstsq(a_xy, a_uv, rcond=None)[0]  # (2, 2): rows x, y; columns u, v
-                col, row = int(np.rint(xy[k, 0])), int(np.rint(xy[k, 1]))
-                if not (0 <= col < w and 0 <= row < h):
-                    continue
-                shift = np.array([col, row]) - xy[k]
-                u_map[row, col], v_map[row, col] = uv[k] + shift @ jac
+            index = np.full((rows + 2, cols + 2), -1, dtype=np.int64)  # padded: neighbours off the array are -1
+            index[r + 1, c + 1] = np.arange(len(good))
+            # local Jacobian d(u, v)/d(x, y) from the decoded grid neighbours: least squares over the four
+            ata = np.zeros((len(good), 2, 2))
+            atb = np.zeros((len(good), 2, 2))
+            count = np.zeros(len(good), dtype=np.int64)
+            for dr, dc in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+                other = index[r + 1 + dr, c + 1 + dc]
+                has = other >= 0
+                d_xy = np.where(has[:, None], xy[np.maximum(other, 0)] - xy, 0.0)
+                d_uv = np.where(has[:, None], uv[np.maximum(other, 0)] - uv, 0.0)
+                ata += d_xy[:, :, None] * d_xy[:, None, :]
+                atb += d_xy[:, :, None] * d_uv[:, None, :]
+                count += has
+            det = np.linalg.det(ata)
+            scale = np.einsum("nii->n", ata) ** 2
+            ok = (count >= 2) & (np.abs(det) > 1e-6 * np.maximum(scale, 1e-300))
+            jac = np.linalg.solve(np.where(ok[:, None, None], ata, np.eye(2)), atb)  # rows x, y; columns u, v
+            col, row = np.rint(xy[:, 0]).astype(np.int64), np.rint(xy[:, 1]).astype(np.int64)
+            ok &= (col >= 0) & (col < w) & (row >= 0) & (row < h)
+            shift = np.stack([col, row], axis=-1) - xy
+            at = uv + np.einsum("ni,nij->nj", shift, jac)
+            u_map[row[ok], col[ok]] = at[ok, 0]
+            v_map[row[ok], col[ok]] = at[ok, 1]
         valid = np.isfinite(u_map) & np.isfinite(v_map)
         return Correspondence(u_proj=u_map, v_proj=v_map, valid=valid, projector_size=p.projector_size)
 
