@@ -35,7 +35,7 @@ def test_scan_prints_per_camera_and_fused_figures(multi_scan) -> None:
     n0, n1 = manifest["stats"]["points_per_camera"]
     fused = manifest["stats"]["valid_pixels"]
     assert fused == n0 + n1
-    for label, count in (("camera 0", n0), ("camera 1", n1), ("fused", fused)):
+    for label, count in (("camera 0", n0), ("camera 1", n1), ("all cameras", fused)):
         line = next(row for row in text.splitlines() if label in row and f"{count:,}" in row)
         assert "-" not in line.replace("│", " ").split()[-1]  # a truth error is printed
     assert f"{manifest['cameras'][1]['stats']['truth_rms_error_mm']:.4f}" in text

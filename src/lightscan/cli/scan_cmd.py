@@ -278,9 +278,11 @@ def scan(
         ),
     ] = None,
     camera: Annotated[
-        str | None,
+        list[str] | None,
         typer.Option(
-            help="Real camera: an index, /dev/videoN, genicam:N, a video file or a folder of frames.",
+            help="Real camera: an index, /dev/videoN, genicam:N, a video file or a folder of frames. Repeat it "
+            "for several cameras sharing the projector, in the calibration's camera order (cam0/, cam1/ ... and "
+            "the fused cloud).",
             rich_help_panel="Hardware",
         ),
     ] = None,
@@ -327,17 +329,17 @@ def scan(
 
     if scene is SceneName.mesh and mesh is None:
         raise typer.BadParameter("--scene mesh needs --mesh PATH", param_hint="--mesh")
-    hardware = projector is not None or camera is not None
+    hardware = projector is not None or bool(camera)
     if camera_channels == 2:
         raise typer.BadParameter("expected 1 (monochrome) or 3 (RGB), got 2", param_hint="--camera-channels")
     channels = 3 if colour else camera_channels
     if hardware and (cameras != 1 or rig_scale != 1.0 or channels != 1):
         raise typer.BadParameter(
             "--cameras, --rig-scale, --camera-channels and --colour are options of the virtual rig; "
-            "a real scan uses one --camera",
+            "a real scan lists its cameras with --camera (repeat it for several)",
             param_hint="--cameras",
         )
-    if hardware and (projector is None or camera is None or calibration is None):
+    if hardware and (projector is None or not camera or calibration is None):
         raise typer.BadParameter(
             "scanning with real devices needs --projector, --camera and --calibration together",
             param_hint="--projector",
@@ -357,11 +359,11 @@ def scan(
             if hardware:
                 from lightscan.scan.hardware import scan_with_devices
 
-                assert projector is not None and camera is not None and calibration is not None
+                assert projector is not None and camera and calibration is not None
                 summary = scan_with_devices(
                     out,
                     projector=projector,
-                    camera=camera,
+                    camera=camera[0] if len(camera) == 1 else list(camera),
                     codec=codec.value,
                     codec_params=params,
                     calibration=calibration,
@@ -391,24 +393,30 @@ def scan(
     except LightscanError as exc:
         fail(exc)
     title = (
-        f"scan with projector {projector} and camera {camera}"
+        f"scan with projector {projector} and camera{'s' if len(camera or ()) > 1 else ''} {', '.join(camera or ())}"
         if hardware
         else f"scan of the virtual {scene.value!r} scene"
     )
     if summary.per_camera:
-        title += f" with {len(summary.per_camera)} cameras (fused cloud)"
+        n_cams = len(summary.per_camera)
+        title += (" " if hardware else f" with {n_cams} cameras ") + "(points: all cameras' cloud.ply)"
     summary_table(summary, title)
     if summary.per_camera:
         camera_table(summary)
 
 
 def camera_table(summary: Any) -> None:
-    """Per-camera points and ground-truth errors of a multi-camera scan, and the fused cloud."""
+    """Per-camera points and ground-truth errors of a multi-camera scan, all cameras' points and the fused cloud."""
     from rich.table import Table
 
     from lightscan.cli._common import console
 
-    table = Table(title="per camera", title_justify="left")
+    table = Table(
+        title="per camera",
+        title_justify="left",
+        caption="all cameras: cloud.ply, every camera's points; fused: cloud_fused.ply, merged by uncertainty",
+        caption_justify="left",
+    )
     for col in ("camera", "points", "truth RMS mm", "truth median mm", "truth p99 mm"):
         table.add_column(col, justify="right")
 
@@ -418,8 +426,18 @@ def camera_table(summary: Any) -> None:
     keys = ("truth_rms_error_mm", "truth_median_error_mm", "truth_p99_error_mm")
     for i, stats in enumerate(summary.per_camera):
         table.add_row(f"camera {i}", f"{stats.get('valid_pixels', 0):,}", *(fmt(stats, k) for k in keys))
-    table.add_row("fused", f"{summary.n_points:,}", *(fmt(summary.stats, k) for k in keys))
+    table.add_row("all cameras", f"{summary.n_points:,}", *(fmt(summary.stats, k) for k in keys))
+    fusion = summary.stats.get("fusion") or {}
+    if "n_points" in fusion:
+        table.add_row("fused", f"{fusion['n_points']:,}", *(fmt(fusion, k) for k in keys))
     console.print(table)
+    if "n_points" in fusion:
+        sigma = fusion.get("median_sigma_mm")
+        console.print(
+            f"fused cloud: {fusion.get('n_merged', 0):,} points merged from several cameras, "
+            f"{fusion.get('duplicates_removed', 0):,} duplicates removed"
+            + (f", median uncertainty {sigma:.4f} mm" if sigma is not None else "")
+        )
     gain = summary.stats.get("coverage_gain")
     if gain is not None:
         console.print(

@@ -1,8 +1,19 @@
-"""Point clouds and meshes: file formats (PLY, XYZ, E57, OBJ, STL), depth pictures, fusion, cleaning, meshing, pictures."""
+"""Point clouds and meshes: file formats (PLY, XYZ, E57, OBJ, STL), depth pictures, fusion, registration, cleaning, meshing, pictures."""
 
 from lightscan.cloud.depth_image import depth_range, depth_to_rgb, save_depth_figure, save_depth_png
 from lightscan.cloud.filters import CleanReport, clean_cloud, remove_statistical_outliers, voxel_downsample
-from lightscan.cloud.fusion import depth_along_camera, fuse_pointmaps, grey_colors, pointmap_in_world
+from lightscan.cloud.fusion import (
+    FusedCloud,
+    FusionSettings,
+    ViewCloud,
+    ViewImage,
+    depth_along_camera,
+    fuse_pointmaps,
+    fuse_weighted,
+    grey_colors,
+    pointmap_in_world,
+    view_clouds_from_pointmaps,
+)
 from lightscan.cloud.io import (
     MeshData,
     PointCloudData,
@@ -18,19 +29,34 @@ from lightscan.cloud.io import (
     write_xyz,
 )
 from lightscan.cloud.mesh import MeshReport, MeshSettings, mesh_cloud, mesh_report
+from lightscan.cloud.registration import (
+    PairRegistration,
+    RegistrationSettings,
+    ScanRegistration,
+    register_pair,
+    register_scans,
+)
 from lightscan.cloud.render import render_cloud, render_mesh, save_png
 
 __all__ = [
     "CleanReport",
+    "FusedCloud",
+    "FusionSettings",
     "MeshData",
     "MeshReport",
     "MeshSettings",
+    "PairRegistration",
     "PointCloudData",
+    "RegistrationSettings",
+    "ScanRegistration",
+    "ViewCloud",
+    "ViewImage",
     "clean_cloud",
     "depth_along_camera",
     "depth_range",
     "depth_to_rgb",
     "fuse_pointmaps",
+    "fuse_weighted",
     "grey_colors",
     "mesh_cloud",
     "mesh_report",
@@ -40,12 +66,15 @@ __all__ = [
     "read_mesh",
     "read_ply",
     "read_xyz",
+    "register_pair",
+    "register_scans",
     "remove_statistical_outliers",
     "render_cloud",
     "render_mesh",
     "save_depth_figure",
     "save_depth_png",
     "save_png",
+    "view_clouds_from_pointmaps",
     "voxel_downsample",
     "write_cloud",
     "write_e57",
