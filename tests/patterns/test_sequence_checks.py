@@ -1,6 +1,6 @@
 """Sequence sanity checks: each codec refuses frames that do not behave as its own, naming them.
 
-Virtual captures of every codec family pass; swapped references, shuffled inverse pairs,
+Virtual captures of the Gray, robust and phase-shift families pass; swapped references, shuffled inverse pairs,
 non-binary bit frames and flat fringes are refused; SLStudio's calibration frames (a phase-shift
 sequence) are refused as a Gray-code scan of the same frame count, by the library and by
 ``lightscan reconstruct``; SLStudio's real Gray-code skull scan passes.
@@ -19,12 +19,25 @@ from lightscan._core.images import read_image_stack
 from lightscan.calibrate.rig_file import load_rig_calibration
 from lightscan.cli.main import app
 from lightscan.patterns import CODEC_FAMILIES, codec_from_name
+from lightscan.patterns._sanity import MIN_CHECKED_PIXELS
 from lightscan.patterns.registry import slstudio_calibration_params, slstudio_gray_params
 from lightscan.sim import Renderer, make_scene, scaled_rig_model
-from lightscan.sim.colour import CameraColour
-from lightscan.sim.renderer import RenderSettings
 
 SEED = 31337
+#: The codec families checked here: the Gray family, the codes robust to global light and the phase-shift family
+#: (the other families' own tests check their rules).
+FAMILIES = (
+    "gray",
+    "binary",
+    "xor02",
+    "xor04",
+    "maxminsw",
+    "ensemble",
+    "phase",
+    "phase_cue",
+    "heterodyne",
+    "gray_phase",
+)
 #: Parameters of the virtual scans (a 320 x 200 projector; fringe pitch 16 px); other families use their defaults.
 PARAMS: dict[str, dict] = {
     "phase": dict(n_steps=4, pitch_px=16),
@@ -39,25 +52,19 @@ def renderer() -> Renderer:
     return Renderer(make_scene("sphere"), scaled_rig_model(0.25))
 
 
-@pytest.fixture(scope="module")
-def colour_renderer() -> Renderer:
-    return Renderer(make_scene("sphere"), scaled_rig_model(0.25), settings=RenderSettings(colour=CameraColour()))
-
-
 def _scan(renderer: Renderer, name: str, **extra) -> tuple:
     codec = codec_from_name(name, renderer.projector_size, **{**PARAMS.get(name, {}), **extra})
     rng = np.random.default_rng(SEED)
     return codec, np.stack([renderer.render(f, rng) for f in codec.generate()])
 
 
-def test_parameters_name_registered_families() -> None:
-    assert set(PARAMS) <= set(CODEC_FAMILIES)
+def test_families_are_registered() -> None:
+    assert set(PARAMS) <= set(FAMILIES) <= set(CODEC_FAMILIES)
 
 
-@pytest.mark.parametrize("name", sorted(CODEC_FAMILIES))
-def test_virtual_scans_of_every_family_pass(renderer: Renderer, colour_renderer: Renderer, name: str) -> None:
-    colour = codec_from_name(name, renderer.projector_size, **PARAMS.get(name, {})).capture_channels == 3
-    codec, stack = _scan(colour_renderer if colour else renderer, name)
+@pytest.mark.parametrize("name", FAMILIES)
+def test_virtual_scans_pass(renderer: Renderer, name: str) -> None:
+    codec, stack = _scan(renderer, name)
     codec.check_sequence(stack)
     assert codec.decode(stack).valid.any()
 
@@ -160,3 +167,13 @@ def test_reconstruct_refuses_calibration_frames(slstudio_dir: Path, tmp_path: Pa
     assert "frame 0 ('white') is darker than frame 1 ('black')" in " ".join(result.output.split())
     assert "Traceback" not in result.output
     assert not out.exists()
+
+
+def test_a_handful_of_pixels_is_not_judged(renderer: Renderer) -> None:
+    codec = codec_from_name("gray", renderer.projector_size, inverse=False)
+    readings = np.full((codec.n_frames, 1, MIN_CHECKED_PIXELS - 1), 128, np.uint8)  # light sensors, all mid-grey
+    readings[codec.white_index], readings[codec.black_index] = 250, 5
+    codec.check_sequence(readings)
+    many = np.repeat(readings, 2, axis=2)
+    with pytest.raises(SequenceError, match="not two-level"):
+        codec.check_sequence(many)

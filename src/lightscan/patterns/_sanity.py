@@ -8,8 +8,7 @@ rule                   a frame is named as wrong when
 =====================  ================================================================================
 references             the "white" frame is darker than the "black" one at more than
                        :data:`MAX_DARKER_WHITE_FRACTION` of the pixels where the two differ by at least
-                       the minimum contrast (a white/black pair differs one way); a stack with no lit
-                       pixel passes (its decode masks every pixel)
+                       the minimum contrast (a white/black pair differs one way)
 inverse pairs          a bit frame plus its inverse departs from white plus black by more than
                        :data:`MAX_PAIR_SUM_DEPARTURE` of the contrast on average over the lit pixels
 two-level bit frames   more than :data:`MAX_MID_LEVEL_FRACTION` of the lit pixels lie in the middle half
@@ -20,7 +19,9 @@ modulated fringes      the median modulation ``B / A`` of an N-step fringe is be
 =====================  ================================================================================
 
 "Lit" pixels are those where white minus black is at least the codec's minimum contrast
-(4 % of the dtype's full scale by default).
+(4 % of the dtype's full scale by default). With fewer than :data:`MIN_CHECKED_PIXELS` lit
+(or, for fringes, bright) sampled pixels a rule passes: a dark scene decodes to an empty
+mask, and a handful of light sensors gives no meaningful fractions.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ __all__ = [
     "MAX_DARKER_WHITE_FRACTION",
     "MAX_MID_LEVEL_FRACTION",
     "MAX_PAIR_SUM_DEPARTURE",
+    "MIN_CHECKED_PIXELS",
     "MIN_CHECKED_STRIPE_PX",
     "MIN_FRINGE_MODULATION",
     "SAMPLE_PIXELS",
@@ -59,6 +61,8 @@ MAX_MID_LEVEL_FRACTION = 0.5
 MIN_CHECKED_STRIPE_PX = 32
 #: Fringes of a real phase-shift capture have B / A well above this; constant or binary-free frames do not.
 MIN_FRINGE_MODULATION = 0.05
+#: Fractions over fewer lit pixels say nothing (a few light sensors, a tiny crop): the rules then pass.
+MIN_CHECKED_PIXELS = 64
 #: At most this many frames are named in one message.
 MAX_NAMED_FRAMES = 4
 
@@ -94,7 +98,7 @@ def reference_problems(
     differ = np.abs(diff) >= min_contrast
     problems: list[str] = []
     n_differ = int(differ.sum())
-    if n_differ == 0:  # nothing lit (a dark scene or too short an exposure): the decode masks every pixel
+    if n_differ < MIN_CHECKED_PIXELS:  # (almost) nothing lit, or a handful of sensors: nothing to judge
         return problems, lit
     darker = float((differ & (diff < 0)).sum() / n_differ)
     if darker > MAX_DARKER_WHITE_FRACTION:
@@ -114,7 +118,7 @@ def binary_problems(
     labels: Sequence[str],
 ) -> list[str]:
     """Problems of bit frames: ``pairs`` of (frame, inverse frame or None, narrowest stripe in projector px)."""
-    if int(lit.sum()) == 0:
+    if int(lit.sum()) < MIN_CHECKED_PIXELS:
         return []
     w, b = sample[white, lit], sample[black, lit]
     inv_contrast = 1.0 / (w - b)
@@ -165,9 +169,7 @@ def fringe_problems(
         frames = sample[list(indices)]
         mean = frames.mean(axis=0)
         bright = mean >= min_level
-        if not bright.any():
-            bad.extend(indices)
-            worst = 0.0
+        if int(bright.sum()) < MIN_CHECKED_PIXELS:  # a dark scene: its decode masks every pixel
             continue
         phasor = np.exp(-1j * np.asarray(shifts))[:, None]
         modulation = 2.0 / len(indices) * np.abs((frames[:, bright] * phasor).sum(axis=0))
