@@ -43,13 +43,21 @@ class CodecName(StrEnum):
     ramp = "ramp"
     rainbow = "rainbow"
     debruijn = "debruijn"
+    line_sweep = "line_sweep"
 
 
 #: SLStudio's further phase codecs: fixed layouts (their only option is the modulation floor).
 SLSTUDIO_PHASE_CODECS = tuple(c for c in CodecName if c.value.startswith("slstudio_"))
 
 #: Codecs with their own fixed layouts (u only; their only option here is --min-contrast).
-OWN_LAYOUT_CODECS = (CodecName.nary, CodecName.stripe_boundary, CodecName.ramp, CodecName.rainbow, CodecName.debruijn)
+OWN_LAYOUT_CODECS = (
+    CodecName.nary,
+    CodecName.stripe_boundary,
+    CodecName.ramp,
+    CodecName.rainbow,
+    CodecName.debruijn,
+    CodecName.line_sweep,
+)
 
 #: Codecs made of sinusoidal fringes (take --steps, --pitch, --frequencies).
 FRINGE_CODECS = (CodecName.phase, CodecName.phase_cue, CodecName.heterodyne, CodecName.gray_phase)
@@ -174,7 +182,8 @@ CodecOpt = Annotated[
             "Columns only: nary (3 frames of 4 grey levels, 64 stripes, + white, black and 2 grey references), "
             "stripe_boundary (4 frames, 111 stripes, + white and black; sparse: decoded at the stripe boundaries, "
             "sub-pixel), ramp (grey ramp + white + black; noise sensitive), rainbow (hue ramp + white, black and the "
-            "3 primaries; needs --colour; noise sensitive)."
+            "3 primaries; needs --colour; noise sensitive), line_sweep (a 1 px line swept across every projector "
+            "column, + white and black: one frame per column, the laser-line scanner; sub-pixel peak)."
         )
     ),
 ]
