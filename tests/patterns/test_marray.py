@@ -142,6 +142,39 @@ def test_layout_and_exact_decode() -> None:
     np.testing.assert_allclose(corr.v_proj[corr.valid], rows[corr.valid], atol=1e-9)
 
 
+#: Other layouts: binary arrays (2 colours; 4x4 windows 2 apart, 5x5 windows 3 apart), 7 colours in 2x2 windows (merely
+#: unique), 4 colours in 3x3 windows 3 apart with the white frame.
+LAYOUTS = [
+    dict(n_colours=2, window=4, min_distance=2),
+    dict(n_colours=2, window=5, min_distance=3),
+    dict(n_colours=7, window=2, min_distance=1),
+    dict(n_colours=4, window=3, min_distance=3, white_frame=True),
+]
+
+
+@pytest.mark.parametrize("kwargs", LAYOUTS)
+def test_other_layouts_decode_exactly(kwargs: dict) -> None:
+    codec = codec_from_name("marray", ImageSize(160, 96), **kwargs)
+    corr = codec.decode(codec.generate())
+    assert corr.valid.sum() == 12 * 20
+    cols = np.broadcast_to(np.arange(160.0), (96, 160))
+    np.testing.assert_allclose(corr.u_proj[corr.valid], cols[corr.valid], atol=1e-9)
+
+
+def test_binary_array_on_the_rig() -> None:
+    """A binary array (two dot colours, 5x5 windows 3 apart) decodes the plane as the 3-colour one does."""
+    rig = _rig()
+    three = _scan(codec_from_name("marray", rig.model.projector.size, colour_response=_colour_response()), rig)
+    rig = _rig()
+    codec = codec_from_name(
+        "marray", rig.model.projector.size, colour_response=_colour_response(), n_colours=2, window=5, min_distance=3
+    )
+    binary = _scan(codec, rig)
+    print(f"m-array on the plane: 3 colours {three}, binary {binary}")
+    assert binary["dots"] >= MIN_DOTS and binary["max_uv_px"] < HALF_PITCH_PX
+    assert binary["rms_mm"] < LIMIT_FACTOR * three["rms_mm"]
+
+
 def test_a_wrong_dot_colour_is_corrected() -> None:
     codec = MArrayCodec(MArrayParams(ImageSize(160, 96)))
     frames = codec.generate()
