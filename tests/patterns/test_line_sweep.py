@@ -176,3 +176,26 @@ def test_sequence_check_refuses_swapped_references_and_a_flat_sweep() -> None:
     with pytest.raises(SequenceError, match="no line peak"):
         codec.decode(flat)
     assert codec.decode(flat, check=False).valid.sum() == 0
+
+
+#: The 1 px Gaussian limit derived above on the quarter-scale rig (mm; test_plane_rms_is_at_its_limit prints it).
+CLI_LIMIT_MM = 0.085
+
+
+def test_lightscan_scan_with_the_line_sweep(tmp_path) -> None:
+    """``lightscan scan --codec line_sweep``: one line per frame (322 frames on the 320-column projector)."""
+    from typer.testing import CliRunner
+
+    from lightscan.cli.main import app
+
+    out = tmp_path / "scan"
+    args = ["scan", "--codec", "line_sweep", "--rig-scale", str(RIG_SCALE), "--scene", "plane", "--out", str(out)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    stats = json.loads((out / "manifest.json").read_text())["stats"]
+    print(
+        f"\nlightscan scan --codec line_sweep --rig-scale {RIG_SCALE}: coverage {stats['coverage_of_lit']:.4f}, "
+        f"RMS {stats['truth_rms_error_mm']:.4f} mm (limit {CLI_LIMIT_MM} mm)"
+    )
+    assert stats["coverage_of_lit"] > 0.99
+    assert stats["truth_rms_error_mm"] <= LIMIT_FACTOR * CLI_LIMIT_MM
