@@ -43,6 +43,7 @@ class CodecName(StrEnum):
     ramp = "ramp"
     rainbow = "rainbow"
     debruijn = "debruijn"
+    marray = "marray"
     line_sweep = "line_sweep"
 
 
@@ -57,6 +58,7 @@ OWN_LAYOUT_CODECS = (
     CodecName.rainbow,
     CodecName.debruijn,
     CodecName.line_sweep,
+    CodecName.marray,
 )
 
 #: Codecs made of sinusoidal fringes (take --steps, --pitch, --frequencies).
