@@ -199,3 +199,22 @@ def test_lightscan_scan_with_the_line_sweep(tmp_path) -> None:
     )
     assert stats["coverage_of_lit"] > 0.99
     assert stats["truth_rms_error_mm"] <= LIMIT_FACTOR * CLI_LIMIT_MM
+
+
+@pytest.mark.parametrize("lines", [1, 3, 6])
+@pytest.mark.parametrize("method", ["gaussian", "centroid"])
+def test_wide_lines_decode_exactly_away_from_the_projector_edges(lines: int, method: str) -> None:
+    """Flat-topped lines of 3 and 5 px: the middle of the plateau (also across the wrap of the sweep).
+
+    Within ``(w - 1) / 2`` columns of the projector's edges the line is cut off, so its centre
+    moves inwards by up to ``(w - 1) / 4`` px there.
+    """
+    size = ImageSize(64, 4)
+    for width in (3, 5):
+        codec = LineSweepCodec(LineSweepParams(size, lines_per_frame=lines, line_width_px=width, peak_method=method))
+        corr = codec.decode(codec.generate())
+        assert corr.valid.all()
+        err = np.abs(corr.u_proj - np.arange(size.width))
+        half = (width - 1) // 2
+        assert err[:, half : size.width - half].max() <= EXACT_PX
+        assert err.max() <= (width - 1) / 4

@@ -19,7 +19,8 @@ sub-frame position by
 - ``"centroid"``: the centre of mass of the ``2 r + 1`` samples around the peak
   (``r = centroid_radius``) above black;
 
-with ``L > 1`` the samples wrap around the sweep. ``u`` is the refined position plus
+with ``L > 1`` the samples wrap around the sweep. Of a run of equal maxima (a flat-topped
+line seen without blur) the middle is taken. ``u`` is the refined position plus
 ``S`` times the line index. A pixel is valid where white - black reaches ``min_contrast``
 and the peak reaches ``min_peak_fraction`` of it.
 
@@ -187,8 +188,13 @@ def peak_position(
     check_choice(method, PEAK_METHODS, "method")
     x = np.asarray(samples, dtype=np.float64)
     t = x.shape[0]
-    # the middle of a run of equal maxima (a flat-topped line on the projector looking at itself)
-    k = (np.argmax(x, axis=0) + (t - 1 - np.argmax(x[::-1], axis=0))) // 2
+    # the middle of a run of equal maxima (a flat-topped line on the projector looking at itself); cyclic samples are
+    # first turned so that the first maximum sits mid-sequence (a run across the wrap stays one run)
+    first = np.argmax(x, axis=0)
+    turn = first - t // 2 if cyclic else np.zeros_like(first)
+    order = (np.arange(t).reshape((-1,) + (1,) * first.ndim) + turn[None]) % t
+    turned = np.take_along_axis(x, order, axis=0)
+    k = ((np.argmax(turned, axis=0) + (t - 1 - np.argmax(turned[::-1], axis=0))) // 2 + turn) % t
     peak = np.take_along_axis(x, k[None], axis=0)[0]
 
     def at(offset: int) -> np.ndarray:
