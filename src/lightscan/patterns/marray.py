@@ -428,6 +428,16 @@ class MArrayCodec(Codec):
         win = first & ~second_same
         cell = keys[win] % (rows * cols)
         cells[dot_of[win]] = np.stack([cell // cols, cell % cols], axis=-1)
+        # a dot keeps its cell only if a camera neighbour (right or below, or it is one's) has the adjacent cell: an
+        # isolated decode across a depth edge, where the neighbour chain links two surfaces, is dropped
+        consistent = np.zeros(n, dtype=bool)
+        has = cells[:, 0] >= 0
+        for nb, step in ((right[:n], (0, 1)), (down[:n], (1, 0))):
+            j = np.maximum(nb, 0)
+            ok = (nb >= 0) & has & has[j] & (cells[j] == cells + np.asarray(step)).all(axis=1)
+            consistent |= ok
+            consistent[j[ok]] = True
+        cells[~consistent] = -1
         # a cell claimed by two dots is ambiguous: neither keeps it
         flat_cell = np.where(cells[:, 0] >= 0, cells[:, 0] * cols + cells[:, 1], -1)
         claimed = np.bincount(flat_cell[flat_cell >= 0], minlength=rows * cols)
