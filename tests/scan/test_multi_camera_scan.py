@@ -102,6 +102,7 @@ def test_camera_zero_matches_a_one_camera_scan(two_camera_scan, tmp_path: Path) 
         "cloud_xyz",
         "depth_png",
         "depth_figure",
+        "view",
         "captures",
         "calibration",
     }

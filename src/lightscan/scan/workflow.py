@@ -23,6 +23,7 @@ from lightscan.calibrate.rig_file import RigCalibration, load_rig_calibration, s
 from lightscan.cloud.colour import point_colours
 from lightscan.cloud.depth_image import depth_to_rgb, save_depth_figure, save_depth_png
 from lightscan.cloud.fusion import (
+    FusedCloud,
     depth_along_camera,
     fuse_pointmaps,
     fuse_weighted,
@@ -38,6 +39,7 @@ from lightscan.geometry.uncertainty import point_sigma_mm
 from lightscan.patterns._base import Codec
 from lightscan.rig.sequencer import Sequencer
 from lightscan.scan.folder import ScanFolder, ScanManifest, camera_entry
+from lightscan.scan.picture import write_scan_view
 from lightscan.scan.truth import coverage_stats, fused_truth_stats, truth_stats
 
 __all__ = [
@@ -214,6 +216,8 @@ def _write_outputs(
     )
     outputs["depth_png"] = "depth.png"
     outputs["depth_figure"] = "depth_figure.png"
+    if view := write_scan_view(folder, [pmap]):
+        outputs["view"] = view
     progress("export", 4, 4)
     return outputs
 
@@ -327,7 +331,8 @@ def _finish_multi(
     cameras merged by uncertainty weights where they overlap, duplicates removed, each point's
     ``uncertainty_mm``; :func:`~lightscan.cloud.fusion.fuse_weighted`; its counts in the
     manifest's ``stats["fusion"]``), ``depth.png`` /
-    ``depth_figure.png`` (camera 0) and ``rig.json``. Output names: camera 0's keep the
+    ``depth_figure.png`` (camera 0), ``view.png`` (a shaded picture of the fused cloud,
+    :mod:`lightscan.scan.picture`) and ``rig.json``. Output names: camera 0's keep the
     one-camera names (``decoded``, ``pointmap``, ``captures``); the others are prefixed
     ``cam<i>_``.
     """
@@ -388,8 +393,10 @@ def _finish_multi(
     outputs["cloud_xyz"] = "cloud.xyz"
     step += 1
     progress("export", step, total_steps)
-    fusion = _write_weighted_fusion(folder, pmaps, sigmas, model, colors_all)
+    fusion, fused = _write_weighted_fusion(folder, pmaps, sigmas, model, colors_all)
     outputs["fused_ply"] = FUSED_CLOUD_NAME
+    if view := write_scan_view(folder, pmaps, fused=fused):
+        outputs["view"] = view
     progress("export", total_steps, total_steps)
     outputs["calibration"] = "rig.json"
     outputs.update(extra_outputs or {})
@@ -473,8 +480,8 @@ def _write_weighted_fusion(
     sigmas: Sequence[np.ndarray | None],
     model: RigModel,
     colors: Sequence[np.ndarray],
-) -> dict[str, Any]:
-    """Fuse the cameras by :func:`~lightscan.cloud.fusion.fuse_weighted`, write ``cloud_fused.ply``, return its summary.
+) -> tuple[dict[str, Any], FusedCloud]:
+    """Fuse the cameras by :func:`~lightscan.cloud.fusion.fuse_weighted`, write ``cloud_fused.ply``, return its summary and the cloud.
 
     The PLY carries each point's fused standard deviation (``uncertainty_mm``) when every
     point has one (the codec states its per-pixel uncertainty).
@@ -496,7 +503,7 @@ def _write_weighted_fusion(
         overwrite=True,
         comments=comments,
     )
-    return fused.summary()
+    return fused.summary(), fused
 
 
 def _decode_and_triangulate(
