@@ -21,6 +21,7 @@ plane RMS (against the ground truth) must lie within a factor 1.5 of it either w
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -30,7 +31,7 @@ from lightscan._core.errors import InputError, SequenceError
 from lightscan._core.types import ImageSize
 from lightscan.geometry.uncertainty import point_sigma_mm
 from lightscan.patterns import codec_from_dict, codec_from_name
-from lightscan.patterns.line_sweep import LineSweepCodec, LineSweepParams, peak_position
+from lightscan.patterns.line_sweep import LineSweepCodec, LineSweepParams, peak_position, peak_sigma
 from lightscan.rig.sequencer import Sequencer
 from lightscan.scan.workflow import captures_to_maps
 from lightscan.sim.default_rig import make_virtual_rig, scaled_rig_model
@@ -92,6 +93,11 @@ def _plane_figures(codec, rig) -> dict[str, float]:
         "valid_fraction": float(both.sum() / truth.lit.sum()),
         "rms_mm": float(np.sqrt(np.mean(err_mm**2))),
         "rms_u_px": float(np.sqrt(np.mean((view.correspondence.u_proj - truth.u_proj)[both] ** 2))),
+        "reported_u_px": (
+            math.nan
+            if view.correspondence.uncertainty_px is None
+            else float(np.sqrt(np.nanmean(view.correspondence.uncertainty_px[both].astype(np.float64) ** 2)))
+        ),
         **_limit(codec, rig),
     }
     figures["ratio"] = figures["rms_mm"] / figures["limit_mm"]
@@ -112,6 +118,10 @@ def test_plane_rms_is_at_its_limit(rig, width: int, method: str) -> None:
     print(f"line_sweep {width} px {method} (quarter-scale rig, plane at 500 mm): {figures}")
     assert figures["valid_fraction"] > 0.99
     assert 1 / LIMIT_FACTOR <= figures["ratio"] <= LIMIT_FACTOR
+    if method == "centroid":
+        # its reported uncertainty is first order: it leaves out the jumps of the peak frame on a flat-topped line
+        # (the window moves), so it is a lower bound of the sampled noise, and of the same order
+        assert figures["noise_u_px"] / 2 <= figures["reported_u_px"] <= figures["noise_u_px"]
 
 
 # --- layout and exact decode ------------------------------------------------------------------------------------------
@@ -218,3 +228,21 @@ def test_wide_lines_decode_exactly_away_from_the_projector_edges(lines: int, met
         half = (width - 1) // 2
         assert err[:, half : size.width - half].max() <= EXACT_PX
         assert err.max() <= (width - 1) / 4
+
+
+#: Draws of the Monte-Carlo check of the first-order centroid sigma; the sampled standard deviation of
+#: N draws has a relative standard error 1 / sqrt(2 N) = 1.6 %; 5 of them.
+N_SIGMA_DRAWS = 2000
+SIGMA_REL = 5 / math.sqrt(2 * N_SIGMA_DRAWS)
+
+
+def test_centroid_sigma_matches_monte_carlo_on_a_bright_line() -> None:
+    """Far above the noise (no sample near black, no peak-frame jump) first order is exact enough."""
+    t = np.arange(12, dtype=np.float64)
+    clean = 200.0 * np.exp(-0.5 * ((t - 5.3) / 1.5) ** 2) + 60.0  # every sample in the window well lit
+    var = np.full_like(clean, 4.0)
+    sigma = float(peak_sigma(clean[:, None], var[:, None], "centroid", radius=2)[0])
+    rng = np.random.default_rng(SEED)
+    draws = clean[:, None] + rng.normal(0.0, 2.0, (12, N_SIGMA_DRAWS))
+    pos, _ = peak_position(draws, "centroid", radius=2)
+    assert abs(float(np.std(pos)) / sigma - 1) <= SIGMA_REL

@@ -43,7 +43,7 @@ from typing import Any, Literal
 import numpy as np
 
 from lightscan._core.correspondence import Correspondence
-from lightscan._core.errors import InputError
+from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
 from lightscan._core.validation import check_choice
 from lightscan.decode.binarize import default_min_contrast
@@ -53,7 +53,7 @@ from lightscan.patterns._params import params_from_dict, params_to_dict
 from lightscan.patterns._sanity import _frames, _pct, reference_problems
 from lightscan.patterns.gray import gray_decode, gray_encode
 
-__all__ = ["PEAK_METHODS", "LineSweepCodec", "LineSweepParams", "peak_position"]
+__all__ = ["PEAK_METHODS", "LineSweepCodec", "LineSweepParams", "peak_position", "peak_sigma"]
 
 PEAK_METHODS = ("gaussian", "centroid")
 #: Floor of the log in the Gaussian fit (DN above black): samples at or below black carry no peak shape.
@@ -97,6 +97,10 @@ class LineSweepParams:
         Least white - black (DN) of a valid pixel; ``None``: the dtype's default (4 % of full scale).
     min_peak_fraction : float
         Least peak - black of a valid pixel as a fraction of white - black, in (0, 1).
+    electrons_per_dn : float
+        Camera conversion gain for the shot noise of ``uncertainty_px`` (e-/DN).
+    read_noise_dn : float
+        Camera read noise for ``uncertainty_px`` (DN; integer captures also get 1/12 DN^2 of rounding).
     """
 
     projector_size: ImageSize
@@ -106,6 +110,8 @@ class LineSweepParams:
     centroid_radius: int = 2
     min_contrast: float | None = None
     min_peak_fraction: float = 0.1
+    electrons_per_dn: float = 10_000.0 / 255.0
+    read_noise_dn: float = 0.5
 
     def __post_init__(self) -> None:
         if not isinstance(self.projector_size, ImageSize):
@@ -131,6 +137,19 @@ class LineSweepParams:
             raise InputError(f"min_contrast: expected a number >= 0 or None, got {c!r}")
         object.__setattr__(self, "min_contrast", None if c is None else float(c))
         object.__setattr__(self, "min_peak_fraction", _fraction(self.min_peak_fraction, "min_peak_fraction"))
+        for name in ("electrons_per_dn", "read_noise_dn"):
+            value = getattr(self, name)
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float, np.integer, np.floating))
+                or not np.isfinite(value)
+                or value < 0
+                or (name == "electrons_per_dn" and value == 0)
+            ):
+                raise InputError(
+                    f"{name}: expected a finite number {'> 0' if name == 'electrons_per_dn' else '>= 0'}, got {value!r}"
+                )
+            object.__setattr__(self, name, float(value))
 
     @property
     def spacing_px(self) -> int:
@@ -155,6 +174,91 @@ class LineSweepParams:
             Unknown keys, a missing projector size or invalid values.
         """
         return params_from_dict(cls, data)
+
+
+def _peak_index(x: np.ndarray, cyclic: bool) -> np.ndarray:
+    """Index of the largest sample along axis 0; of a run of equal maxima its middle.
+
+    Cyclic samples are first turned so that the first maximum sits mid-sequence (a run
+    across the wrap stays one run).
+    """
+    t = x.shape[0]
+    first = np.argmax(x, axis=0)
+    turn = first - t // 2 if cyclic else np.zeros_like(first)
+    order = (np.arange(t).reshape((-1,) + (1,) * first.ndim) + turn[None]) % t
+    turned = np.take_along_axis(x, order, axis=0)
+    return ((np.argmax(turned, axis=0) + (t - 1 - np.argmax(turned[::-1], axis=0))) // 2 + turn) % t
+
+
+def peak_sigma(
+    samples: np.ndarray,
+    variances: np.ndarray,
+    method: str = "gaussian",
+    *,
+    radius: int = 2,
+    cyclic: bool = False,
+    background_variance: np.ndarray | float = 0.0,
+) -> np.ndarray:
+    """First-order standard deviation (samples) of :func:`peak_position` from each sample's noise variance.
+
+    Gaussian fit: ``delta = (l_- - l_+) / (2 (l_- - 2 l_0 + l_+))`` of the logs ``l = log I``, whose
+    noise is ``sigma_I / I``; centroid: ``d delta / d w_j = (o_j - delta) / sum w``.
+
+    Parameters
+    ----------
+    samples : (T, ...) array
+        As for :func:`peak_position` (DN above black).
+    variances : (T, ...) array
+        Noise variance of each sample (DN^2).
+    background_variance : (...) array or float
+        Noise variance of the background subtracted from every sample (DN^2; one value per
+        pixel, common to its samples).
+
+    Returns
+    -------
+    (...) float64
+        NaN where the fit has no curvature (Gaussian) or no weight (centroid).
+
+    Raises
+    ------
+    InputError
+        For an unknown method.
+    ShapeError
+        If the shapes differ.
+    """
+    check_choice(method, PEAK_METHODS, "method")
+    x = np.asarray(samples, dtype=np.float64)
+    var = np.asarray(variances, dtype=np.float64)
+    if var.shape != x.shape:
+        raise ShapeError(f"variances: expected the samples' shape {x.shape}, got {var.shape}")
+    t = x.shape[0]
+    k = _peak_index(x, cyclic)
+
+    def at(a: np.ndarray, offset: int) -> np.ndarray:
+        idx = k + offset
+        idx = idx % t if cyclic else np.clip(idx, 0, t - 1)
+        return np.take_along_axis(a, idx[None], axis=0)[0]
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if method == "gaussian":
+            i = [np.maximum(at(x, o), _LOG_FLOOR_DN) for o in (-1, 0, 1)]
+            v = [at(var, o) for o in (-1, 0, 1)]
+            lm, l0, lp = (np.log(a) for a in i)
+            d = lm - 2.0 * l0 + lp
+            n = lm - lp
+            grads = ((d - n) / (2 * d**2), n / d**2, (-d - n) / (2 * d**2))
+            total = sum(g**2 * vv / ii**2 for g, vv, ii in zip(grads, v, i, strict=True))
+            return np.where(d < 0, np.sqrt(total), np.nan)
+        offsets = range(-radius, radius + 1)
+        w = [np.maximum(at(x, o), 0.0) for o in offsets]
+        if not cyclic:
+            w = [np.where((k + o >= 0) & (k + o <= t - 1), wi, 0.0) for o, wi in zip(offsets, w, strict=True)]
+        total_w = sum(w)
+        delta = sum(o * wi for o, wi in zip(offsets, w, strict=True)) / total_w
+        total = sum((o - delta) ** 2 * at(var, o) * (wi > 0) for o, wi in zip(offsets, w, strict=True)) / total_w**2
+        common = sum((o - delta) * (wi > 0) for o, wi in zip(offsets, w, strict=True)) / total_w
+        total = total + common**2 * np.asarray(background_variance, dtype=np.float64)
+        return np.where(total_w > 0, np.sqrt(total), np.nan)
 
 
 def peak_position(
@@ -188,13 +292,7 @@ def peak_position(
     check_choice(method, PEAK_METHODS, "method")
     x = np.asarray(samples, dtype=np.float64)
     t = x.shape[0]
-    # the middle of a run of equal maxima (a flat-topped line on the projector looking at itself); cyclic samples are
-    # first turned so that the first maximum sits mid-sequence (a run across the wrap stays one run)
-    first = np.argmax(x, axis=0)
-    turn = first - t // 2 if cyclic else np.zeros_like(first)
-    order = (np.arange(t).reshape((-1,) + (1,) * first.ndim) + turn[None]) % t
-    turned = np.take_along_axis(x, order, axis=0)
-    k = ((np.argmax(turned, axis=0) + (t - 1 - np.argmax(turned[::-1], axis=0))) // 2 + turn) % t
+    k = _peak_index(x, cyclic)
     peak = np.take_along_axis(x, k[None], axis=0)[0]
 
     def at(offset: int) -> np.ndarray:
@@ -323,8 +421,12 @@ class LineSweepCodec(Codec):
         Returns
         -------
         Correspondence
-            ``u_proj`` (px), ``valid``, ``contrast`` (white - black, DN); no per-pixel
-            uncertainty (the peak interpolation's error depends on the line profile).
+            ``u_proj`` (px), ``valid``, ``contrast`` (white - black, DN) and, for
+            ``peak_method="centroid"``, ``uncertainty_px``: the camera noise model of the
+            parameters propagated through the centroid (first order: a lower bound, it leaves
+            out jumps of the peak frame on a flat-topped line and the interpolation's own bias
+            for the line profile). The Gaussian fit reports none: its
+            logarithm is far from linear near black, where a first-order value misleads.
 
         Raises
         ------
@@ -344,6 +446,22 @@ class LineSweepCodec(Codec):
         cyclic = p.lines_per_frame > 1
         position, peak = peak_position(data[:s] - black, p.peak_method, radius=p.centroid_radius, cyclic=cyclic)
         valid = (contrast >= self._sequence_min_contrast(stack.dtype)) & (peak >= p.min_peak_fraction * contrast)
+        rounding = 1.0 / 12.0 if np.issubdtype(stack.dtype, np.integer) else 0.0
+        noise_var = np.maximum(data[:s], 0.0) / p.electrons_per_dn + p.read_noise_dn**2 + rounding
+        # the Gaussian fit's logarithm is far from linear where a neighbour of the peak is near black (a line of
+        # about one camera pixel), so a first-order sigma would overstate its noise many times: centroid only
+        sigma = (
+            peak_sigma(
+                data[:s] - black,
+                noise_var,
+                "centroid",
+                radius=p.centroid_radius,
+                cyclic=cyclic,
+                background_variance=np.maximum(black, 0.0) / p.electrons_per_dn + p.read_noise_dn**2 + rounding,
+            )
+            if p.peak_method == "centroid"
+            else None
+        )
         if cyclic:
             bits = data[s : s + p.n_gray_bits] > 0.5 * (white + black)
             code = np.zeros(contrast.shape, dtype=np.int64)
@@ -363,6 +481,7 @@ class LineSweepCodec(Codec):
             valid=valid,
             projector_size=p.projector_size,
             contrast=contrast.astype(np.float32),
+            uncertainty_px=None if sigma is None else np.where(valid, sigma, np.nan).astype(np.float32),
         )
 
     @classmethod
