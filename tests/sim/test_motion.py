@@ -66,11 +66,8 @@ def test_bad_frame_rate_and_missing_object_are_refused() -> None:
         Sphere(np.array([0.0, 0.0, 500.0]), 40.0),
         Box(np.array([50.0, 50.0, 20.0]), Pose(np.eye(3), np.array([0.0, 0.0, 500.0]))),
         Cylinder(20.0, 100.0, Pose(np.eye(3), np.array([0.0, 0.0, 500.0]))),
-        MeshObject(
-            np.array([[-50.0, -50.0, 500.0], [50.0, -50.0, 500.0], [0.0, 50.0, 500.0]]), np.array([[0, 1, 2]])
-        ),
     ],
-    ids=["plane", "sphere", "box", "cylinder", "mesh"],
+    ids=["plane", "sphere", "box", "cylinder"],
 )
 def test_translated_objects_are_hit_exactly_the_offset_further(obj: object) -> None:
     offset = np.array([0.0, 0.0, 7.5])
@@ -81,6 +78,13 @@ def test_translated_objects_are_hit_exactly_the_offset_further(obj: object) -> N
     t1 = Scene((moved,)).intersect(origins, dirs).points_mm
     # the rays are almost parallel to the offset: the hit moves by the offset along z, up to the ray slope
     np.testing.assert_allclose(t1[:, 2] - t0[:, 2], 7.5, atol=0.01)
+
+
+def test_a_translated_mesh_has_its_vertices_moved() -> None:
+    verts = np.array([[-50.0, -50.0, 500.0], [50.0, -50.0, 500.0], [0.0, 50.0, 500.0]])
+    moved = translate_object(MeshObject(verts, np.array([[0, 1, 2]]), albedo=0.5), (1.0, -2.0, 3.0))
+    np.testing.assert_allclose(moved.vertices, verts + np.array([1.0, -2.0, 3.0]))
+    assert moved.albedo == 0.5 and moved.triangles.tolist() == [[0, 1, 2]]
 
 
 def test_an_object_without_translation_is_refused() -> None:
@@ -135,22 +139,22 @@ def test_no_motion_is_the_static_render() -> None:
     np.testing.assert_array_equal(stack, np.stack([r.render(f, gen) for f in frames]))
 
 
-def test_scan_virtual_of_a_receding_plane_reconstructs_between_its_first_and_last_positions(tmp_path) -> None:
+#: Static 4-step phase-shift error on the quarter-scale plane (about 0.1 mm) plus the spread of the
+#: phase of a mix of positions around their mean: well inside this (mm).
+MIX_TOL_MM = 0.3
+
+
+def test_scan_virtual_of_a_receding_plane_reconstructs_its_mean_position(tmp_path) -> None:
     """``scan_virtual(rig=make_moving_rig(...))``: a plane receding 1 mm per frame, 4-step phase shift.
 
-    The truth is frame 0; the decoded depth mixes the 4 positions (0..3 mm behind it), so
-    the median error lies between 0 and 3 mm, far above the static scan's.
+    The truth is frame 0. The four frames see the plane 0, 1, 2, 3 mm behind it; a uniform
+    shift of the fringes' phase by the same amount in every frame averages out, so the decoded
+    depth is the mean position, 1.5 mm behind frame 0.
     """
     model = scaled_rig_model(0.25)
-    scene = make_scene("plane")
-    speed = 1.0
-    static = scan_virtual(tmp_path / "static", codec="phase", rig_scale=0.25, rng=0)
-    rig = make_moving_rig(scene, SceneMotion.per_frame({0: (0.0, 0.0, speed)}), model=model, rng=0)
+    speed, n_frames = 1.0, 4
+    rig = make_moving_rig(make_scene("plane"), SceneMotion.per_frame({0: (0.0, 0.0, speed)}), model=model, rng=0)
     moving = scan_virtual(tmp_path / "moving", codec="phase", rig=rig, rng=0)
-    n_frames = 4
-    print(
-        f"median error static {static.stats['truth_median_error_mm']:.3f} mm, "
-        f"moving {moving.stats['truth_median_error_mm']:.3f} mm"
-    )
-    assert static.stats["truth_median_error_mm"] < 0.3 * speed
-    assert 0.3 * speed < moving.stats["truth_median_error_mm"] < (n_frames - 1) * speed
+    mean_shift = speed * (n_frames - 1) / 2
+    print(f"median error against frame 0: {moving.stats['truth_median_error_mm']:.3f} mm, mean shift {mean_shift} mm")
+    assert abs(moving.stats["truth_median_error_mm"] - mean_shift) < MIX_TOL_MM

@@ -559,8 +559,8 @@ def evaluate_claims(table: ComparisonTable) -> tuple[ClaimVerdict, ...]:
 
     # 4 -- moving object
     claim = "on a moving object the one-shot codecs reconstruct where the multi-frame codecs break"
-    one = [r for r in table.rows if r.one_shot]
-    multi = [r for r in table.rows if not r.one_shot]
+    one = [r for r in table.rows if r.one_shot and not math.isnan(r.break_speed_mm_per_frame)]
+    multi = [r for r in table.rows if not r.one_shot and not math.isnan(r.break_speed_mm_per_frame)]
 
     if not one or not multi or 0.0 not in table.speeds_mm_per_frame:
         out.append(
@@ -572,8 +572,7 @@ def evaluate_claims(table: ComparisonTable) -> tuple[ClaimVerdict, ...]:
             )
         )
     else:
-        measured = [r.break_speed_mm_per_frame for r in multi if not math.isnan(r.break_speed_mm_per_frame)]
-        multi_break = float(np.median(measured)) if measured else math.nan
+        multi_break = float(np.median([r.break_speed_mm_per_frame for r in multi]))
         numbers = {
             "speeds_mm_per_frame": list(table.speeds_mm_per_frame),
             "break_speed_one_shot": {r.codec: r.break_speed_mm_per_frame for r in one},
@@ -771,7 +770,8 @@ def _moving_values(
     series: dict[str, tuple[list[float], list[float], list[float]]] = {name: ([], [], []) for name, _, _ in entries}
     kinds = {name: codec.capture_channels == 3 or codec.frame_channels == 3 for name, codec, _ in entries}
     frames = {name: codec.generate() for name, codec, _ in entries}
-    for v in (*speeds, speed):
+    unique = list(dict.fromkeys((*speeds, speed)))  # the table's speed is run once if it is in the sweep
+    for v in unique:
         needs: dict[int, list[tuple[str, int]]] = {}
         for name, codec, _ in entries:
             mid = (codec.n_frames - 1) // 2  # the sphere passes the view's centre at this frame
@@ -803,8 +803,9 @@ def _moving_values(
                 cov.append(math.nan)
                 good.append(math.nan)
             tick(name)
+    order = [unique.index(v) for v in (*speeds, speed)]
     for name, _, _ in entries:
-        rms, cov, good = series[name]
+        rms, cov, good = ([values[i] for i in order] for values in series[name])
         sweep = list(speeds)
         still = good[sweep.index(0.0)] if 0.0 in sweep else math.nan
         broken = [s for s, g in zip(sweep, good[:-1], strict=True) if s > 0 and g < BROKEN_GOOD_RATIO * still]
@@ -869,7 +870,8 @@ def compare_codecs(
     model = scaled_rig_model(scale)
     scenes = _Scenes(model, scale)
     static = [sc for sc in SCENARIOS if sc != "moving"]
-    total = len(names) * (len(static) + len(speeds) + 1)
+    n_moving = len(set((*speeds, speed)))
+    total = len(names) * (len(static) + n_moving)
     done = 0
 
     def tick(name: str) -> None:
@@ -902,7 +904,7 @@ def compare_codecs(
                 speed_good=nan,
                 failures=(failure,),
             )
-            for _ in range(len(static) + len(speeds) + 1):
+            for _ in range(len(static) + n_moving):
                 tick(name)
             continue
         built.append((name, codec, gen))
