@@ -228,8 +228,9 @@ def _point_stats(pmap: PointMap) -> dict[str, Any]:
         z = pmap.points_mm[pmap.valid][:, 2]
         stats["depth_min_mm"] = float(np.min(z))
         stats["depth_max_mm"] = float(np.max(z))
-    if pmap.residual_mm is not None and pmap.count:
-        stats["median_ray_residual_mm"] = float(np.median(pmap.residual_mm[pmap.valid]))
+    if pmap.residual_mm is not None and np.isfinite(pmap.residual_mm[pmap.valid]).any():
+        # NaN where one coordinate was used alone (see triangulate_fast): not a residual
+        stats["median_ray_residual_mm"] = float(np.nanmedian(pmap.residual_mm[pmap.valid]))
     return stats
 
 
