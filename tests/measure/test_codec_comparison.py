@@ -31,6 +31,8 @@ from lightscan.sim.default_rig import scaled_rig_model
 
 RIG_SCALE = 0.25
 SPEEDS = (0.0, 4.0)
+#: The scenes the claims use (the dark plane and the interreflecting corner run in ``lightscan compare``).
+SCENARIOS = ("plane", "steps", "coloured", "noisy", "moving")
 #: Multi-frame codecs of the test: Gray code (20 frames), 4-step phase shift, the direct ramp.
 MULTI_FRAME = ("gray", "phase", "ramp")
 #: Two runs of a one-shot codec on the same (centred) sphere frame differ only by camera noise: its
@@ -53,7 +55,9 @@ def _one_shot_codecs() -> list[str]:
 @pytest.fixture(scope="module")
 def table() -> ComparisonTable:
     names = [*MULTI_FRAME, *_one_shot_codecs()]
-    result = compare_codecs(names, rig_scale=RIG_SCALE, speed_mm_per_frame=4.0, speeds_mm_per_frame=SPEEDS, rng=0)
+    result = compare_codecs(
+        names, rig_scale=RIG_SCALE, speed_mm_per_frame=4.0, speeds_mm_per_frame=SPEEDS, rng=0, scenarios=SCENARIOS
+    )
     print()
     print(result.to_markdown())
     for row in result.rows:
@@ -232,11 +236,14 @@ def test_claims_on_made_up_tables_go_both_ways() -> None:
 def test_a_newly_registered_family_is_compared_with_its_defaults(monkeypatch) -> None:
     families = {"my_ramp": replace(CODEC_FAMILIES["ramp"], name="my_ramp")}
     monkeypatch.setattr(cc, "CODEC_FAMILIES", families)
-    result = compare_codecs(rig_scale=RIG_SCALE, speeds_mm_per_frame=(0.0,), speed_mm_per_frame=0.0)
+    result = compare_codecs(
+        rig_scale=RIG_SCALE, speeds_mm_per_frame=(0.0,), speed_mm_per_frame=0.0, scenarios=("plane",)
+    )
     (row,) = result.rows
     # not in the settings table: a multi-frame family counts as time multiplexing, default parameters
     assert row.codec == "my_ramp" and row.category == family_setting("my_ramp").category == "time"
     assert row.frames == 3 and row.plane_coverage > 0.99
+    assert math.isnan(row.edge_rms_mm) and math.isnan(row.moving_good)  # scenes not run
 
 
 def test_bad_arguments_are_refused() -> None:
@@ -246,5 +253,7 @@ def test_bad_arguments_are_refused() -> None:
         compare_codecs(["gray"], rig_scale=0)
     with pytest.raises(InputError, match="speed"):
         compare_codecs(["gray"], speeds_mm_per_frame=(-1.0,))
+    with pytest.raises(InputError, match="scenarios"):
+        compare_codecs(["gray"], scenarios=("plane", "underwater"))
     with pytest.raises(InputError, match="category"):
         cc.FamilySetting("sideways")

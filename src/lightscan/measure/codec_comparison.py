@@ -688,6 +688,7 @@ def _measure_codec(
     scenes: _Scenes,
     rng: np.random.Generator,
     tick: Callable[[str], None],
+    scenarios: Sequence[str] = SCENARIOS,
 ) -> tuple[dict[str, Any], list[str]]:
     model = scenes.model
     colour = codec.capture_channels == 3 or codec.frame_channels == 3
@@ -741,12 +742,17 @@ def _measure_codec(
             raise InputError("the global-light renderer models grey cameras only")
         simple("gi", "gi")()
 
-    run("plane", plane)
-    run("steps", steps)
-    run("coloured", simple("coloured", "coloured"))
-    run("dark", simple("dark", "dark"))
-    run("noisy", simple("noisy", "noisy", with_coverage=False))
-    run("gi", gi)
+    jobs: dict[str, Callable[[], None]] = {
+        "plane": plane,
+        "steps": steps,
+        "coloured": simple("coloured", "coloured"),
+        "dark": simple("dark", "dark"),
+        "noisy": simple("noisy", "noisy", with_coverage=False),
+        "gi": gi,
+    }
+    for label, job in jobs.items():
+        if label in scenarios:
+            run(label, job)
     return values, failures
 
 
@@ -829,6 +835,7 @@ def compare_codecs(
     speeds_mm_per_frame: Sequence[float] = DEFAULT_SPEEDS_MM_PER_FRAME,
     rng: int = 0,
     progress: Callable[[str, int, int], None] | None = None,
+    scenarios: Sequence[str] | None = None,
 ) -> ComparisonTable:
     """Scan every codec on the same virtual scenes and measure it against the ground truth.
 
@@ -846,6 +853,8 @@ def compare_codecs(
         Seed of the camera noise (each codec gets its own stream spawned from it).
     progress : callable ``(codec, done, total)``, optional
         Called after each scene of each codec.
+    scenarios : sequence of str, optional
+        A subset of :data:`SCENARIOS` (default all); the columns of the others are NaN.
 
     Returns
     -------
@@ -865,12 +874,15 @@ def compare_codecs(
     scale = check_positive(rig_scale, "rig_scale")
     speed = check_positive(speed_mm_per_frame, "speed_mm_per_frame", allow_zero=True)
     speeds = tuple(check_positive(s, "speeds_mm_per_frame", allow_zero=True) for s in speeds_mm_per_frame)
+    chosen = tuple(SCENARIOS) if scenarios is None else tuple(scenarios)
+    if not chosen or any(sc not in SCENARIOS for sc in chosen):
+        raise InputError(f"scenarios: expected some of {SCENARIOS}, got {scenarios!r}")
     if isinstance(rng, bool) or not isinstance(rng, (int, np.integer)):
         raise InputError(f"rng: expected an integer seed, got {rng!r}")
     model = scaled_rig_model(scale)
     scenes = _Scenes(model, scale)
-    static = [sc for sc in SCENARIOS if sc != "moving"]
-    n_moving = len(set((*speeds, speed)))
+    static = [sc for sc in chosen if sc != "moving"]
+    n_moving = len(set((*speeds, speed))) if "moving" in chosen else 0
     total = len(names) * (len(static) + n_moving)
     done = 0
 
@@ -912,8 +924,13 @@ def compare_codecs(
         def tick_scene(label: str, name: str = name) -> None:
             tick(name)
 
-        measured[name] = _measure_codec(name, codec, scenes, gen, tick_scene)
-    moving = _moving_values(scenes, built, speed, speeds, tick)
+        measured[name] = _measure_codec(name, codec, scenes, gen, tick_scene, chosen)
+    if "moving" in chosen:
+        moving = _moving_values(scenes, built, speed, speeds, tick)
+    else:
+        nan = (math.nan,) * len(speeds)
+        no_motion: dict[str, Any] = {"speed_rms_mm": nan, "speed_coverage": nan, "speed_good": nan}
+        moving = {name: (dict(no_motion), []) for name, _, _ in built}
     for name, codec, _ in built:
         values, failures = measured[name]
         values.update(moving[name][0])
