@@ -297,3 +297,19 @@ def test_round_trip_sequence_check_and_grey_captures() -> None:
         codec.decode(frames[..., 0])
     one_shot = codec_from_name("debruijn", ImageSize(64, 8), stripe_width_px=4)
     one_shot.check_sequence(one_shot.generate()[:, ::-1])  # no reference frame: no rule to break
+
+
+def test_cli_scans_with_the_codec(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from lightscan.cli.main import app
+
+    out = tmp_path / "scan"
+    args = ["scan", "--codec", "debruijn", "--rig-scale", "0.25", "--colour", "--scene", "plane", "--out", str(out)]
+    result = CliRunner().invoke(app, args, catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["stats"]["truth_rms_error_mm"] < 1.0
+    mono = ["scan", "--codec", "debruijn", "--rig-scale", "0.25", "--scene", "plane", "--out", str(tmp_path / "grey")]
+    grey = CliRunner().invoke(app, mono)
+    assert grey.exit_code == 1 and "3 channels" in grey.output  # a monochrome camera cannot see the colours

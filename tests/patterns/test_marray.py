@@ -324,3 +324,17 @@ def test_round_trip_sequence_check_and_grey_captures() -> None:
         codec.decode(frames[::-1])  # white and dots swapped
     with pytest.raises(ShapeError, match="3 channels"):
         codec.decode(frames[..., 0])
+
+
+def test_cli_scans_with_the_codec(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from lightscan.cli.main import app
+
+    out = tmp_path / "scan"
+    args = ["scan", "--codec", "marray", "--rig-scale", "0.25", "--colour", "--scene", "plane", "--out", str(out)]
+    result = CliRunner().invoke(app, args, catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["stats"]["truth_rms_error_mm"] < 1.0
+    assert manifest["stats"]["valid_pixels"] >= MIN_DOTS
