@@ -9,6 +9,7 @@ observed one within the code's correction radius ``(d - 1) // 2``.
 
 from __future__ import annotations
 
+import functools
 import itertools
 
 import numpy as np
@@ -106,16 +107,23 @@ def generate_marray(
         window, more symbols or a smaller distance).
     """
     for value, name, lo in ((rows, "rows", window), (cols, "cols", window), (n_symbols, "n_symbols", 2),
-                            (window, "window", 2), (min_distance, "min_distance", 1)):  # fmt: skip
+                            (window, "window", 2), (min_distance, "min_distance", 1), (variant, "variant", 0)):  # fmt: skip
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
             raise InputError(f"{name}: expected an integer >= {lo}, got {value!r}")
     if min_distance > window * window:
         raise InputError(f"min_distance: expected at most window**2 = {window * window}, got {min_distance}")
-    gen = np.random.default_rng(int(variant))
+    return _generate_cached(int(rows), int(cols), int(n_symbols), int(window), int(min_distance), int(variant)).copy()
+
+
+@functools.lru_cache(maxsize=8)
+def _generate_cached(rows: int, cols: int, n_symbols: int, window: int, min_distance: int, variant: int) -> np.ndarray:
+    """The search of :func:`generate_marray` (remembered: a full-size array takes seconds)."""
+    gen = np.random.default_rng(variant)
     for _ in range(MAX_ATTEMPTS):
         orders = np.argsort(gen.random((rows * cols, n_symbols)), axis=1).astype(np.int64)
-        grid = _fill(int(rows), int(cols), int(n_symbols), int(window), int(min_distance), orders, BUDGET * rows * cols)
+        grid = _fill(rows, cols, n_symbols, window, min_distance, orders, BUDGET * rows * cols)
         if grid[0, 0] >= 0:
+            grid.setflags(write=False)
             return grid
     raise InputError(
         f"min_distance: no {rows}x{cols} array of {n_symbols} symbols with {window}x{window} windows "
