@@ -318,7 +318,29 @@ def _residual_figures(
             deviation_figure(pts, res, overlays=overlays, title=f"{what}: deviation, fitted element in black"),
             f"Points seen from the camera (x, y), coloured by their deviation from the {what}",
         ),
+        _view_figure(scan_dir, camera, mask, pts),
     ]
+
+
+def _view_figure(scan_dir: Path | None, camera: int, mask: np.ndarray, pts: np.ndarray) -> tuple[bytes, str]:
+    """A rendered view of the scan with the measured points in orange (of the points alone without a scan)."""
+    from lightscan.geometry.pointmap import PointMap
+    from lightscan.measure.report import cloud_view_png
+    from lightscan.scan.picture import pointmap_normals
+
+    scan = None
+    if scan_dir is not None:
+        from lightscan.measure.roi import load_scan_points
+
+        try:
+            scan = load_scan_points(scan_dir, camera_index=camera)
+        except LightscanError:
+            scan = None
+    if scan is None or scan.valid.shape != mask.shape:
+        return cloud_view_png(pts, highlight=np.ones(len(pts), bool)), "Rendered view of the measured points"
+    pmap = PointMap(np.where(scan.valid[..., None], scan.points_mm, np.nan), scan.valid, scan.frame)
+    png = cloud_view_png(pmap.points(), highlight=mask[scan.valid], normals=pointmap_normals(pmap, span_px=3))
+    return png, "Rendered view of the scan, the measured points in orange"
 
 
 def _vec(v: np.ndarray, digits: int = 4) -> str:
@@ -510,6 +532,7 @@ def _height_figures(
     return [
         (residual_map_figure(hmap, image=image, title=f"{what} (mm)", symmetric=False), f"The {what} per pixel"),
         (deviation_figure(pts, h, title=what), f"Points seen from the camera (x, y), coloured by the {what}"),
+        _view_figure(scan_dir, camera, mask, pts),
     ]
 
 

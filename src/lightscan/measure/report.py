@@ -20,6 +20,8 @@ function                   draws
 :func:`histogram_figure`   a histogram of values (e.g. residuals in mm)
 :func:`deviation_figure`   points projected on a plane, coloured by their deviation,
                            with fitted elements (:class:`Overlay`) drawn over them
+:func:`cloud_view_png`     a shaded rendered view of the points (PNG bytes), the
+                           measured region highlighted
 ========================== ============================================================
 
 Examples
@@ -64,6 +66,7 @@ __all__ = [
     "Overlay",
     "RecordLike",
     "ReportTable",
+    "cloud_view_png",
     "deviation_figure",
     "figure_png",
     "format_value",
@@ -443,6 +446,91 @@ def deviation_figure(
     ax.set_ylabel(f"{names[b]} (mm)")
     ax.set_title(title)
     return fig
+
+
+#: Colours (RGB) of a rendered view: the points around the region, and the region measured.
+VIEW_CONTEXT_RGB = (200, 200, 200)
+VIEW_REGION_RGB = (240, 130, 30)
+#: Share of each picture side the renderer fills (a 6 % margin each side), and the size of a
+#: point's square as a multiple of the mean point spacing on the picture.
+VIEW_FILL = 0.88
+VIEW_SQUARE_FACTOR = 1.5
+
+
+def cloud_view_png(
+    points_mm: np.ndarray,
+    *,
+    highlight: np.ndarray | None = None,
+    normals: np.ndarray | None = None,
+    max_points: int = 200_000,
+    width: int = 800,
+    height: int = 600,
+    rng: np.random.Generator | int | None = 0,
+) -> bytes:
+    """A shaded rendered view of points (:func:`lightscan.cloud.render.render_cloud`) as PNG bytes.
+
+    The view looks along the z axis (a scan's camera 0), with a scale bar. Highlighted
+    points are drawn in orange, the others in light grey.
+
+    Parameters
+    ----------
+    points_mm : (N, 3) array
+        The points (mm), N >= 1.
+    highlight : (N,) bool, optional
+        The points of the measured region.
+    normals : (N, 3) array, optional
+        Their normals (e.g. from the point map); estimated from neighbours when absent.
+    max_points : int
+        At most this many points are drawn (a random subset, ``rng``).
+    width, height : int
+        Picture size (px).
+    rng : Generator or int or None
+        Chooses the subset.
+
+    Returns
+    -------
+    bytes
+        The PNG file, for :meth:`MeasurementReport.figure`.
+
+    Raises
+    ------
+    ShapeError
+        ``points_mm`` not (N, 3), or ``highlight`` / ``normals`` not matching it.
+    InputError
+        No point, or ``max_points`` < 1.
+    """
+    import cv2
+
+    from lightscan._core.validation import as_rng
+    from lightscan.cloud.io import PointCloudData
+    from lightscan.cloud.render import render_cloud
+
+    p = np.asarray(points_mm, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ShapeError(f"points_mm: expected shape (N, 3), got {p.shape}")
+    if p.shape[0] == 0:
+        raise InputError("points_mm: expected at least one point, got none")
+    if isinstance(max_points, bool) or not isinstance(max_points, (int, np.integer)) or max_points < 1:
+        raise InputError(f"max_points: expected an integer >= 1, got {max_points!r}")
+    mark = np.zeros(p.shape[0], bool) if highlight is None else np.asarray(highlight, dtype=bool)
+    if mark.shape != (p.shape[0],):
+        raise ShapeError(f"highlight: expected shape ({p.shape[0]},), got {mark.shape}")
+    n = None if normals is None else np.asarray(normals, dtype=np.float64)
+    if n is not None and n.shape != p.shape:
+        raise ShapeError(f"normals: expected shape {p.shape}, got {n.shape}")
+    if p.shape[0] > max_points:
+        keep = np.sort(as_rng(rng).choice(p.shape[0], max_points, replace=False))
+        p, mark = p[keep], mark[keep]
+        n = None if n is None else n[keep]
+    colours = np.where(mark[:, None], VIEW_REGION_RGB, VIEW_CONTEXT_RGB).astype(np.uint8)
+    # squares a little larger than the mean spacing: a decoder's quantised columns leave no gaps
+    spacing_px = np.sqrt(width * height * VIEW_FILL**2 / p.shape[0])
+    point_px = int(np.clip(np.ceil(VIEW_SQUARE_FACTOR * spacing_px), 1, 9))
+    image = render_cloud(PointCloudData(p, colours, n), mode="colour", width=width, height=height, point_px=point_px)
+    ok, data = cv2.imencode(".png", np.ascontiguousarray(image[:, :, ::-1]))
+    if not ok:  # pragma: no cover - OpenCV encodes any uint8 RGB array
+        raise InputError("points_mm: the rendered view could not be encoded as PNG")
+    return data.tobytes()
 
 
 # -- the document --------------------------------------------------------------------------------------------------------

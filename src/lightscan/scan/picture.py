@@ -28,6 +28,10 @@ VIEW_MAX_POINTS = 200_000
 #: Least distance (px) of the map neighbours whose differences give a point's normal: a few
 #: pixels smooth the one-column depth steps of quantised decoders without blurring edges much.
 NORMAL_SPAN_PX = 3
+#: Share of each picture side the renderer fills (a 6 % margin each side), and the size of a
+#: point's square as a multiple of the mean point spacing on the picture.
+VIEW_FILL = 0.88
+VIEW_SQUARE_FACTOR = 1.5
 #: Size of the picture (px).
 VIEW_WIDTH_PX = 800
 VIEW_HEIGHT_PX = 600
@@ -150,7 +154,10 @@ def scan_view(
     if points.shape[0] == 0:
         return None
     cloud = PointCloudData(points, None, normals)
-    return render_cloud(cloud, mode="shaded", width=width, height=height)
+    # squares a little larger than the mean spacing: a decoder's quantised columns leave no gaps
+    spacing_px = np.sqrt(width * height * VIEW_FILL**2 / cloud.count)
+    point_px = int(np.clip(np.ceil(VIEW_SQUARE_FACTOR * spacing_px), 1, 9))
+    return render_cloud(cloud, mode="shaded", width=width, height=height, point_px=point_px)
 
 
 def write_scan_view(folder: ScanFolder, pmaps: Sequence[PointMap], *, fused: FusedCloud | None = None) -> str | None:
