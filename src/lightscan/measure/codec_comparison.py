@@ -78,7 +78,9 @@ __all__ = [
     "SCENARIOS",
     "compare_codecs",
     "evaluate_claims",
+    "claims_markdown",
     "family_setting",
+    "plot_comparison",
 ]
 
 COMPARISON_FORMAT_VERSION = 1
@@ -962,6 +964,7 @@ def plot_comparison(table: ComparisonTable, path: str | Path, *, overwrite: bool
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.patches
     import matplotlib.pyplot as plt
 
     rows = table.rows
@@ -989,17 +992,25 @@ def plot_comparison(table: ComparisonTable, path: str | Path, *, overwrite: bool
     ax.set_title("coverage per scene")
 
     speeds = table.speeds_mm_per_frame
-    for ax, key, label in (
-        (axes[1, 0], "speed_rms_mm", "RMS on the moving sphere (mm)"),
-        (axes[1, 1], "speed_good", f"fraction of the moving sphere within {OUTLIER_MM:g} mm"),
-    ):
-        for r in rows:
-            style = "-o" if r.one_shot else "--."
-            ax.plot(speeds, getattr(r, key), style, color=_CATEGORY_COLOURS[r.category], label=r.codec, lw=1)
-        ax.set_xlabel("speed (mm per frame)")
-        ax.set_ylabel(label)
-        if key == "speed_rms_mm":
-            ax.set_yscale("log")
+    palette = plt.get_cmap("tab20")
+    still = speeds.index(0.0) if 0.0 in speeds else None
+    for i, r in enumerate(rows):
+        style = "-o" if r.one_shot else "--."
+        colour = palette(i % 20)
+        axes[1, 0].plot(speeds, r.speed_rms_mm, style, color=colour, label=r.codec, lw=1.2)
+        good = np.asarray(r.speed_good, dtype=float)
+        if still is not None and good[still] > 0:
+            good = good / good[still]
+        axes[1, 1].plot(speeds, good, style, color=colour, label=r.codec, lw=1.2)
+    axes[1, 0].set_yscale("log")
+    axes[1, 0].set_ylabel("RMS on the moving sphere (mm)")
+    what = f"points within {OUTLIER_MM:g} mm"
+    axes[1, 1].set_ylabel(f"{what}, relative to speed 0" if still is not None else what)
+    axes[1, 1].axhline(BROKEN_GOOD_RATIO, color="grey", lw=0.8, ls=":")
+    for ax in axes[1]:
+        ax.set_xlabel("speed of the sphere (mm per frame)")
+    handles = [matplotlib.patches.Patch(color=c, label=k) for k, c in _CATEGORY_COLOURS.items()]
+    axes[0, 0].legend(handles=handles, fontsize=7)
     axes[1, 1].legend(fontsize=6, ncol=2)
     fig.suptitle(
         f"codec comparison on the virtual rig (scale {table.rig_scale:g}); solid: one-shot, dashed: multi-frame"
