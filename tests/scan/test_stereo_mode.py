@@ -235,6 +235,7 @@ def test_cli_reconstructs_an_opencv_capture_with_layout_opencv(opencv_capture, t
     assert "ray residual" in result.output
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["stats"]["mode"] == "stereo" and manifest["stats"]["layout"] == "opencv"
+    assert manifest["outputs"]["view"] == "view.png" and (out / "view.png").is_file()
     cloud = read_ply(out / "cloud.ply")
     with np.load(out / "cam0" / "pointmap.npz") as npz:
         maps = dict(npz)

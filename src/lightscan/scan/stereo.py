@@ -49,6 +49,7 @@ from lightscan.calibrate.opencv_stereo import (
 from lightscan.cloud.depth_image import depth_to_rgb, save_depth_figure, save_depth_png
 from lightscan.cloud.io import write_xyz
 from lightscan.decode.opencv_layout import opencv_frame_order, reorder_opencv_stack
+from lightscan.geometry.pointmap import PointMap
 from lightscan.geometry.stereo_match import (
     DEFAULT_WINDOW_PX,
     StereoMatch,
@@ -60,6 +61,7 @@ from lightscan.geometry.stereo_match import (
 from lightscan.patterns._base import Codec
 from lightscan.patterns.gray import GrayCodeCodec, GrayCodeParams
 from lightscan.scan.folder import ScanFolder, ScanManifest, camera_entry
+from lightscan.scan.picture import write_scan_view
 
 __all__ = [
     "LAYOUTS",
@@ -471,6 +473,8 @@ def _write_folder(
     )
     outputs["depth_png"] = "depth.png"
     outputs["depth_figure"] = "depth_figure.png"
+    if view := write_scan_view(folder, [PointMap(pts.points_mm, pts.valid, "world")]):
+        outputs["view"] = view
     progress("export", total, total)
     stats = {**_stats(result, rig), "layout": layout}
     manifest = ScanManifest(
