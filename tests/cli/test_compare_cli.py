@@ -61,8 +61,13 @@ def test_a_non_empty_folder_is_refused_before_any_work(tmp_path) -> None:
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
 
 
+def test_unknown_scene_is_one_line(tmp_path) -> None:
+    result = _run("compare", str(tmp_path / "x"), "--codecs", "gray", "--scenes", "plane,underwater")
+    _assert_one_line_error(result, "scenarios")
+
+
 def test_help_lists_the_options() -> None:
     result = _run("compare", "--help")
     assert result.exit_code == 0
-    for option in ("--codecs", "--rig-scale", "--speeds"):
+    for option in ("--codecs", "--rig-scale", "--speeds", "--scenes"):
         assert option in result.output

@@ -38,6 +38,10 @@ def compare(
     speeds: Annotated[
         str, typer.Option("--speeds", help="Speeds of the motion sweep, mm per frame, comma separated.")
     ] = "0,0.25,0.5,1,2,4",
+    scenes: Annotated[
+        str | None,
+        typer.Option("--scenes", help="Scenes to run, comma separated: plane,steps,coloured,dark,noisy,gi,moving."),
+    ] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the camera noise.")] = 0,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Write into a non-empty OUT folder.")] = False,
 ) -> None:
@@ -64,6 +68,7 @@ def compare(
                 speed_mm_per_frame=speed,
                 speeds_mm_per_frame=sweep,
                 rng=seed,
+                scenarios=None if scenes is None else [x.strip() for x in scenes.split(",") if x.strip()],
                 progress=lambda codec, done, total: report("compare", done, total),
             )
         paths = table.save(out, overwrite=True)
