@@ -174,7 +174,9 @@ def _open_live_camera(spec: str, width: int, height: int):
     try:
         if text.startswith("genicam:"):
             return hardware.open_camera(text)
-        return hardware.open_camera(text, grey=False, size=ImageSize(width, height))
+        if text.isdigit() or text.startswith("/dev/"):  # a device: ask for the calibration's resolution
+            return hardware.open_camera(text, grey=False, size=ImageSize(width, height))
+        return hardware.open_camera(text, grey=False)  # a video file or an image folder, read as fast as it goes
     finally:
         cv2.utils.logging.setLogLevel(level)
 
@@ -217,6 +219,7 @@ def live_cmd(
 
     from lightscan._core.errors import InputError, OutputExistsError
     from lightscan._core.files import atomic_write_text
+    from lightscan.photometric.depth import measure_height
     from lightscan.photometric.video import run_live, run_stream, video_frames
     from lightscan.photometric.virtual import virtual_frame
 
@@ -255,6 +258,7 @@ def live_cmd(
                     raise InputError(f"scenes: expected at least one scene name, got {scenes!r}")
                 pool = [virtual_frame(rig, n, rng=k) for k, n in enumerate(names)]
                 stream = itertools.islice(itertools.cycle(pool), total)
+        measure_height(virtual_frame(rig, "flat", rng=0), cal)  # compile and build the tables before the clock runs
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       TextColumn("{task.fields[fps]}"), console=console) as bar:  # fmt: skip
             task = bar.add_task("live" if cam is None else "live (Ctrl-C stops)", total=total, fps="")
