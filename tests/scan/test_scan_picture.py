@@ -7,7 +7,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import pytest
 
 from lightscan.geometry.pointmap import PointMap
 from lightscan.scan.folder import ScanFolder
@@ -45,7 +44,6 @@ def test_one_camera_scan_folder_has_a_view(tmp_path: Path) -> None:
     _check_picture(summary.folder / VIEW_NAME)
 
 
-@pytest.mark.slow
 def test_multi_camera_scan_folder_views_the_fused_cloud(tmp_path: Path) -> None:
     rig = make_virtual_rig("sphere", model=scaled_rig_model(0.125, n_cameras=2), rng=0)
     summary = scan_virtual(tmp_path / "scan", scene="sphere", rig=rig)
