@@ -207,7 +207,7 @@ def translate_object(obj: Any, offset_mm: Any) -> Any:
 
 
 class _FrameRenderers:
-    """Renderers of one camera for the scene at each frame (built on first use, cached)."""
+    """Renderers of one camera for the scene at each frame (built on first use; frame 0 and the newest kept)."""
 
     def __init__(
         self,
@@ -227,7 +227,10 @@ class _FrameRenderers:
             if not self.motion.velocities_mm_per_frame and self._cache:
                 return next(iter(self._cache.values()))
             scene = self.motion.scene_at(self.scene, frame)
-            self._cache[frame] = Renderer(scene, self.model, self.camera_index, self.settings, self.lights)
+            renderer = Renderer(scene, self.model, self.camera_index, self.settings, self.lights)
+            if len(self._cache) > 1:  # frames come in order: keep frame 0 and the newest (memory stays small)
+                self._cache = {k: v for k, v in self._cache.items() if k == 0}
+            self._cache[frame] = renderer
         return self._cache[frame]
 
 
