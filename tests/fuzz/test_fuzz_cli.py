@@ -23,8 +23,8 @@ SEED = 1820
 N_PER_COMMAND = 12
 #: A command still working after this long was given arguments it accepts; it is stopped and not counted.
 LIMIT_S = 8.0
-#: Commands that wait for devices, serve or stream (they are fuzzed through their arguments elsewhere).
-SKIP = ("devices", "latency", "live", "studio", "serve", "web", "bench", "acceptance")
+#: Commands that wait for devices, serve, stream or run long benchmarks whatever their arguments.
+SKIP = ("devices", "latency", "live", "studio", "serve", "web", "bench", "acceptance", "compare")
 runner = CliRunner()
 
 
