@@ -46,9 +46,6 @@ from lightscan._core.types import ImageSize
 from lightscan.decode.binarize import default_min_contrast
 from lightscan.patterns._sanity import reference_problems, sample_pixels
 
-#: Largest magnitude of a floating-point grey level a capture may hold (DN; a 32-bit camera gives < 4.3e9).
-MAX_CAPTURE_DN = 1e10
-
 __all__ = ["CONTRACT_MEMBERS", "Codec", "CodecParams"]
 
 #: The public members of the codec contract (a test fails if one disappears).
@@ -171,8 +168,7 @@ class Codec(ABC):
             other than 1 or 3 (or not 3 when the codec needs colour), a frame count
             other than :attr:`n_frames`, or frames not of ``image_size``.
         InputError
-            For a boolean or non-numeric dtype, floating-point values that are NaN, inf or
-            beyond :data:`MAX_CAPTURE_DN`, or an ``image_size`` that is not an ImageSize.
+            For a boolean or non-numeric dtype, or an ``image_size`` that is not an ImageSize.
 
         Examples
         --------
@@ -219,14 +215,6 @@ class Codec(ABC):
             np.issubdtype(stack.dtype, np.integer) or np.issubdtype(stack.dtype, np.floating)
         ):
             raise InputError(f"captures: expected an integer or floating-point dtype, got {stack.dtype}")
-        if (
-            np.issubdtype(stack.dtype, np.floating)
-            and stack.size
-            and not (np.all(np.isfinite(stack)) and float(np.max(np.abs(stack))) <= MAX_CAPTURE_DN)
-        ):
-            raise InputError(
-                f"captures: expected finite grey levels within +-{MAX_CAPTURE_DN:g} DN, got NaN, inf or larger values"
-            )
         if self.capture_channels == 1 and stack.ndim == 4:
             return rgb_to_grey(stack) if channels == 3 else stack[..., 0]
         return stack
