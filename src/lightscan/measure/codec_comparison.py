@@ -1011,7 +1011,7 @@ def plot_comparison(table: ComparisonTable, path: str | Path, *, overwrite: bool
         ax.set_xlabel("speed of the sphere (mm per frame)")
     handles = [matplotlib.patches.Patch(color=c, label=k) for k, c in _CATEGORY_COLOURS.items()]
     axes[0, 0].legend(handles=handles, fontsize=7)
-    axes[1, 1].legend(fontsize=6, ncol=2)
+    axes[1, 1].legend(fontsize=6, ncol=2, loc="lower left")
     fig.suptitle(
         f"codec comparison on the virtual rig (scale {table.rig_scale:g}); solid: one-shot, dashed: multi-frame"
     )
