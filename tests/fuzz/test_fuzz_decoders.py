@@ -121,7 +121,8 @@ def _inputs(codec: Any, rng: np.random.Generator) -> Iterator[tuple[Any, bool]]:
 
 
 #: Findings handed to the codec's owner: the test turns green (and must lose its mark) when fixed.
-KNOWN = {"stripe_boundary": "a divide-by-zero warning in the stripe-boundary decoder on flat capture columns"}
+#: Decoders with a known fault under fuzzing (strict xfail: the test fails once the fault is mended).
+KNOWN: dict[str, str] = {}
 
 
 @pytest.mark.parametrize(

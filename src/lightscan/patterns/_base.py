@@ -46,6 +46,9 @@ from lightscan._core.types import ImageSize
 from lightscan.decode.binarize import default_min_contrast
 from lightscan.patterns._sanity import reference_problems, sample_pixels
 
+#: Largest magnitude of a floating-point grey level a capture may hold (DN; a 32-bit camera gives < 4.3e9).
+MAX_CAPTURE_DN = 1e10
+
 __all__ = ["CONTRACT_MEMBERS", "Codec", "CodecParams"]
 
 #: The public members of the codec contract (a test fails if one disappears).
@@ -66,6 +69,15 @@ CONTRACT_MEMBERS = (
     "to_dict",
     "from_dict",
 )
+
+
+def _missing_beyond_grey_levels(stack: np.ndarray) -> np.ndarray:
+    """``stack`` with infinities and levels beyond :data:`MAX_CAPTURE_DN` set to NaN (the stack itself if none)."""
+    limit = np.asarray(min(MAX_CAPTURE_DN, float(np.finfo(stack.dtype).max)), dtype=stack.dtype)
+    beyond = np.abs(stack) > limit
+    if not beyond.any():
+        return stack
+    return np.where(beyond, np.asarray(np.nan, dtype=stack.dtype), stack)
 
 
 class CodecParams(Protocol):
@@ -169,6 +181,8 @@ class Codec(ABC):
             other than :attr:`n_frames`, or frames not of ``image_size``.
         InputError
             For a boolean or non-numeric dtype, or an ``image_size`` that is not an ImageSize.
+            (NaN marks a missing pixel, decoded as invalid; infinite levels and levels beyond
+            :data:`MAX_CAPTURE_DN` are returned as NaN.)
 
         Examples
         --------
@@ -215,6 +229,9 @@ class Codec(ABC):
             np.issubdtype(stack.dtype, np.integer) or np.issubdtype(stack.dtype, np.floating)
         ):
             raise InputError(f"captures: expected an integer or floating-point dtype, got {stack.dtype}")
+        if np.issubdtype(stack.dtype, np.floating) and stack.size:
+            # NaN marks a missing pixel; infinities and absurd levels are missing pixels too (a copy, made only then)
+            stack = _missing_beyond_grey_levels(stack)
         if self.capture_channels == 1 and stack.ndim == 4:
             return rgb_to_grey(stack) if channels == 3 else stack[..., 0]
         return stack

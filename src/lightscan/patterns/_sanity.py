@@ -67,11 +67,24 @@ MIN_CHECKED_PIXELS = 64
 MAX_NAMED_FRAMES = 4
 
 
+#: Largest grey level a sampled pixel may hold (DN); beyond it (or NaN, inf) the pixel is left out.
+MAX_SAMPLE_DN = 1e12
+
+
 def sample_pixels(stack: np.ndarray) -> np.ndarray:
-    """``(T, n)`` float32 samples of a ``(T, H, W)`` stack on a regular grid of at most :data:`SAMPLE_PIXELS`."""
+    """``(T, n)`` float32 samples of a ``(T, H, W)`` stack on a regular grid of at most :data:`SAMPLE_PIXELS`.
+
+    Pixels that are not finite in every frame (or beyond :data:`MAX_SAMPLE_DN`) are left out:
+    the decoders mask such pixels, so they say nothing about the sequence.
+    """
     _, h, w = stack.shape
     step = max(1, int(np.ceil(np.sqrt(h * w / SAMPLE_PIXELS))))
-    return stack[:, step // 2 :: step, step // 2 :: step].reshape(stack.shape[0], -1).astype(np.float32)
+    sample = stack[:, step // 2 :: step, step // 2 :: step].reshape(stack.shape[0], -1)
+    if np.issubdtype(sample.dtype, np.floating):
+        with np.errstate(invalid="ignore", over="ignore"):
+            keep = np.all(np.isfinite(sample) & (np.abs(sample) <= MAX_SAMPLE_DN), axis=0)
+        sample = sample[:, keep]
+    return sample.astype(np.float32)
 
 
 def _frames(indices: Sequence[int], labels: Sequence[str]) -> str:

@@ -441,11 +441,14 @@ class LineSweepCodec(Codec):
         p = self._params
         s = p.spacing_px
         data = stack.astype(np.float64)
+        finite = np.all(np.isfinite(data), axis=0)  # NaN / inf pixels are invalid, like the other decoders'
+        if not finite.all():
+            data[:, ~finite] = 0.0
         white, black = data[self.white_index], data[self.black_index]
         contrast = white - black
         cyclic = p.lines_per_frame > 1
         position, peak = peak_position(data[:s] - black, p.peak_method, radius=p.centroid_radius, cyclic=cyclic)
-        valid = (contrast >= self._sequence_min_contrast(stack.dtype)) & (peak >= p.min_peak_fraction * contrast)
+        valid = finite & (contrast >= self._sequence_min_contrast(stack.dtype)) & (peak >= p.min_peak_fraction * contrast)
         rounding = 1.0 / 12.0 if np.issubdtype(stack.dtype, np.integer) else 0.0
         noise_var = np.maximum(data[:s], 0.0) / p.electrons_per_dn + p.read_noise_dn**2 + rounding
         # the Gaussian fit's logarithm is far from linear where a neighbour of the peak is near black (a line of

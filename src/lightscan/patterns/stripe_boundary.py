@@ -306,7 +306,8 @@ class StripeBoundaryCodec(Codec):
         same_prev[1:] = (rows[1:] == rows[:-1]) & (idx[1:] > idx[:-1]) & (idx[1:] - idx[:-1] <= max_gap)
         # slope from both neighbours where possible, else the one there is
         d_prev = np.full(len(xs), np.nan)
-        d_prev[1:] = np.where(same_prev[1:], (ub[1:] - ub[:-1]) / (xs[1:] - xs[:-1]), np.nan)
+        with np.errstate(divide="ignore", invalid="ignore"):  # two boundaries at one column: no slope there
+            d_prev[1:] = np.where(same_prev[1:], (ub[1:] - ub[:-1]) / (xs[1:] - xs[:-1]), np.nan)
         d_next = np.full(len(xs), np.nan)
         d_next[:-1] = d_prev[1:]
         both = np.isfinite(d_prev) & np.isfinite(d_next)
