@@ -97,7 +97,9 @@ def test_fit_commands(scans, tmp_path: Path, kind: str, roi: str, quantity: str,
     tol = 3 * SIZE_TOL_MM if kind == "circle" else SIZE_TOL_MM  # the slice is 0.2 mm thick
     assert _value(data, quantity) == pytest.approx(truth, abs=tol)
     html = (out / "report.html").read_text()
-    assert html.count('src="data:image/png;base64,') == 3 and quantity in html
+    # the report's three plots and the rendered view of the scan
+    assert html.count('src="data:image/png;base64,') == 4 and quantity in html
+    assert "Rendered view of the scan" in html
 
 
 def test_line_command(scans, tmp_path: Path) -> None:

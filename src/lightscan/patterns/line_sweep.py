@@ -448,7 +448,9 @@ class LineSweepCodec(Codec):
         contrast = white - black
         cyclic = p.lines_per_frame > 1
         position, peak = peak_position(data[:s] - black, p.peak_method, radius=p.centroid_radius, cyclic=cyclic)
-        valid = finite & (contrast >= self._sequence_min_contrast(stack.dtype)) & (peak >= p.min_peak_fraction * contrast)
+        valid = (
+            finite & (contrast >= self._sequence_min_contrast(stack.dtype)) & (peak >= p.min_peak_fraction * contrast)
+        )
         rounding = 1.0 / 12.0 if np.issubdtype(stack.dtype, np.integer) else 0.0
         noise_var = np.maximum(data[:s], 0.0) / p.electrons_per_dn + p.read_noise_dn**2 + rounding
         # the Gaussian fit's logarithm is far from linear where a neighbour of the peak is near black (a line of
