@@ -179,16 +179,15 @@ FAMILY_SETTINGS: dict[str, FamilySetting] = {
             "slstudio_fast_ratio",
             "slstudio_micro",
             "slstudio_modulated",
-            "slstudio_descatter",
             "line_sweep",
-            "dithering",
         )
     },
+    # SLStudio's own descattering layout decodes to a sheared coordinate; the fixed-carrier one measures
+    "slstudio_descatter": FamilySetting("time", params={"layout": "static_carrier"}),
     "ramp": FamilySetting("direct"),
     "rainbow": FamilySetting("direct"),
     "debruijn": FamilySetting("spatial"),
     "marray": FamilySetting("spatial"),
-    "m_array": FamilySetting("spatial"),
     "speckle": FamilySetting("spatial", prepare=_speckle_reference),
 }
 
