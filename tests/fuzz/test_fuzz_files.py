@@ -93,10 +93,7 @@ def test_fuzz_image_stack_reader(tmp_path: Path) -> None:
         write_input(third, data)
         return read_image_stack(folder, pattern="frame_*.png", expected_count=3)
 
-    assert_clean(
-        fuzz("image stack (one mutated frame of 3)", call, byte_inputs(seeds, N_INPUTS // 2, rng)),
-        min_inputs=N_INPUTS // 2,
-    )
+    assert_clean(fuzz("image stack (one mutated frame of 3)", call, byte_inputs(seeds, N_INPUTS, rng)))
 
 
 def test_fuzz_ply_reader(tmp_path: Path) -> None:
