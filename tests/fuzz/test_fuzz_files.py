@@ -117,6 +117,30 @@ def test_fuzz_ply_reader(tmp_path: Path) -> None:
     assert_clean(report)
 
 
+@pytest.mark.parametrize("suffix", [".obj", ".stl", ".ply"])
+def test_fuzz_mesh_readers(tmp_path: Path, suffix: str) -> None:
+    from lightscan.cloud.io import MeshData, read_mesh, write_mesh
+
+    rng = _rng(f"mesh{suffix}")
+    vertices = rng.normal(0, 20, (6, 3))
+    triangles = np.array([[0, 1, 2], [2, 3, 4], [4, 5, 0], [1, 3, 5]])
+    colours = rng.integers(0, 256, (6, 3), dtype=np.uint8)
+    seeds = []
+    for i, (mesh, binary) in enumerate(
+        [
+            (MeshData(vertices, triangles), True),
+            (MeshData(vertices, triangles, colors=colours), False),
+        ]
+    ):
+        p = tmp_path / f"seed{i}{suffix}"
+        write_mesh(p, mesh, binary=binary)
+        seeds.append(p.read_bytes())
+    report = fuzz(
+        f"mesh ({suffix})", _file_reader(tmp_path, f"mesh{suffix}", read_mesh), byte_inputs(seeds, N_INPUTS, rng)
+    )
+    assert_clean(report)
+
+
 def test_fuzz_xyz_reader(tmp_path: Path) -> None:
     rng = _rng("xyz")
     p = tmp_path / "seed.xyz"

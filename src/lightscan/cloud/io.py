@@ -591,7 +591,10 @@ def _read_ascii_faces(text: io.TextIOWrapper, element: _Element, where: str) -> 
             raise FileFormatError(f"{where}: bad face line {line.strip()!r}") from None
         if not values or len(values) != values[0] + 1:
             raise FileFormatError(f"{where}: bad face line {line.strip()!r}")
-        out.append(_fan(np.asarray(values[1:], dtype=np.int64), where))
+        try:
+            out.append(_fan(np.asarray(values[1:], dtype=np.int64), where))
+        except OverflowError:
+            raise FileFormatError(f"{where}: a vertex index beyond 64 bits in face line {line.strip()!r}") from None
     return np.concatenate(out) if out else np.empty((0, 3), dtype=np.int64)
 
 
@@ -1032,7 +1035,7 @@ def _obj_fast(text: str, where: str) -> MeshData | None:
         pairs = np.array(re.findall(r"(\d+)/\d*/(\d+)", joined), dtype=np.int64).reshape(-1, 2)
         normals_follow = bool(np.all(pairs[:, 0] == pairs[:, 1]))
         vn = np.array(" ".join(vn_rows).split(), dtype=np.float64) if vn_rows else None
-    except ValueError:
+    except (ValueError, OverflowError):
         return None
     n = len(v_rows)
     if v.size not in (3 * n, 6 * n) or (vn is not None and vn.size != 3 * len(vn_rows)):
@@ -1143,7 +1146,8 @@ def _read_stl(p: Path) -> MeshData:
     comments: list[str] = []
     if binary:
         table = np.frombuffer(data, dtype=_STL_DTYPE, count=n, offset=_STL_HEADER_BYTES + 4)
-        corners = table["v"].astype(np.float64).reshape(-1, 3)
+        with np.errstate(invalid="ignore"):  # a signalling NaN: refused below as non-finite
+            corners = table["v"].astype(np.float64).reshape(-1, 3)
         header = data[:_STL_HEADER_BYTES].decode("ascii", errors="replace").strip(" \x00")
         comments = [c.strip() for c in header.split(";")[1:] if c.strip()]
     else:
@@ -1159,7 +1163,8 @@ def _read_stl(p: Path) -> MeshData:
             raise FileFormatError(f"{where}: cannot read the ASCII STL vertex lines") from None
         if len(values) % 9:
             raise FileFormatError(f"{where}: the vertex count is not a multiple of 3")
-        corners = np.asarray(values, dtype=np.float32).astype(np.float64).reshape(-1, 3)  # STL is float32
+        with np.errstate(over="ignore"):  # beyond float32: inf, refused below as non-finite
+            corners = np.asarray(values, dtype=np.float32).astype(np.float64).reshape(-1, 3)  # STL is float32
     if corners.size and not np.isfinite(corners).all():
         raise FileFormatError(f"{where}: non-finite vertex coordinates")
     if corners.size == 0:
