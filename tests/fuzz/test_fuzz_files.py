@@ -244,3 +244,33 @@ def _ok(text: str) -> bool:
     except Exception:
         return False
     return True
+
+
+def test_fuzz_led_calibration_reader(tmp_path: Path) -> None:
+    """The two-colour LED calibration folder: a mutated ``calibration.json`` beside a valid ``normalization.npz``."""
+    from lightscan._core.types import ImageSize
+    from lightscan.photometric.calibrate import load_calibration, save_calibration
+    from lightscan.photometric.virtual import balance_virtual_rig, virtual_calibration, virtual_slope_curve
+    from lightscan.sim.led_rig import LedRig
+
+    rng = _rng("led calibration")
+    rig, _ = balance_virtual_rig(LedRig.preset("800x600").with_size(ImageSize(160, 120)), rng=0)
+    calibration = virtual_calibration(rig, rng=2, curve=virtual_slope_curve(rig, rng=1, width_px=160))
+    folder = save_calibration(tmp_path / "cal", calibration)
+    target = folder / "calibration.json"
+    # a coarser curve (2 column bands, 2 heights, every 3rd slope): a valid file a tenth the size, so that
+    # 10 000 reads stay quick
+    seed = json.loads(target.read_text())
+    curve = seed["curve"]
+    curve["slopes"] = curve["slopes"][::3]
+    curve["heights_mm"] = curve["heights_mm"][:2]
+    for key in ("q", "brightness"):
+        curve[key] = np.asarray(curve[key])[:2, :2, ::3].tolist()
+    target.write_text(json.dumps(seed))
+    load_calibration(folder)  # the seed itself reads
+
+    def call(data: bytes) -> object:
+        write_input(target, data)
+        return load_calibration(folder)
+
+    assert_clean(fuzz("LED calibration (calibration.json)", call, json_inputs([seed], N_INPUTS, rng)))

@@ -585,6 +585,8 @@ class LedCalibration:
     def from_dict(
         cls, data: dict[str, Any], normalization: Normalization, rowwise_normalization: Normalization
     ) -> LedCalibration:
+        if not isinstance(data, dict):
+            raise FileFormatError(f"calibration: expected a JSON object, got {type(data).__name__}")
         if data.get("version") != CALIBRATION_VERSION:
             raise FileFormatError(f"version: expected {CALIBRATION_VERSION}, got {data.get('version')!r}")
         try:
@@ -600,8 +602,8 @@ class LedCalibration:
                 balance=None if data.get("balance") is None else LedBalance.from_dict(data["balance"]),
                 meta=dict(data.get("meta", {})),
             )
-        except (KeyError, TypeError) as exc:
-            raise FileFormatError(f"calibration: missing or bad field ({exc}) in {data!r}") from exc
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FileFormatError(f"calibration: missing or bad field ({exc})") from exc
 
     @classmethod
     def from_frames(
