@@ -9,7 +9,7 @@ import numpy as np
 
 from lightscan._core.errors import InputError, ShapeError
 
-__all__ = ["as_rng", "check_choice", "check_positive", "check_range", "check_shape"]
+__all__ = ["as_rng", "check_choice", "check_int", "check_positive", "check_range", "check_shape"]
 
 
 def as_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
@@ -66,3 +66,29 @@ def check_shape(array: np.ndarray, expected: Sequence[int | None], name: str) ->
         want = "(" + ", ".join("*" if e is None else str(e) for e in expected) + ")"
         raise ShapeError(f"{name}: expected shape {want}, got {shape}")
     return arr
+
+
+def check_int(value: Any, name: str, lo: int | None = None, hi: int | None = None) -> int:
+    """``value`` as an int if it is an integer (not a bool) within ``lo..hi`` (either bound optional).
+
+    Raises
+    ------
+    InputError
+        Naming ``name``, the bounds and the value given.
+    """
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, np.integer))
+        or (lo is not None and value < lo)
+        or (hi is not None and value > hi)
+    ):
+        if lo is not None and hi is not None:
+            bound = f" in {lo}..{hi}"
+        elif lo is not None:
+            bound = f" >= {lo}"
+        elif hi is not None:
+            bound = f" <= {hi}"
+        else:
+            bound = ""
+        raise InputError(f"{name}: expected an integer{bound}, got {value!r}")
+    return int(value)

@@ -1,4 +1,4 @@
-"""JSON conversion shared by the codecs' frozen parameter dataclasses."""
+"""JSON conversion and field checks shared by the codecs' frozen parameter dataclasses."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
 
-__all__ = ["params_from_dict", "params_to_dict"]
+__all__ = ["check_colour_response", "check_flag", "check_optional_level", "params_from_dict", "params_to_dict"]
 
 P = TypeVar("P")
 
@@ -55,3 +55,35 @@ def params_from_dict(cls: type[P], data: Any, tuple_fields: tuple[str, ...] = ()
         if isinstance(kwargs.get(key), list):
             kwargs[key] = tuple(kwargs[key])
     return cls(**kwargs)
+
+
+def check_flag(value: Any, name: str) -> bool:
+    """``value`` as a bool if it is one (Python or NumPy); otherwise an InputError naming ``name``."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise InputError(f"{name}: expected True or False, got {value!r}")
+    return bool(value)
+
+
+def check_colour_response(value: Any, name: str = "colour_response") -> tuple[tuple[float, ...], ...]:
+    """A camera colour response: an invertible 3x3 matrix (camera RGB per projected primary), as nested tuples.
+
+    Raises
+    ------
+    InputError
+        For anything that is not a finite invertible 3x3 matrix.
+    """
+    try:
+        m = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        m = np.zeros(0)
+    if m.shape != (3, 3) or not np.all(np.isfinite(m)) or abs(np.linalg.det(m)) < 1e-9:
+        raise InputError(f"{name}: expected an invertible 3x3 matrix, got {value!r}")
+    return tuple(tuple(float(x) for x in row) for row in m)
+
+
+def check_optional_level(value: Any, name: str) -> None:
+    """``None`` or a number > 0 (a grey level in DN); otherwise an InputError naming ``name``."""
+    if value is not None and (
+        isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not value > 0
+    ):
+        raise InputError(f"{name}: expected a number > 0 or None, got {value!r}")

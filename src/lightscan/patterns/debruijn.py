@@ -48,11 +48,18 @@ from lightscan._core.colour import LUMA_WEIGHTS_RGB
 from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
+from lightscan._core.validation import check_int
 from lightscan.decode.binarize import default_min_contrast
 from lightscan.decode.debruijn import align_edges, de_bruijn
 from lightscan.decode.stripe_boundary import find_row_boundaries
 from lightscan.patterns._base import Codec
-from lightscan.patterns._params import params_from_dict, params_to_dict
+from lightscan.patterns._params import (
+    check_colour_response,
+    check_flag,
+    check_optional_level,
+    params_from_dict,
+    params_to_dict,
+)
 
 __all__ = ["TRANSITION_MASKS", "DeBruijnCodec", "DeBruijnParams", "debruijn_stripe_colours", "place_edges"]
 
@@ -64,18 +71,6 @@ BAD_FRACTION = 0.1
 WIDE_FACTOR = 4
 
 
-def _int(value: Any, name: str, lo: int, hi: int | None = None) -> int:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, np.integer))
-        or value < lo
-        or (hi is not None and value > hi)
-    ):
-        bound = f"in {lo}..{hi}" if hi is not None else f">= {lo}"
-        raise InputError(f"{name}: expected an integer {bound}, got {value!r}")
-    return int(value)
-
-
 def debruijn_stripe_colours(n_symbols: int, window: int) -> np.ndarray:
     """``(k**n,)`` stripe colour codes (bit 0 red, 1 green, 2 blue) of the XOR De Bruijn stripes; stripe 0 is white.
 
@@ -84,7 +79,7 @@ def debruijn_stripe_colours(n_symbols: int, window: int) -> np.ndarray:
     InputError
         For ``n_symbols`` outside 1..7 or an invalid window.
     """
-    k = _int(n_symbols, "n_colours", 1, len(TRANSITION_MASKS))
+    k = check_int(n_symbols, "n_colours", 1, len(TRANSITION_MASKS))
     seq = de_bruijn(k, window)
     masks = np.asarray(TRANSITION_MASKS[:k], dtype=np.int64)[seq[:-1]]  # k**n - 1 edges: every window unique
     colours = np.empty(len(seq), dtype=np.int64)
@@ -138,37 +133,24 @@ class DeBruijnParams:
     def __post_init__(self) -> None:
         if not isinstance(self.projector_size, ImageSize):
             raise InputError(f"projector_size: expected an ImageSize, got {type(self.projector_size).__name__}")
-        k = _int(self.n_colours, "n_colours", 1, len(TRANSITION_MASKS))
-        n = _int(self.window, "window", 1)
+        k = check_int(self.n_colours, "n_colours", 1, len(TRANSITION_MASKS))
+        n = check_int(self.window, "window", 1)
         if k**n > 2**16:
             raise InputError(f"window: expected n_colours**window <= 65536 stripes, got {k}**{n}")
         n_stripes = k**n
         if self.stripe_width_px is not None:
-            sw = _int(self.stripe_width_px, "stripe_width_px", 1)
+            sw = check_int(self.stripe_width_px, "stripe_width_px", 1)
             if sw * n_stripes < self.projector_size.width:
                 raise InputError(
                     f"stripe_width_px: expected {n_stripes} stripes of it to cover the projector's "
                     f"{self.projector_size.width} columns (>= {math.ceil(self.projector_size.width / n_stripes)}), got {sw}"
                 )
             object.__setattr__(self, "stripe_width_px", sw)
-        if not isinstance(self.white_frame, (bool, np.bool_)):
-            raise InputError(f"white_frame: expected True or False, got {self.white_frame!r}")
-        object.__setattr__(self, "white_frame", bool(self.white_frame))
-        try:
-            m = np.asarray(self.colour_response, dtype=np.float64)
-        except (TypeError, ValueError):
-            m = np.zeros(0)
-        if m.shape != (3, 3) or not np.all(np.isfinite(m)) or abs(np.linalg.det(m)) < 1e-9:
-            raise InputError(f"colour_response: expected an invertible 3x3 matrix, got {self.colour_response!r}")
-        object.__setattr__(self, "colour_response", tuple(tuple(float(x) for x in row) for row in m))
-        _int(self.normalize_window_px, "normalize_window_px", 3)
-        _int(self.min_run_px, "min_run_px", 1)
-        if self.min_contrast is not None and (
-            isinstance(self.min_contrast, bool)
-            or not isinstance(self.min_contrast, (int, float, np.integer, np.floating))
-            or not self.min_contrast > 0
-        ):
-            raise InputError(f"min_contrast: expected a number > 0 or None, got {self.min_contrast!r}")
+        object.__setattr__(self, "white_frame", check_flag(self.white_frame, "white_frame"))
+        object.__setattr__(self, "colour_response", check_colour_response(self.colour_response))
+        check_int(self.normalize_window_px, "normalize_window_px", 3)
+        check_int(self.min_run_px, "min_run_px", 1)
+        check_optional_level(self.min_contrast, "min_contrast")
 
     @property
     def n_stripes(self) -> int:

@@ -45,7 +45,7 @@ import numpy as np
 from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
-from lightscan._core.validation import check_choice
+from lightscan._core.validation import check_choice, check_int
 from lightscan.decode.binarize import default_min_contrast
 from lightscan.decode.unwrap import gray_phase_unwrap
 from lightscan.patterns._base import Codec
@@ -62,12 +62,6 @@ _LOG_FLOOR_DN = 1e-6
 MIN_SWEEP_PEAK_FRACTION = 0.1
 #: ... at all but this fraction of the lit pixels.
 MAX_FLAT_FRACTION = 0.5
-
-
-def _int(value: Any, name: str, lo: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-        raise InputError(f"{name}: expected an integer >= {lo}, got {value!r}")
-    return int(value)
 
 
 def _fraction(value: Any, name: str) -> float:
@@ -116,8 +110,8 @@ class LineSweepParams:
     def __post_init__(self) -> None:
         if not isinstance(self.projector_size, ImageSize):
             raise InputError(f"projector_size: expected an ImageSize, got {type(self.projector_size).__name__}")
-        lines = _int(self.lines_per_frame, "lines_per_frame", 1)
-        width = _int(self.line_width_px, "line_width_px", 1)
+        lines = check_int(self.lines_per_frame, "lines_per_frame", 1)
+        width = check_int(self.line_width_px, "line_width_px", 1)
         if width % 2 == 0:
             raise InputError(f"line_width_px: expected an odd integer, got {width}")
         spacing = math.ceil(self.projector_size.width / lines)
@@ -129,7 +123,7 @@ class LineSweepParams:
         object.__setattr__(self, "lines_per_frame", lines)
         object.__setattr__(self, "line_width_px", width)
         check_choice(self.peak_method, PEAK_METHODS, "peak_method")
-        object.__setattr__(self, "centroid_radius", _int(self.centroid_radius, "centroid_radius", 1))
+        object.__setattr__(self, "centroid_radius", check_int(self.centroid_radius, "centroid_radius", 1))
         c = self.min_contrast
         if c is not None and (
             isinstance(c, bool) or not isinstance(c, (int, float, np.integer, np.floating)) or not c >= 0

@@ -47,10 +47,17 @@ from scipy.spatial import cKDTree
 from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError
 from lightscan._core.types import ImageSize
+from lightscan._core.validation import check_int
 from lightscan.decode.binarize import default_min_contrast
 from lightscan.decode.marray import decode_window, generate_marray, window_table
 from lightscan.patterns._base import Codec
-from lightscan.patterns._params import params_from_dict, params_to_dict
+from lightscan.patterns._params import (
+    check_colour_response,
+    check_flag,
+    check_optional_level,
+    params_from_dict,
+    params_to_dict,
+)
 
 __all__ = ["DOT_PALETTE", "MArrayCodec", "MArrayParams", "Dots"]
 
@@ -69,18 +76,6 @@ NEIGHBOUR_TAN = float(np.tan(np.radians(30.0)))
 #: the channel has no dot inside that).
 WHITE_FACTOR = 2
 WIDE_FACTOR = 4
-
-
-def _int(value: Any, name: str, lo: int, hi: int | None = None) -> int:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, (int, np.integer))
-        or value < lo
-        or (hi is not None and value > hi)
-    ):
-        bound = f"in {lo}..{hi}" if hi is not None else f">= {lo}"
-        raise InputError(f"{name}: expected an integer {bound}, got {value!r}")
-    return int(value)
 
 
 @dataclass(frozen=True)
@@ -133,11 +128,11 @@ class MArrayParams:
     def __post_init__(self) -> None:
         if not isinstance(self.projector_size, ImageSize):
             raise InputError(f"projector_size: expected an ImageSize, got {type(self.projector_size).__name__}")
-        _int(self.n_colours, "n_colours", 2, len(DOT_PALETTE))
-        w = _int(self.window, "window", 2, 6)
-        _int(self.min_distance, "min_distance", 1, w * w)
-        s = _int(self.dot_spacing_px, "dot_spacing_px", 4)
-        _int(self.variant, "variant", 0)
+        check_int(self.n_colours, "n_colours", 2, len(DOT_PALETTE))
+        w = check_int(self.window, "window", 2, 6)
+        check_int(self.min_distance, "min_distance", 1, w * w)
+        s = check_int(self.dot_spacing_px, "dot_spacing_px", 4)
+        check_int(self.variant, "variant", 0)
         r = self.dot_radius_px
         if isinstance(r, bool) or not isinstance(r, (int, float, np.integer, np.floating)) or not 0.5 <= r < s / 2:
             raise InputError(f"dot_radius_px: expected a number in [0.5, {s / 2}), got {r!r}")
@@ -148,24 +143,11 @@ class MArrayParams:
                 f"dot_spacing_px: expected at least {w} dots per axis on {self.projector_size}, got {cols}x{rows} "
                 f"at {s} px"
             )
-        if not isinstance(self.white_frame, (bool, np.bool_)):
-            raise InputError(f"white_frame: expected True or False, got {self.white_frame!r}")
-        object.__setattr__(self, "white_frame", bool(self.white_frame))
-        try:
-            m = np.asarray(self.colour_response, dtype=np.float64)
-        except (TypeError, ValueError):
-            m = np.zeros(0)
-        if m.shape != (3, 3) or not np.all(np.isfinite(m)) or abs(np.linalg.det(m)) < 1e-9:
-            raise InputError(f"colour_response: expected an invertible 3x3 matrix, got {self.colour_response!r}")
-        object.__setattr__(self, "colour_response", tuple(tuple(float(x) for x in row) for row in m))
-        _int(self.blob_window_px, "blob_window_px", 3)
-        _int(self.min_area_px, "min_area_px", 1)
-        if self.min_contrast is not None and (
-            isinstance(self.min_contrast, bool)
-            or not isinstance(self.min_contrast, (int, float, np.integer, np.floating))
-            or not self.min_contrast > 0
-        ):
-            raise InputError(f"min_contrast: expected a number > 0 or None, got {self.min_contrast!r}")
+        object.__setattr__(self, "white_frame", check_flag(self.white_frame, "white_frame"))
+        object.__setattr__(self, "colour_response", check_colour_response(self.colour_response))
+        check_int(self.blob_window_px, "blob_window_px", 3)
+        check_int(self.min_area_px, "min_area_px", 1)
+        check_optional_level(self.min_contrast, "min_contrast")
 
     @property
     def grid_shape(self) -> tuple[int, int]:

@@ -53,6 +53,7 @@ import numpy as np
 from lightscan._core.correspondence import Correspondence
 from lightscan._core.errors import InputError, ShapeError
 from lightscan._core.types import ImageSize
+from lightscan._core.validation import check_int
 from lightscan.geometry.light_plane import Plane, ray_plane_points
 from lightscan.geometry.rig_model import RigModel
 from lightscan.patterns._base import Codec
@@ -70,12 +71,6 @@ __all__ = [
 #: Sequence check (the codec has no reference frames): a speckle capture varies by at least this much (DN)
 #: between its sampled pixels.
 MIN_SPREAD_DN = 4.0
-
-
-def _int(value: Any, name: str, lo: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or (lo is not None and value < lo):
-        raise InputError(f"{name}: expected an integer{'' if lo is None else f' >= {lo}'}, got {value!r}")
-    return int(value)
 
 
 def _num(value: Any, name: str, lo: float, hi: float | None = None) -> float:
@@ -140,14 +135,14 @@ class SpeckleParams:
         if not 0 < f < 1:
             raise InputError(f"dot_fraction: expected a number in (0, 1), got {self.dot_fraction!r}")
         object.__setattr__(self, "dot_fraction", f)
-        object.__setattr__(self, "dot_size_px", _int(self.dot_size_px, "dot_size_px", 1))
-        object.__setattr__(self, "pattern_seed", _int(self.pattern_seed, "pattern_seed", 0))
-        b = _int(self.block_size_px, "block_size_px", 3)
+        object.__setattr__(self, "dot_size_px", check_int(self.dot_size_px, "dot_size_px", 1))
+        object.__setattr__(self, "pattern_seed", check_int(self.pattern_seed, "pattern_seed", 0))
+        b = check_int(self.block_size_px, "block_size_px", 3)
         if b % 2 == 0:
             raise InputError(f"block_size_px: expected an odd integer >= 3, got {b}")
         object.__setattr__(self, "block_size_px", b)
-        lo = _int(self.min_disparity_px, "min_disparity_px")
-        hi = _int(self.max_disparity_px, "max_disparity_px")
+        lo = check_int(self.min_disparity_px, "min_disparity_px")
+        hi = check_int(self.max_disparity_px, "max_disparity_px")
         if hi - lo < 2:
             raise InputError(
                 f"max_disparity_px: expected at least min_disparity_px + 2 ({lo + 2}), got {hi} (min {lo})"
