@@ -80,6 +80,24 @@ def _cases(root: Path, out: Path) -> dict[str, tuple[list[str], tuple[str, ...]]
             ("sub-folders",),
         ),
         "rig file as batch spec": (["batch", rig], (".toml",)),
+        "a one-camera scan to fuse": (["cloud", "fuse", str(g), "--out", str(out) + ".ply"], ("two or more cameras",)),
+        "a rig file as stereo calibration": (
+            ["reconstruct", str(g), "--stereo-calibration", rig, "--projector-size", proj, "--out", str(out)],
+            ("stereo",),
+        ),
+        "a capture folder to mesh": (["cloud", "mesh", caps, "--out", str(out) + ".ply"], ("cloud.ply",)),
+        "a capture folder to render": (["cloud", "render", caps, "--out", str(out) + ".png"], ("cloud.ply",)),
+        "a cloud converted to an unknown format": (
+            ["cloud", "convert", str(g / "cloud.ply"), str(out) + ".docx"],
+            (".ply", ".docx"),
+        ),
+        "one scan to register": (["cloud", "register", str(g), "--out", str(out)], ("at least two",)),
+        "a misspelt codec to compare": (["compare", str(out), "--codecs", "grey"], ("grey", "gray")),
+        "a rig file as LED calibration": (["photometric", "live", rig], ("calibration.json",)),
+        "a scan folder as LED calibration": (
+            ["photometric", "measure", str(g), "--out", str(out)],
+            ("calibration.json",),
+        ),
         "scan folder as reconstruct captures": (["reconstruct", str(g), "--out", str(out)], ()),
     }
 

@@ -52,7 +52,7 @@ def compare(
     sideways; the table, the claims about the codec families checked against it, a
     figure and JSON go to OUT.
     """
-    from lightscan._core.files import ensure_new_dir
+    from lightscan._core.errors import OutputExistsError
     from lightscan.measure.codec_comparison import compare_codecs, evaluate_claims
 
     try:
@@ -60,7 +60,13 @@ def compare(
             sweep = tuple(float(s) for s in speeds.split(",") if s.strip())
         except ValueError:
             raise typer.BadParameter(f"--speeds: expected numbers separated by commas, got {speeds!r}") from None
-        ensure_new_dir(out, overwrite=overwrite)  # refuse a non-empty folder before the long work
+        # refuse a file or a non-empty folder before the long work, but create nothing yet: a refused or failed
+        # comparison leaves no folder behind
+        if out.exists() and (not out.is_dir() or (not overwrite and any(out.iterdir()))):
+            raise OutputExistsError(
+                f"out: {str(out)!r} exists and is {'not empty' if out.is_dir() else 'a file'}; "
+                "pass --overwrite to write into it, or name a new folder"
+            )
         with progress() as report:
             table = compare_codecs(
                 _parse_codecs(codecs),
