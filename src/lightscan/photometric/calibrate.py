@@ -32,7 +32,7 @@ from typing import Any, Literal
 import numpy as np
 
 from lightscan._core.errors import CalibrationError, FileFormatError, InputError, MissingFileError, ShapeError
-from lightscan._core.files import atomic_path, atomic_write_text, ensure_new_dir
+from lightscan._core.files import atomic_path, atomic_write_text, staged_dir
 from lightscan._core.validation import check_choice, check_positive
 from lightscan.photometric.rowwise import Normalization, normalization_from_frame
 
@@ -720,24 +720,28 @@ PathLike = str | os.PathLike[str]
 def save_calibration(folder: PathLike, calibration: LedCalibration, *, overwrite: bool = False) -> Path:
     """Write ``calibration.json`` and ``normalization.npz`` into a new folder.
 
+    The folder is built under a temporary name beside ``folder`` and put in place whole
+    (replacing the previous one in one step with ``overwrite``): an interrupted save leaves
+    no folder, or the previous one.
+
     Raises
     ------
     OutputExistsError
         If the folder exists and is not empty and ``overwrite`` is False.
     """
-    out = ensure_new_dir(folder, overwrite=overwrite)
-    atomic_write_text(out / "calibration.json", json.dumps(calibration.to_dict(), indent=2), overwrite=overwrite)
-    with atomic_path(out / "normalization.npz", overwrite=overwrite) as tmp:
-        np.savez_compressed(
-            tmp,
-            red=calibration.normalization.red,
-            blue=calibration.normalization.blue,
-            level_dn=np.float64(calibration.normalization.level_dn),
-            rowwise_red=calibration.rowwise_normalization.red,
-            rowwise_blue=calibration.rowwise_normalization.blue,
-            rowwise_level_dn=np.float64(calibration.rowwise_normalization.level_dn),
-        )
-    return out
+    with staged_dir(folder, overwrite=overwrite) as out:
+        atomic_write_text(out / "calibration.json", json.dumps(calibration.to_dict(), indent=2), overwrite=True)
+        with atomic_path(out / "normalization.npz", overwrite=True) as tmp:
+            np.savez_compressed(
+                tmp,
+                red=calibration.normalization.red,
+                blue=calibration.normalization.blue,
+                level_dn=np.float64(calibration.normalization.level_dn),
+                rowwise_red=calibration.rowwise_normalization.red,
+                rowwise_blue=calibration.rowwise_normalization.blue,
+                rowwise_level_dn=np.float64(calibration.rowwise_normalization.level_dn),
+            )
+    return Path(folder)
 
 
 def load_calibration(folder: PathLike) -> LedCalibration:

@@ -54,7 +54,7 @@ from lightscan._core.errors import (
     MissingFileError,
     OutputExistsError,
 )
-from lightscan._core.files import is_staging_name
+from lightscan._core.files import atomic_write_text, is_staging_name
 from lightscan.web.config import StudioConfig
 from lightscan.web.jobs import JobBoard, JobBusyError, Report
 from lightscan.web.maps import MAP_KINDS, ScanMaps, load_scan_maps, map_png, mask_png, points_payload
@@ -368,7 +368,9 @@ class _Studio:
             line = f"calibration {name}: {n_views} views"
             if rms is not None:
                 line += f", reprojection RMS {float(rms):.3f} px"
-            (out / "studio.json").write_text(json.dumps({"version": 1, "name": name, "figures": figures}))
+            atomic_write_text(
+                out / "studio.json", json.dumps({"version": 1, "name": name, "figures": figures}), overwrite=True
+            )
             return {"summary": line, "name": name, "figures": figures, "not_used": dict(run.not_used)}
 
         return self.board.start("calibration", name, work)
