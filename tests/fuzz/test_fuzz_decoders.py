@@ -31,7 +31,11 @@ CAMERA_HW = (6, 10)
 #: Share of the inputs decoded in full (well-formed stacks with mutated content).
 FULL_DECODE_SHARE = 0.03
 #: Parameters a family needs on a 16 px wide projector.
-PARAMS: dict[str, dict[str, Any]] = {"heterodyne": {"pitches_px": (4.0, 6.0, 7.0)}}
+PARAMS: dict[str, dict[str, Any]] = {
+    "heterodyne": {"pitches_px": (4.0, 6.0, 7.0)},
+    # SLStudio's carrier: 16 periods down the height need 32 rows; 4 periods fit the small projector
+    "slstudio_modulated": {"carrier_periods": 4},
+}
 
 
 def _codec(name: str) -> Any:
