@@ -274,3 +274,16 @@ def test_fuzz_led_calibration_reader(tmp_path: Path) -> None:
         return load_calibration(folder)
 
     assert_clean(fuzz("LED calibration (calibration.json)", call, json_inputs([seed], N_INPUTS, rng)))
+
+
+def test_fuzz_e57_reader(tmp_path: Path) -> None:
+    from lightscan.cloud.io import PointCloudData, read_e57, write_e57
+
+    rng = _rng("e57")
+    seeds = []
+    for i, colours in enumerate([None, rng.integers(0, 256, (20, 3), dtype=np.uint8)]):
+        p = tmp_path / f"seed{i}.e57"
+        write_e57(p, PointCloudData(rng.normal(0, 50, (20, 3)), colors=colours))
+        seeds.append(p.read_bytes())
+    report = fuzz("E57", _file_reader(tmp_path, "cloud.e57", read_e57), byte_inputs(seeds, N_INPUTS, rng))
+    assert_clean(report)
