@@ -99,6 +99,10 @@ def _alarm(signum: int, frame: Any) -> None:
     raise _Stop
 
 
+# The time limit raises _Stop wherever the command happens to be; when that is inside a garbage-collector
+# callback Python reports it as "unraisable" instead of raising it. That is this harness interrupting the
+# command, not the command failing, so the warning is not an error here.
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 @pytest.mark.parametrize(("path", "cmd"), COMMANDS, ids=[" ".join(p) for p, _ in COMMANDS])
 def test_fuzz_cli_command(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, path: tuple[str, ...], cmd: Any) -> None:
     rng = np.random.default_rng([SEED, *" ".join(path).encode()])
