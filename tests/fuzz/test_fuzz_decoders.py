@@ -35,6 +35,8 @@ PARAMS: dict[str, dict[str, Any]] = {
     "heterodyne": {"pitches_px": (4.0, 6.0, 7.0)},
     # SLStudio's carrier: 16 periods down the height need 32 rows; 4 periods fit the small projector
     "slstudio_modulated": {"carrier_periods": 4},
+    # the coloured dots: 4 px apart (4 rows of dots on the 16 px high projector)
+    "marray": {"dot_spacing_px": 4, "dot_radius_px": 1},
 }
 
 
